@@ -138,6 +138,9 @@ def write_normalized(
             raise FileNotFoundError(f"Dataset {name!r}: no image at {r.source}")
 
     out.mkdir(parents=True, exist_ok=True)
+    for sub in ("images", "depth"):  # this function owns these: no stale files from an old run
+        if (out / sub).exists():
+            shutil.rmtree(out / sub)
     for r in images:
         _place(r.source, out / "images" / r.name, link)
         if r.depth is not None:
@@ -167,8 +170,16 @@ def write_normalized(
             assert r.cam_from_world is not None  # narrowed above
             q, t = r.cam_from_world.quat, r.cam_from_world.t
             rows.append(
-                {"image": r.name, "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
-                 "tx": t[0], "ty": t[1], "tz": t[2]}
+                {
+                    "image": r.name,
+                    "qw": q[0],
+                    "qx": q[1],
+                    "qy": q[2],
+                    "qz": q[3],
+                    "tx": t[0],
+                    "ty": t[1],
+                    "tz": t[2],
+                }
             )
         write_csv(out / "gt_poses.csv", pd.DataFrame(rows))
 
@@ -217,9 +228,7 @@ def read_gt_poses(dataset_dir: str | os.PathLike[str]) -> dict[str, Pose]:
         raise FileNotFoundError(f"No ground-truth poses at {path}")
     df = pd.read_csv(path, dtype={"image": str})
     return {
-        row.image: Pose.from_quat_t(
-            [row.qw, row.qx, row.qy, row.qz], [row.tx, row.ty, row.tz]
-        )
+        row.image: Pose.from_quat_t([row.qw, row.qx, row.qy, row.qz], [row.tx, row.ty, row.tz])
         for row in df.itertuples(index=False)
     }
 

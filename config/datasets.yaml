@@ -1,0 +1,82 @@
+# Datasets and stage parameters. Defaults and descriptions of every key are in
+# workflow/schemas/config.schema.yaml. Add your own dataset with
+#   snakemake --configfile my.yaml results/mydata/dataset/dataset.json
+# where my.yaml has a `datasets:` mapping like the entries below.
+
+data_root: ../shared/data  # local datasets' source.path is relative to this
+seed: 0
+targets: [synthetic]  # what `snakemake` with no target builds
+
+datasets:
+  # ---- embedded default: rendered by the workflow, exact metric ground truth ----
+  synthetic:
+    format: synthetic
+    description: Street corner rendered by ray casting (two facades, ground, pillars, boxes, doorway)
+    source: {generate: true}
+    split: {method: official}  # a train and a query trajectory
+
+  # ---- local real data (../shared/data) ----
+  herzjesu25:
+    format: strecha
+    description: Strecha Herz-Jesus-P25 (25 images, 3072x2048, metric laser-scan frame)
+    source: {path: strecha/Herz-Jesus-P25}
+    split: {method: every_nth, step: 5, offset: 0}
+  templering:
+    format: middlebury
+    description: Middlebury templeRing (47 images, 640x480)
+    source: {path: middlebury/templeRing}
+    split: {method: every_nth, step: 5, offset: 0}
+
+  # ---- the paper's datasets (downloaded into resources/) ----
+  southbuilding:
+    format: colmap
+    description: COLMAP's South Building (128 images, no metric ground truth; COLMAP's model is the reference)
+    source:
+      download: [{url: "https://demuc.de/colmap/datasets/south-building.zip"}]
+      root: south-building
+    split: {method: random, fraction: 0.1}
+  notredame:
+    format: bundler
+    description: Photo Tourism Notre Dame (Bundler reconstruction is the reference; model units)
+    source:
+      download: [{url: "http://phototour.cs.washington.edu/datasets/NotreDame.zip"}]
+      root: NotreDame
+    split: {method: random, fraction: 0.1}
+  shopfacade:
+    format: cambridge
+    description: Cambridge Landmarks Shop Facade (official split, 103 queries)
+    source:
+      download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251336/ShopFacade.zip"}]
+      root: ShopFacade
+    split: {method: official}
+  oldhospital:
+    format: cambridge
+    description: Cambridge Landmarks Old Hospital (official split, 182 queries)
+    source:
+      download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251340/OldHospital.zip"}]
+      root: OldHospital
+    split: {method: official}
+  heads:
+    format: 7scenes
+    description: 7-Scenes Heads (train seq-02, test seq-01)
+    source:
+      download: [{url: "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8/heads.zip"}]
+      root: heads
+      nested: true
+    split: {method: official, stride: {train: 10, query: 10}}
+  fire:
+    format: 7scenes
+    description: 7-Scenes Fire (train seq-01,02, test seq-03,04)
+    source:
+      download: [{url: "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8/fire.zip"}]
+      root: fire
+      nested: true
+    split: {method: official, stride: {train: 10, query: 10}}
+  pumpkin:
+    format: 7scenes
+    description: 7-Scenes Pumpkin (train seq-02,03,06,08, test seq-01,07)
+    source:
+      download: [{url: "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8/pumpkin.zip"}]
+      root: pumpkin
+      nested: true
+    split: {method: official, stride: {train: 10, query: 10}}

@@ -1,0 +1,202 @@
+"""Configuration: schema validation with defaults, per-dataset parameters, source paths.
+
+The workflow calls :func:`load_config` when it is parsed, so an unknown key, a wrong type or
+an unknown format stops it at once with a message that names the key.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from jsonschema import Draft202012Validator, validators
+from jsonschema.exceptions import ValidationError
+
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration problem; the message names the key or path."""
+
+
+def _with_defaults(cls: type) -> type:
+    validate_properties = cls.VALIDATORS["properties"]
+
+    def set_defaults(validator: Any, properties: Any, instance: Any, schema: Any) -> Iterator[Any]:
+        if isinstance(instance, dict):
+            for prop, sub in properties.items():
+                if isinstance(sub, dict) and "default" in sub:
+                    instance.setdefault(prop, copy.deepcopy(sub["default"]))
+        yield from validate_properties(validator, properties, instance, schema)
+
+    return validators.extend(cls, {"properties": set_defaults})
+
+
+_DefaultFilling = _with_defaults(Draft202012Validator)
+
+
+def _strip_defaults(schema: Any) -> Any:
+    if isinstance(schema, dict):
+        return {k: _strip_defaults(v) for k, v in schema.items() if k != "default"}
+    if isinstance(schema, list):
+        return [_strip_defaults(v) for v in schema]
+    return schema
+
+
+def _key(path: Any) -> str:
+    return ".".join(str(p) for p in path) or "<top level>"
+
+
+def _describe(err: ValidationError, prefix: str = "") -> str:
+    where = _key([*([prefix] if prefix else []), *err.absolute_path])
+    if err.validator == "additionalProperties":
+        extra = sorted(set(err.instance) - set(err.schema.get("properties", {})))
+        known = ", ".join(sorted(err.schema.get("properties", {})))
+        return f"unknown key {where}.{extra[0] if extra else '?'} (known keys: {known})"
+    if err.validator == "oneOf" and where.endswith("source"):
+        return f"{where}: give exactly one of path, download, generate"
+    if err.validator == "propertyNames":
+        return f"{where}: invalid dataset name {err.instance!r} (use a-z, 0-9, _)"
+    return f"{where}: {err.message}"
+
+
+def _validate(validator: Any, instance: Any, prefix: str, source: str) -> None:
+    errors = sorted(validator.iter_errors(instance), key=lambda e: list(e.absolute_path))
+    if errors:
+        # the deepest error is the most specific one
+        err = max(errors, key=lambda e: len(list(e.absolute_path)))
+        raise ConfigError(f"Invalid configuration ({source}): {_describe(err, prefix)}")
+
+
+def load_schema(path: Path = SCHEMA_PATH) -> dict[str, Any]:
+    with open(path) as f:
+        schema: dict[str, Any] = yaml.safe_load(f)
+    return schema
+
+
+def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(dict(base))
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration with defaults filled in."""
+
+    raw: dict[str, Any]
+    base_dir: Path  # what relative paths in the configuration are relative to
+
+    @property
+    def datasets(self) -> list[str]:
+        return list(self.raw["datasets"])
+
+    @property
+    def seed(self) -> int:
+        return int(self.raw["seed"])
+
+    @property
+    def data_root(self) -> Path:
+        return (self.base_dir / self.raw["data_root"]).resolve()
+
+    @property
+    def resources_dir(self) -> Path:
+        return self.base_dir / "resources"
+
+    def dataset(self, name: str) -> dict[str, Any]:
+        if name not in self.raw["datasets"]:
+            raise ConfigError(f"Unknown dataset {name!r} (configured: {', '.join(self.datasets)})")
+        entry: dict[str, Any] = self.raw["datasets"][name]
+        return entry
+
+    def params(self, name: str) -> dict[str, Any]:
+        """Stage parameters of dataset ``name``: defaults, then ``params``, then overrides."""
+        return _merge(self.raw["params"], self.dataset(name)["overrides"])
+
+    def source_kind(self, name: str) -> str:
+        """'path', 'download' or 'generate'."""
+        source = self.dataset(name)["source"]
+        return next(k for k in ("path", "download", "generate") if k in source)
+
+    def source_path(self, name: str) -> Path:
+        """The local folder of a ``path`` dataset (absolute, or relative to data_root)."""
+        p = Path(os.path.expanduser(self.dataset(name)["source"]["path"]))
+        return p if p.is_absolute() else self.data_root / p
+
+    def downloads(self, name: str) -> list[dict[str, Any]]:
+        """The archives of a ``download`` dataset, each with url, sha256 and filename."""
+        items = []
+        for item in self.dataset(name)["source"]["download"]:
+            filename = item.get("filename") or item["url"].rstrip("/").split("/")[-1]
+            filename = filename.split("?")[0]
+            items.append({"url": item["url"], "sha256": item["sha256"], "filename": filename})
+        return items
+
+    def dataset_root(self, name: str, *, scene_dir: Path | None = None) -> Path:
+        """The folder a format reader reads for dataset ``name``."""
+        kind = self.source_kind(name)
+        inner = self.dataset(name)["source"]["root"]
+        if kind == "path":
+            return self.source_path(name) / inner
+        if kind == "download":
+            return self.resources_dir / name / "extracted" / inner
+        if scene_dir is None:
+            raise ConfigError(f"Dataset {name!r} is generated: its scene folder must be given")
+        return scene_dir
+
+
+def load_config(
+    config: Mapping[str, Any],
+    *,
+    base_dir: str | os.PathLike[str],
+    source: str = "config",
+    schema_path: Path = SCHEMA_PATH,
+) -> Config:
+    """Validate ``config`` (a dict, e.g. Snakemake's) against the schema and fill defaults."""
+    schema = load_schema(schema_path)
+    raw = copy.deepcopy(dict(config))
+    _validate(_DefaultFilling(schema), raw, "", source)
+    overrides_validator = Draft202012Validator(_strip_defaults(schema["$defs"]["params"]))
+    for name, entry in raw["datasets"].items():
+        _validate(overrides_validator, entry["overrides"], f"datasets.{name}.overrides", source)
+        if entry["format"] == "synthetic" and "generate" not in entry["source"]:
+            raise ConfigError(
+                f"Invalid configuration ({source}): datasets.{name}.source: "
+                "format synthetic needs `generate: true`"
+            )
+        if entry["format"] != "synthetic" and "generate" in entry["source"]:
+            raise ConfigError(
+                f"Invalid configuration ({source}): datasets.{name}.source.generate: "
+                f"only format synthetic is generated, not {entry['format']}"
+            )
+    unknown = [t for t in raw["targets"] if t not in raw["datasets"]]
+    if unknown:
+        raise ConfigError(
+            f"Invalid configuration ({source}): targets names unknown dataset {unknown[0]!r}"
+        )
+    return Config(raw=raw, base_dir=Path(base_dir).resolve())
+
+
+def missing_source(cfg: Config, name: str) -> str | None:
+    """Why a local dataset cannot be read (its path is missing), or None if it can."""
+    if cfg.source_kind(name) != "path":
+        return None
+    path = cfg.source_path(name)
+    if not path.exists():
+        return (
+            f"Dataset {name!r}: source.path {path} does not exist "
+            f"(data_root is {cfg.data_root}; set it with --config data_root=DIR)"
+        )
+    root = cfg.dataset_root(name)
+    if not root.is_dir():
+        return f"Dataset {name!r}: source.root {root} is not a folder"
+    return None

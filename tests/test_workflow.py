@@ -1,0 +1,143 @@
+"""The Snakemake workflow: dry runs of the whole DAG, parse-time validation, a real ingestion."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+
+
+def snakemake(
+    *args: str, configfile: Path | None = None, workdir: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run the workflow; a user ``configfile`` is merged over the shipped one."""
+    cmd = [str(SNAKEMAKE), "--snakefile", str(REPO / "Snakefile"), "--cores", "1", *args]
+    if configfile is not None:
+        cmd += ["--configfile", str(REPO / "config/datasets.yaml"), str(configfile)]
+    if workdir is not None:
+        cmd += ["--directory", str(workdir)]
+    env = {**os.environ, "PATH": f"{SNAKEMAKE.parent}:{os.environ.get('PATH', '')}"}
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=env, check=False)
+
+
+def write_user_config(tmp_path: Path, datasets: dict) -> Path:
+    path = tmp_path / "my.yaml"
+    path.write_text(yaml.safe_dump({"datasets": datasets}))
+    return path
+
+
+def image_folder(root: Path, n: int) -> Path:
+    rng = np.random.default_rng(0)
+    root.mkdir(parents=True)
+    for i in range(n):
+        cv2.imwrite(str(root / f"img{i:02d}.jpg"), rng.integers(0, 255, (24, 32, 3), np.uint8))
+    return root
+
+
+def test_dry_run_lists_ingestion_of_every_dataset(data_root):
+    proc = snakemake("-n", "all_datasets", "--config", f"data_root={data_root}")
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    out = proc.stdout + proc.stderr
+    with open(REPO / "config" / "datasets.yaml") as f:
+        names = list(yaml.safe_load(f)["datasets"])
+    for name in names:
+        assert f"results/{name}/dataset/dataset.json" in out, name
+    # the seven paper datasets are downloaded, the local ones and the synthetic scene are not
+    assert out.count("rule download:") == 7
+    assert "rule synthesize_scene:" in out
+
+
+def test_bad_configfile_stops_the_parse_naming_the_key(tmp_path):
+    cfg = write_user_config(
+        tmp_path, {"mine": {"format": "folder", "source": {"path": "x"}, "splitt": {}}}
+    )
+    proc = snakemake("-n", configfile=cfg)
+    assert proc.returncode != 0
+    assert "datasets.mine.splitt" in proc.stderr + proc.stdout
+    cfg = write_user_config(tmp_path, {"mine": {"format": "tiff", "source": {"path": "x"}}})
+    proc = snakemake("-n", configfile=cfg)
+    assert proc.returncode != 0
+    assert "datasets.mine.format" in proc.stderr + proc.stdout
+
+
+def test_missing_local_path_stops_the_dag_naming_the_path(tmp_path):
+    cfg = write_user_config(
+        tmp_path, {"mine": {"format": "folder", "source": {"path": str(tmp_path / "absent")}}}
+    )
+    proc = snakemake("-n", "results/mine/dataset/dataset.json", configfile=cfg)
+    assert proc.returncode != 0
+    assert str(tmp_path / "absent") in proc.stderr + proc.stdout
+
+
+def test_user_folder_dataset_is_ingested(tmp_path):
+    images = image_folder(tmp_path / "photos", 10)
+    cfg = write_user_config(
+        tmp_path,
+        {
+            "mine": {
+                "format": "folder",
+                "source": {"path": str(images)},
+                "split": {"method": "every_nth", "step": 5},
+            }
+        },
+    )
+    work = tmp_path / "work"
+    proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    ds = work / "results" / "mine" / "dataset"
+    split = pd.read_csv(ds / "split.csv")
+    assert split.loc[split.split == "query", "image"].tolist() == ["img00.jpg", "img05.jpg"]
+    meta = json.loads((ds / "dataset.json").read_text())
+    assert meta["counts"] == {
+        "images": 10,
+        "train": 8,
+        "query": 2,
+        "with_ground_truth": 0,
+        "with_intrinsics": 0,
+        "with_depth": 0,
+    }
+    assert (ds / "images" / "img03.jpg").resolve() == (images / "img03.jpg").resolve()
+    assert not (ds / "gt_poses.csv").exists()
+    # a second run has nothing to do
+    proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert proc.returncode == 0
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+
+def test_folder_dataset_with_bad_image_reports_dataset_and_step(tmp_path):
+    images = tmp_path / "empty"
+    images.mkdir()
+    cfg = write_user_config(
+        tmp_path,
+        {
+            "mine": {
+                "format": "folder",
+                "source": {"path": str(images)},
+                "split": {"method": "every_nth"},
+            }
+        },
+    )
+    work = tmp_path / "work"
+    proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert proc.returncode != 0
+    log = (work / "logs" / "ingest" / "mine.log").read_text()
+    assert "step ingest failed for dataset mine" in log
+    assert "Traceback" not in log
+
+
+@pytest.mark.parametrize("target", ["all", "all_datasets"])
+def test_targets_exist(target):
+    proc = snakemake("--list-target-rules")
+    assert proc.returncode == 0
+    assert target in proc.stdout

@@ -1,0 +1,58 @@
+import sys
+from pathlib import Path
+
+from snakemake.exceptions import WorkflowError
+
+sys.path.insert(
+    0, str(Path(workflow.basedir) / "src")
+)  # the package, when not installed
+
+from descloc.config import ConfigError, load_config, missing_source
+
+try:
+    CFG = load_config(
+        config,
+        base_dir=workflow.basedir,
+        schema_path=Path(workflow.basedir) / "workflow/schemas/config.schema.yaml",
+    )
+except ConfigError as err:
+    raise WorkflowError(str(err)) from None
+
+DATASETS = CFG.datasets
+TARGETS = CFG.raw["targets"]
+
+
+wildcard_constraints:
+    dataset="|".join(DATASETS),
+
+
+def download_item(wildcards):
+    """The configured archive of ``wildcards.dataset`` saved as ``wildcards.filename``."""
+    for item in CFG.downloads(wildcards.dataset):
+        if item["filename"] == wildcards.filename:
+            return item
+    raise WorkflowError(
+        f"Dataset {wildcards.dataset!r} has no download named {wildcards.filename!r}"
+    )
+
+
+def ingest_input(wildcards):
+    """What ingestion reads: a local folder, the extracted downloads, or the rendered scene."""
+    name = wildcards.dataset
+    kind = CFG.source_kind(name)
+    if kind == "download":
+        return {"source": f"resources/{name}/extracted.ok"}
+    if kind == "generate":
+        return {"source": f"results/{name}/scene/scene.json"}
+    problem = missing_source(CFG, name)
+    if problem:
+        raise WorkflowError(problem)
+    return {"source": str(CFG.dataset_root(name))}
+
+
+def dataset_root(wildcards):
+    name = wildcards.dataset
+    scene = (
+        Path(f"results/{name}/scene") if CFG.source_kind(name) == "generate" else None
+    )
+    return str(CFG.dataset_root(name, scene_dir=scene))

@@ -1,0 +1,13 @@
+"""Adapter: rule synthesize_scene -> descloc.synthetic.generate_scene."""
+
+from pathlib import Path
+
+from descloc.synthetic import SceneOptions, generate_scene
+
+from descloc.logutil import step_logging
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+with step_logging(snakemake.log[0], step="synthesize_scene", dataset=snakemake.wildcards.dataset):
+    options = SceneOptions(seed=snakemake.params.seed, **snakemake.params.options)
+    generate_scene(Path(snakemake.output[0]).parent, options)
