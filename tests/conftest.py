@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import os
+import threading
+from collections.abc import Iterator
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
@@ -27,3 +31,41 @@ def data_root() -> Path:
     if not root.is_dir():
         pytest.skip(f"real data not found at {root}: the real datasets live in ../shared/data")
     return root
+
+
+class _Handler(SimpleHTTPRequestHandler):
+    """Static file handler that is quiet and can simulate a truncated response."""
+
+    def log_message(self, format: str, *args: object) -> None:  # noqa: A002
+        """Silence per-request logging."""
+
+    def do_GET(self) -> None:  # noqa: N802
+        """Serve files; '/truncated' promises 1000 bytes but sends 10 and closes."""
+        if self.path == "/truncated":
+            self.send_response(200)
+            self.send_header("Content-Length", "1000")
+            self.end_headers()
+            self.wfile.write(b"0123456789")
+            self.wfile.flush()
+            self.close_connection = True
+            return
+        super().do_GET()
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[tuple[Path, str]]:
+    """Serve ``tmp_path/srv`` on an ephemeral 127.0.0.1 port; yield (root, base_url)."""
+    root = tmp_path / "srv"
+    root.mkdir()
+    handler = functools.partial(_Handler, directory=str(root))
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    httpd.daemon_threads = True
+    thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05})
+    thread.daemon = True
+    thread.start()
+    try:
+        yield root, f"http://127.0.0.1:{httpd.server_address[1]}"
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+        thread.join(timeout=5)

@@ -141,3 +141,66 @@ def test_targets_exist(target):
     proc = snakemake("--list-target-rules")
     assert proc.returncode == 0
     assert target in proc.stdout
+
+
+def _zip_folder(folder: Path, archive: Path, top: str) -> Path:
+    import zipfile
+
+    with zipfile.ZipFile(archive, "w") as zf:
+        for f in sorted(folder.iterdir()):
+            zf.write(f, f"{top}/{f.name}")
+    return archive
+
+
+def test_download_extract_ingest_through_the_workflow(tmp_path, server):
+    import hashlib
+
+    srv_root, base_url = server
+    archive = _zip_folder(image_folder(tmp_path / "photos", 6), srv_root / "photos.zip", "top")
+    digest = hashlib.sha256(archive.read_bytes()).hexdigest()
+    entry = {
+        "format": "folder",
+        "source": {
+            "download": [{"url": f"{base_url}/photos.zip", "sha256": digest}],
+            "root": "top",
+        },
+        "split": {"method": "every_nth", "step": 3},
+    }
+    cfg = write_user_config(tmp_path, {"web": entry})
+    work = tmp_path / "work"
+    proc = snakemake("results/web/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert (work / "resources/web/downloads/photos.zip").is_file()
+    split = pd.read_csv(work / "results/web/dataset/split.csv")
+    assert split.loc[split.split == "query", "image"].tolist() == ["img00.jpg", "img03.jpg"]
+
+    # a tampered archive (the served bytes no longer match the configured sha256) stops the
+    # download step with both digests named, and no archive is left under its final name
+    archive.write_bytes(archive.read_bytes()[:-10] + b"0123456789")
+    work2 = tmp_path / "work2"
+    proc = snakemake("results/web/dataset/dataset.json", configfile=cfg, workdir=work2)
+    assert proc.returncode != 0
+    log = (work2 / "logs/download/web/photos.zip.log").read_text()
+    assert digest in log
+    assert "step download failed for dataset web" in log
+    assert not (work2 / "resources/web/downloads/photos.zip").exists()
+
+
+def test_offline_download_names_url_and_path(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port where nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    entry = {
+        "format": "folder",
+        "source": {"download": [{"url": f"http://127.0.0.1:{port}/data.zip"}]},
+        "split": {"method": "every_nth"},
+    }
+    cfg = write_user_config(tmp_path, {"web": entry})
+    work = tmp_path / "work"
+    proc = snakemake("results/web/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert proc.returncode != 0
+    log = (work / "logs/download/web/data.zip.log").read_text()
+    assert f"http://127.0.0.1:{port}/data.zip" in log
+    assert str(work / "resources/web/downloads/data.zip") in log

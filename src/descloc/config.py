@@ -110,7 +110,8 @@ class Config:
 
     @property
     def resources_dir(self) -> Path:
-        return self.base_dir / "resources"
+        """Downloads, relative to the working directory (like results/)."""
+        return Path("resources")
 
     def dataset(self, name: str) -> dict[str, Any]:
         if name not in self.raw["datasets"]:
