@@ -1,0 +1,75 @@
+"""A plain folder of images: no split, no poses, no intrinsics.
+
+Every image file (jpg, jpeg, png, tif, tiff, bmp; case-insensitive) under ``root``, recursively,
+sorted by its relative path; files and folders whose name starts with '.' are skipped. The
+image name is the path relative to ``root`` (subfolders kept, '/' separated).
+
+This module also holds the small helpers the other readers share (image listing and image
+size from the file header).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from PIL import Image
+
+from descloc.datasets.base import DatasetRecords, ImageRecord
+
+logger = logging.getLogger(__name__)
+
+IMAGE_EXTENSIONS = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp"})
+
+
+def is_image(path: Path) -> bool:
+    return path.suffix.lower() in IMAGE_EXTENSIONS
+
+
+def list_images(folder: Path) -> list[Path]:
+    """Image files under ``folder`` (recursive, hidden entries skipped), sorted by their
+    path relative to ``folder``."""
+    found = []
+    for p in folder.rglob("*"):
+        rel = p.relative_to(folder)
+        if any(part.startswith(".") for part in rel.parts):
+            continue
+        if p.is_file() and is_image(p):
+            found.append(p)
+    return sorted(found, key=lambda p: p.relative_to(folder).as_posix())
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an image, read from its header (the pixels are not decoded)."""
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+    except FileNotFoundError:
+        raise FileNotFoundError(f"No image at {path}") from None
+    except OSError as e:
+        raise ValueError(f"Cannot read the image header of {path}: {e}") from e
+    return int(w), int(h)
+
+
+def require_dir(path: Path, what: str = "dataset folder") -> Path:
+    if not path.is_dir():
+        raise FileNotFoundError(f"No {what} at {path}")
+    return path
+
+
+def require_file(path: Path, what: str = "file") -> Path:
+    if not path.is_file():
+        raise FileNotFoundError(f"No {what} at {path}")
+    return path
+
+
+def read(root: Path) -> DatasetRecords:
+    root = require_dir(Path(root))
+    paths = list_images(root)
+    if not paths:
+        raise ValueError(
+            f"No images (.{', .'.join(sorted(e[1:] for e in IMAGE_EXTENSIONS))}) under {root}"
+        )
+    images = [ImageRecord(name=p.relative_to(root).as_posix(), source=p) for p in paths]
+    logger.info("folder %s: %d images", root, len(images))
+    return DatasetRecords(images=images, units="model units")

@@ -1,0 +1,134 @@
+"""Strecha et al. 2008 multi-view benchmark (Herz-Jesus-P25, fountain-P11, ...).
+
+Layout (as in openMVG's SfM_quality_evaluation copy)::
+
+    images/NNNN.jpg                       the images
+    images/K.txt                          the shared 3x3 intrinsic matrix
+    gt_dense_cameras/NNNN.jpg.camera      per image, 9 lines of numbers:
+        1-3  K (3x3), pixels, origin top-left
+        4    radial distortion ``0 0 0`` (the images are undistorted)
+        5-7  R (3x3), CAMERA-TO-WORLD: its columns are the camera axes in world coordinates
+        8    camera centre C in world coordinates (metres, the laser-scan frame)
+        9    image width and height
+
+Conventions:
+
+- cam_from_world: rotation R^T, translation -R^T C (R projected to the nearest rotation first;
+  the files give 6 significant digits).
+- Intrinsics: PINHOLE from the per-image K (K.txt for an image without a camera file).
+  **Decision**: Strecha's K, like Middlebury's, puts integer coordinates at pixel centres
+  (origin = centre of the top-left pixel), while COLMAP puts the top-left pixel's centre at
+  (0.5, 0.5); so 0.5 is added to the principal point (``pixel_offset=0.5``).
+- The image size comes from the image header and must agree with the camera file's.
+- Images without a camera file get no pose (a warning). Units: metres. No official split.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from descloc.datasets.base import Camera, DatasetRecords, ImageRecord
+from descloc.datasets.folder import image_size, list_images, require_dir
+from descloc.geometry import Pose, nearest_rotation
+
+logger = logging.getLogger(__name__)
+
+PIXEL_OFFSET = 0.5  # Strecha K: integer pixel centres -> COLMAP: centres at +0.5
+CAMERA_DIR = "gt_dense_cameras"
+_ROW_SIZES = (3, 3, 3, 3, 3, 3, 3, 3, 2)
+
+
+def _numeric_lines(path: Path, sizes: tuple[int, ...]) -> list[list[float]]:
+    rows: list[list[float]] = []
+    with open(path) as f:
+        for lineno, line in enumerate(f, start=1):
+            tok = line.split()
+            if not tok:
+                continue
+            if len(rows) >= len(sizes):
+                raise ValueError(f"{path}:{lineno}: unexpected extra line {line.strip()!r}")
+            try:
+                vals = [float(v) for v in tok]
+            except ValueError:
+                raise ValueError(f"{path}:{lineno}: non-numeric line {line.strip()!r}") from None
+            if len(vals) != sizes[len(rows)]:
+                raise ValueError(
+                    f"{path}:{lineno}: expected {sizes[len(rows)]} numbers, got {len(vals)}"
+                )
+            rows.append(vals)
+    if len(rows) != len(sizes):
+        raise ValueError(f"{path}: expected {len(sizes)} lines of numbers, got {len(rows)}")
+    return rows
+
+
+def read_K(path: Path) -> np.ndarray:
+    """A 3x3 matrix file such as ``images/K.txt``."""
+    return np.array(_numeric_lines(path, (3, 3, 3)))
+
+
+def read_camera_file(path: Path) -> tuple[np.ndarray, Pose, tuple[int, int]]:
+    """``(K, cam_from_world, (width, height))`` of a ``.camera`` file."""
+    rows = _numeric_lines(path, _ROW_SIZES)
+    K = np.array(rows[0:3])
+    radial = np.array(rows[3])
+    R_world_from_cam = np.array(rows[4:7])
+    C = np.array(rows[7])
+    w, h = rows[8]
+    if np.any(radial != 0):
+        logger.warning("strecha %s: non-zero radial distortion %s ignored", path, radial)
+    err = np.abs(R_world_from_cam @ R_world_from_cam.T - np.eye(3)).max()
+    if err > 1e-3 or np.linalg.det(R_world_from_cam) < 0:
+        raise ValueError(f"{path}: lines 5-7 are not a rotation (|R R^T - I| = {err:.2g})")
+    R_wc = nearest_rotation(R_world_from_cam)
+    return K, Pose.from_center(R_wc.T, C), (int(w), int(h))
+
+
+def read(root: Path) -> DatasetRecords:
+    root = require_dir(Path(root), "Strecha dataset folder")
+    image_dir = require_dir(root / "images", "image folder")
+    cam_dir = require_dir(root / CAMERA_DIR, "camera folder")
+    k_path = image_dir / "K.txt"
+    K_shared = read_K(k_path) if k_path.is_file() else None
+    paths = list_images(image_dir)
+    if not paths:
+        raise ValueError(f"No images under {image_dir}")
+    images: list[ImageRecord] = []
+    no_camera = []
+    for p in paths:
+        name = p.relative_to(image_dir).as_posix()
+        w, h = image_size(p)
+        rec = ImageRecord(name=name, source=p)
+        cam_file = cam_dir / f"{name}.camera"
+        if cam_file.is_file():
+            K, pose, size = read_camera_file(cam_file)
+            if size != (w, h):
+                raise ValueError(
+                    f"{cam_file}: camera is for {size[0]}x{size[1]} but {p} is {w}x{h}"
+                )
+            if K_shared is not None and not np.allclose(K, K_shared, rtol=1e-4, atol=1e-3):
+                logger.debug("strecha %s: K differs from %s", cam_file, k_path)
+            rec.cam_from_world = pose
+            rec.camera = Camera.pinhole(K, w, h, pixel_offset=PIXEL_OFFSET)
+        else:
+            no_camera.append(name)
+            if K_shared is not None:
+                rec.camera = Camera.pinhole(K_shared, w, h, pixel_offset=PIXEL_OFFSET)
+        images.append(rec)
+    if no_camera:
+        logger.warning(
+            "strecha %s: %d images have no camera file in %s (e.g. %s)",
+            root,
+            len(no_camera),
+            cam_dir,
+            no_camera[:3],
+        )
+    logger.info(
+        "strecha %s: %d images, %d with ground truth",
+        root,
+        len(images),
+        len(images) - len(no_camera),
+    )
+    return DatasetRecords(images=images, units="m")
