@@ -11,7 +11,6 @@ the object in front of every camera, and the cameras' "image down" axes agree.
 from __future__ import annotations
 
 import copy
-import os
 from pathlib import Path
 
 import cv2
@@ -25,26 +24,21 @@ from descloc.geometry import Pose, project
 REPO = Path(__file__).resolve().parents[1]
 
 
-def data_root() -> Path:
-    env = os.environ.get("DESCLOC_DATA_ROOT")
-    return Path(env) if env else (REPO.parent / "shared" / "data").resolve()
-
-
-def dataset(rel: str) -> Path:
-    p = data_root() / rel
+def dataset(data_root: Path, rel: str) -> Path:
+    p = data_root / rel
     if not p.is_dir():
         pytest.skip(f"{rel} not found at {p}: the real datasets live in ../shared/data")
     return p
 
 
 @pytest.fixture(scope="module")
-def herzjesu() -> DatasetRecords:
-    return strecha.read(dataset("strecha/Herz-Jesus-P25"))
+def herzjesu(data_root: Path) -> DatasetRecords:
+    return strecha.read(dataset(data_root, "strecha/Herz-Jesus-P25"))
 
 
 @pytest.fixture(scope="module")
-def temple() -> DatasetRecords:
-    return middlebury.read(dataset("middlebury/templeRing"))
+def temple(data_root: Path) -> DatasetRecords:
+    return middlebury.read(dataset(data_root, "middlebury/templeRing"))
 
 
 # --- helpers ----------------------------------------------------------------------------------
