@@ -46,7 +46,8 @@ def image_folder(root: Path, n: int) -> Path:
 
 
 def test_dry_run_lists_ingestion_of_every_dataset(data_root):
-    proc = snakemake("-n", "all_datasets", "--config", f"data_root={data_root}")
+    # --forceall: list every job even where this checkout already has results
+    proc = snakemake("-n", "--forceall", "all_datasets", "--config", f"data_root={data_root}")
     assert proc.returncode == 0, proc.stderr + proc.stdout
     out = proc.stdout + proc.stderr
     with open(REPO / "config" / "datasets.yaml") as f:

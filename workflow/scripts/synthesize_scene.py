@@ -2,9 +2,8 @@
 
 from pathlib import Path
 
-from descloc.synthetic import SceneOptions, generate_scene
-
 from descloc.logutil import step_logging
+from descloc.synthetic import SceneOptions, generate_scene
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
