@@ -14,6 +14,12 @@ datasets:
     description: Street corner rendered by ray casting (two facades, ground, pillars, boxes, doorway)
     source: {generate: true}
     split: {method: official}  # a train and a query trajectory
+  synthetic_scanner:
+    format: synthetic
+    description: The same scene, with its laser-scanner cloud as the map instead of MVS
+    source: {generate: true}
+    split: {method: official}
+    overrides: {dense: {map_source: scanner}}
 
   # ---- local real data (../shared/data) ----
   herzjesu25:

@@ -35,12 +35,18 @@ def ingest_dataset(
     seed: int,
     out_dir: str | os.PathLike[str],
     link_images: bool = True,
+    scanner: str | os.PathLike[str] | None = None,
 ) -> Path:
-    """Read dataset ``name`` of format ``fmt`` at ``root``, split it, write ``out_dir``."""
+    """Read dataset ``name`` of format ``fmt`` at ``root``, split it, write ``out_dir``.
+
+    ``scanner`` (relative to ``root``, or absolute) is a point cloud in the ground-truth frame
+    (PLY, PCD, LAS/LAZ or E57) that becomes the dataset's ``scanner.ply``."""
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"Dataset {name!r}: no dataset folder at {root}")
     records = get_reader(fmt)(root)
+    if scanner is not None:
+        records.scanner = root / scanner
     records.images = assign_split(
         records.images, split_options(split, root=root), seed=seed, dataset=name
     )

@@ -4,15 +4,18 @@ mapping."""
 from __future__ import annotations
 
 import logging
+import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import pycolmap
 
-from descloc.datasets.base import Camera
+from descloc.align import AlignOptions, align_to_ground_truth
+from descloc.datasets.base import Camera, read_cameras, read_gt_poses, read_split
+from descloc.io import write_json, write_text
 
 logger = logging.getLogger(__name__)
 
@@ -21,9 +24,11 @@ logger = logging.getLogger(__name__)
 class SparseOptions:
     """Options of :func:`reconstruct_sparse`."""
 
-    max_image_size: int = 1600
-    max_num_features: int = 8192
-    matcher: Literal["exhaustive", "sequential"] = "exhaustive"
+    max_image_size: int = 1600  # SIFT runs on images downscaled to at most this size
+    max_num_features: int = 8192  # SIFT features per image
+    matcher: Literal["auto", "exhaustive", "sequential"] = "auto"  # auto: exhaustive up to
+    exhaustive_max_images: int = 300  # ... this many images, sequential beyond
+    sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
     num_threads: int = 2
     seed: int = 0
 
@@ -46,13 +51,15 @@ def reconstruct_sparse(
     *,
     image_names: list[str],
     cameras: dict[str, Camera] | None = None,
+    refine_intrinsics: bool = False,
     options: SparseOptions,
 ) -> pycolmap.Reconstruction:
     """Run COLMAP SIFT extraction, matching and incremental mapping on ``image_names`` (relative
     to ``image_dir``); returns the model with the most registered images.
 
-    With ``cameras``, images with equal intrinsics share one camera and the intrinsics are
-    held fixed; without, COLMAP guesses one SIMPLE_RADIAL camera per image and refines it.
+    With ``cameras``, images with equal intrinsics share one camera whose intrinsics are held
+    fixed (or only start the refinement, with ``refine_intrinsics``); without, COLMAP guesses
+    a SIMPLE_RADIAL camera per image size and refines it.
     ``work_dir`` receives ``database.db`` (rebuilt on every call) and ``sparse/<k>/`` models.
     """
     if not image_names:
@@ -99,11 +106,17 @@ def reconstruct_sparse(
 
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = options.num_threads
-    if options.matcher == "exhaustive":
+    matcher = options.matcher
+    if matcher == "auto":
+        matcher = (
+            "exhaustive" if len(image_names) <= options.exhaustive_max_images else "sequential"
+        )
+    if matcher == "exhaustive":
         pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
-    elif options.matcher == "sequential":
+    elif matcher == "sequential":
         pairing = pycolmap.SequentialPairingOptions()
         pairing.num_threads = options.num_threads
+        pairing.overlap = options.sequential_overlap
         pycolmap.match_sequential(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
         )
@@ -117,7 +130,7 @@ def reconstruct_sparse(
     mapping.mapper.num_threads = options.num_threads
     mapping.mapper.random_seed = options.seed
     mapping.triangulation.random_seed = options.seed
-    if cameras is not None:  # known intrinsics: keep them fixed
+    if cameras is not None and not refine_intrinsics:  # known intrinsics: keep them fixed
         mapping.ba_refine_focal_length = False
         mapping.ba_refine_principal_point = False
         mapping.ba_refine_extra_params = False
@@ -142,3 +155,112 @@ def reconstruct_sparse(
         t3 - t2,
     )
     return best
+
+
+@dataclass(kw_only=True)
+class SparseStageOptions:
+    """Options of :func:`run_sparse` (the `sparse` and `align` config sections)."""
+
+    sfm: SparseOptions
+    known_intrinsics: Literal["fixed", "refine"] = "fixed"  # how cameras.csv is used, if present
+    align: AlignOptions
+
+
+def _write_model_atomically(rec: pycolmap.Reconstruction, model_dir: Path) -> None:
+    tmp = model_dir.with_name(f".{model_dir.name}.partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    rec.write_binary(str(tmp))
+    if model_dir.exists():
+        shutil.rmtree(model_dir)
+    tmp.rename(model_dir)
+
+
+def run_sparse(
+    *, dataset: str, dataset_dir: Path, out_dir: Path, options: SparseStageOptions
+) -> dict[str, Any]:
+    """The sparse stage: SfM over train and query images, alignment to the ground-truth frame
+    (train centres only) where the dataset has ground truth.
+
+    Writes ``out_dir/model/`` (COLMAP binary), ``database.db`` (the features the model's tracks
+    refer to), ``unregistered.txt`` and ``alignment.json``; returns the alignment report.
+    """
+    dataset_dir, out_dir = Path(dataset_dir), Path(out_dir)
+    split = read_split(dataset_dir)
+    names = split.image.tolist()
+    train = set(split.loc[split.split == "train", "image"])
+    cameras = read_cameras(dataset_dir) if (dataset_dir / "cameras.csv").is_file() else None
+    if cameras is not None and set(cameras) != set(names):
+        cameras = None  # partial intrinsics: let COLMAP estimate every camera alike
+        logger.warning("%s: cameras.csv does not cover every image; COLMAP estimates them", dataset)
+    work = out_dir / "sfm"
+    rec = reconstruct_sparse(
+        dataset_dir / "images",
+        work,
+        image_names=names,
+        cameras=cameras,
+        refine_intrinsics=options.known_intrinsics == "refine",
+        options=options.sfm,
+    )
+    registered = {im.name for im in rec.images.values() if im.has_pose}
+    unregistered = [n for n in names if n not in registered]
+    write_text(out_dir / "unregistered.txt", "".join(f"{n}\n" for n in unregistered))
+    n_train_reg = len(registered & train)
+    logger.info(
+        "%s: %d/%d images registered (%d/%d train); unregistered: %s",
+        dataset,
+        len(registered),
+        len(names),
+        n_train_reg,
+        len(train),
+        unregistered[:10] or "none",
+    )
+    summary = {
+        "registered": len(registered),
+        "images": len(names),
+        "train_registered": n_train_reg,
+        "query_registered": len(registered - train),
+        "points3D": rec.num_points3D(),
+        "mean_reprojection_error": rec.compute_mean_reprojection_error(),
+    }
+    if (dataset_dir / "gt_poses.csv").is_file():
+        report = align_to_ground_truth(
+            rec, read_gt_poses(dataset_dir), train=train, options=options.align
+        )
+        report = {"aligned": True, **summary, **report}
+    else:
+        report = {
+            "aligned": False,
+            "reason": "the dataset has no ground truth: COLMAP's frame "
+            "and units ('model units') are kept",
+            **summary,
+        }
+    _write_model_atomically(rec, out_dir / "model")
+    shutil.copyfile(work / "database.db", out_dir / ".database.db.tmp")
+    (out_dir / ".database.db.tmp").replace(out_dir / "database.db")
+    write_json(out_dir / "alignment.json", report)
+    return report
+
+
+def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> SparseStageOptions:
+    """SparseStageOptions from a dataset's validated ``params`` (sections sparse and align)."""
+    sp, al = params["sparse"], params["align"]
+    return SparseStageOptions(
+        sfm=SparseOptions(
+            max_image_size=sp["max_image_size"],
+            max_num_features=sp["max_num_features"],
+            matcher=sp["matcher"],
+            exhaustive_max_images=sp["exhaustive_max_images"],
+            sequential_overlap=sp["sequential_overlap"],
+            num_threads=threads,
+            seed=seed,
+        ),
+        known_intrinsics=sp["known_intrinsics"],
+        align=AlignOptions(
+            max_error=al["max_error"],
+            max_error_rel=al["max_error_rel"],
+            min_inliers=al["min_inliers"],
+            seed=seed,
+        ),
+    )

@@ -28,6 +28,7 @@ rule ingest:
         fmt=lambda wc: CFG.dataset(wc.dataset)["format"],
         split=lambda wc: CFG.dataset(wc.dataset)["split"],
         link=lambda wc: CFG.params(wc.dataset)["ingest"]["link_images"],
+        scanner=lambda wc: CFG.dataset(wc.dataset).get("scanner"),
         seed=CFG.seed,
     script:
         "../scripts/ingest.py"

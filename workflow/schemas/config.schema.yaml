@@ -45,6 +45,78 @@ $defs:
             type: boolean
             default: true
             description: Put symbolic links (true) or copies (false) of the images in results/{dataset}/dataset/images/.
+      sparse:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: COLMAP structure from motion over train and query images.
+        properties:
+          max_image_size: {type: integer, minimum: 64, default: 1600, description: SIFT extraction downscales images to at most this size (pixels).}
+          max_num_features: {type: integer, minimum: 100, default: 8192, description: SIFT features per image.}
+          matcher:
+            enum: [auto, exhaustive, sequential]
+            default: auto
+            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, sequential beyond (video datasets).
+          exhaustive_max_images: {type: integer, minimum: 2, default: 300, description: Largest image count matched exhaustively by matcher auto.}
+          sequential_overlap: {type: integer, minimum: 1, default: 20, description: Sequential matching pairs each image with this many following ones.}
+          known_intrinsics:
+            enum: [fixed, refine]
+            default: fixed
+            description: Where cameras.csv gives intrinsics, hold them fixed or only start bundle adjustment from them.
+      align:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: Similarity transform of the sparse model into the ground-truth frame (train camera centres only).
+        properties:
+          max_error: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: RANSAC inlier distance in ground-truth units; null uses max_error_rel.}
+          max_error_rel: {type: number, exclusiveMinimum: 0, default: 0.02, description: Inlier distance as a share of the train centres' bounding-box diagonal.}
+          min_inliers: {type: integer, minimum: 3, default: 3, description: Fewer inlier centres fail the alignment.}
+      dense:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: The dense map (MVS + fusion, or a scanner's cloud) and its filtering.
+        properties:
+          map_source:
+            enum: [mvs, scanner]
+            default: mvs
+            description: mvs builds the map by multi-view stereo; scanner uses the dataset's scanner.ply (in the ground-truth frame) instead.
+          backend:
+            enum: [auto, cuda, cpu]
+            default: auto
+            description: Stereo backend; auto runs COLMAP's CUDA PatchMatch where pycolmap has CUDA, else the CPU backend.
+          mode:
+            enum: [paper, strict]
+            default: paper
+            description: paper runs MVS on all images and drops points made only by query images; strict runs MVS on train images only.
+          max_image_size: {type: integer, minimum: 64, default: 1200, description: Undistorted images for MVS are at most this size (pixels).}
+          fusion:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: COLMAP stereo fusion.
+            properties:
+              min_num_pixels: {type: integer, minimum: 1, default: 5, description: Consistent pixels needed for a fused point.}
+              max_reproj_error: {type: number, exclusiveMinimum: 0, default: 2.0, description: Pixels.}
+              max_depth_error: {type: number, exclusiveMinimum: 0, default: 0.01, description: Relative depth difference.}
+              max_normal_error: {type: number, exclusiveMinimum: 0, default: 10.0, description: Degrees.}
+          stereo:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: The CPU stereo backend (descloc.mvs.CpuStereoOptions).
+            properties:
+              num_source_images: {type: integer, minimum: 1, default: 6, description: Source views per reference image, from sparse co-visibility.}
+              num_depths: {type: integer, minimum: 8, default: 128, description: Most plane hypotheses per sweep direction.}
+              window_radius: {type: integer, minimum: 1, default: 5, description: NCC window radius at full resolution.}
+              top_k: {type: integer, minimum: 1, default: 3, description: Photo-consistency is the mean NCC of the best top_k source views.}
+              ncc_threshold: {type: number, default: 0.45, description: Photometric acceptance of the aggregated NCC.}
+              geom_consistency_views: {type: integer, minimum: 1, default: 2, description: A depth survives if consistent with this many neighbours.}
+              geom_max_reproj_px: {type: number, exclusiveMinimum: 0, default: 1.0, description: Forward-backward reprojection bound (pixels).}
+              geom_max_rel_depth_diff: {type: number, exclusiveMinimum: 0, default: 0.01, description: Relative depth difference bound.}
+          sor_neighbors: {type: integer, minimum: 1, default: 20, description: Statistical outlier removal; k neighbours of the mean distance.}
+          sor_std_ratio: {type: number, exclusiveMinimum: 0, default: 2.0, description: Statistical outlier removal drops points beyond mean + std_ratio * std.}
       synthetic:
         type: object
         default: {}
@@ -72,6 +144,12 @@ $defs:
       description: {type: string, description: Free text shown in logs and reports.}
       source: {$ref: "#/$defs/source"}
       split: {$ref: "#/$defs/split", default: {}}
+      scanner:
+        type: string
+        description: >
+          A point cloud of the scene in the ground-truth frame (PLY, PCD, LAS/LAZ or E57),
+          relative to the dataset root; becomes results/{dataset}/dataset/scanner.ply and, with
+          dense.map_source scanner, the map instead of MVS.
       overrides:
         type: object
         default: {}

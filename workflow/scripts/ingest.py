@@ -16,4 +16,5 @@ with step_logging(snakemake.log[0], step="ingest", dataset=snakemake.wildcards.d
         seed=snakemake.params.seed,
         out_dir=Path(snakemake.output.meta).parent,
         link_images=snakemake.params.link,
+        scanner=snakemake.params.scanner,
     )

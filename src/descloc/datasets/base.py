@@ -184,7 +184,14 @@ def write_normalized(
         write_csv(out / "gt_poses.csv", pd.DataFrame(rows))
 
     if records.scanner is not None:
-        _place(records.scanner, out / "scanner.ply", link=False)
+        if not records.scanner.is_file():
+            raise FileNotFoundError(f"Dataset {name!r}: no scanner point cloud at {records.scanner}")
+        if records.scanner.suffix.lower() == ".ply":
+            _place(records.scanner, out / "scanner.ply", link=False)
+        else:  # PCD / LAS / LAZ / E57 -> PLY
+            from descloc.pointcloud import read_point_cloud, write_ply
+
+            write_ply(out / "scanner.ply", read_point_cloud(records.scanner))
 
     n_train = sum(r.split == "train" for r in images)
     meta: dict[str, Any] = {

@@ -1,0 +1,88 @@
+"""The sparse stage: SfM over train + query, unregistered images recorded, ground-truth
+alignment from the train centres, COLMAP frame kept where there is no ground truth."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+import pytest
+
+from descloc.align import AlignOptions
+from descloc.datasets.base import read_gt_poses
+from descloc.ingest import ingest_dataset
+from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
+from descloc.synthetic import SceneOptions, generate_scene
+
+OFFICIAL = {
+    "method": "official",
+    "fraction": 0.1,
+    "step": 5,
+    "offset": 0,
+    "stride": {"train": 1, "query": 1},
+}
+OPTIONS = SparseStageOptions(sfm=SparseOptions(max_num_features=2048), align=AlignOptions())
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("sparse")
+    scene = generate_scene(
+        root / "scene", SceneOptions(n_train=24, n_query=4, scanner_points=20_000)
+    )
+    return ingest_dataset(
+        name="small",
+        fmt="synthetic",
+        root=scene,
+        split=OFFICIAL,
+        seed=0,
+        out_dir=root / "dataset",
+        link_images=False,
+    )
+
+
+def test_sparse_stage_aligns_to_ground_truth(small_dataset: Path, tmp_path: Path) -> None:
+    # a corrupt image must be recorded as unregistered, not crash the stage
+    corrupt = small_dataset.parent / "dataset_corrupt"
+    shutil.copytree(small_dataset, corrupt)
+    bad = corrupt / "images" / "query" / "0001.jpg"
+    bad.write_bytes(b"not a jpeg at all")
+    out = tmp_path / "sparse"
+    report = run_sparse(dataset="small", dataset_dir=corrupt, out_dir=out, options=OPTIONS)
+
+    unregistered = (out / "unregistered.txt").read_text().split()
+    assert "query/0001.jpg" in unregistered
+    assert report["registered"] >= 26  # of 28: at most the corrupt one and one more missing
+    rec = pycolmap.Reconstruction(str(out / "model"))
+    assert rec.num_reg_images() == report["registered"]
+    assert (out / "database.db").stat().st_size > 0
+
+    saved = json.loads((out / "alignment.json").read_text())
+    assert saved["aligned"] is True
+    assert saved["train_centres_used"] == report["train_registered"]
+    # the model is in the ground-truth frame and metres: centres within 0.5% of the scene
+    # size (~40 m diagonal -> 0.2 m); SfM on this scene does far better, bound kept honest
+    gt = read_gt_poses(corrupt)
+    errors = [
+        np.linalg.norm(im.projection_center() - gt[im.name].center)
+        for im in rec.images.values()
+        if im.has_pose
+    ]
+    assert np.median(errors) < 0.005 * 40.0
+    assert saved["train"]["position_median"] == pytest.approx(
+        np.median([r["position_error"] for r in saved["images"] if r["split"] == "train"])
+    )
+
+
+def test_without_ground_truth_keeps_colmap_frame(small_dataset: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "nogt"
+    shutil.copytree(small_dataset, ds)
+    (ds / "gt_poses.csv").unlink()
+    out = tmp_path / "sparse"
+    report = run_sparse(dataset="nogt", dataset_dir=ds, out_dir=out, options=OPTIONS)
+    assert report["aligned"] is False
+    assert "model units" in report["reason"]
+    assert pycolmap.Reconstruction(str(out / "model")).num_reg_images() >= 26

@@ -1,0 +1,21 @@
+rule sparse:
+    input:
+        split="results/{dataset}/dataset/split.csv",
+        meta="results/{dataset}/dataset/dataset.json",
+    output:
+        model=directory("results/{dataset}/sparse/model"),
+        database="results/{dataset}/sparse/database.db",
+        unregistered="results/{dataset}/sparse/unregistered.txt",
+        alignment="results/{dataset}/sparse/alignment.json",
+    params:
+        params=lambda wc: CFG.params(wc.dataset),
+        seed=CFG.seed,
+    log:
+        "logs/sparse/{dataset}.log",
+    benchmark:
+        "benchmarks/sparse/{dataset}.tsv"
+    threads: 2
+    resources:
+        mem_mb=8000,
+    script:
+        "../scripts/sparse.py"
