@@ -73,7 +73,7 @@ def test_sparse_stage_aligns_to_ground_truth(small_dataset: Path, tmp_path: Path
     ]
     assert np.median(errors) < 0.005 * 40.0
     assert saved["train"]["position_median"] == pytest.approx(
-        np.median([r["position_error"] for r in saved["images"] if r["split"] == "train"])
+        np.median([r["position_error"] for r in saved["per_image"] if r["split"] == "train"])
     )
 
 

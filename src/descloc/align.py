@@ -121,7 +121,7 @@ def align_to_ground_truth(
         "outliers": [n for n, ok in zip(names, inliers, strict=True) if not ok],
         "train": stats("train"),
         "query": stats("query"),
-        "images": per_image,
+        "per_image": per_image,
     }
     logger.info(
         "alignment: scale %.6g, %d/%d train inliers, train centre error median %.4g, query %s",
