@@ -69,3 +69,34 @@ def server(tmp_path: Path) -> Iterator[tuple[Path, str]]:
         httpd.shutdown()
         httpd.server_close()
         thread.join(timeout=5)
+
+
+OFFICIAL_SPLIT = {
+    "method": "official",
+    "fraction": 0.1,
+    "step": 5,
+    "offset": 0,
+    "stride": {"train": 1, "query": 1},
+}
+
+
+@pytest.fixture(scope="session")
+def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A reduced synthetic scene (24 train + 4 query images), ingested; its scene folder is
+    the sibling ``scene``."""
+    from descloc.ingest import ingest_dataset
+    from descloc.synthetic import SceneOptions, generate_scene
+
+    root = tmp_path_factory.mktemp("small_synthetic")
+    scene = generate_scene(
+        root / "scene", SceneOptions(n_train=24, n_query=4, scanner_points=200_000)
+    )
+    return ingest_dataset(
+        name="small",
+        fmt="synthetic",
+        root=scene,
+        split=OFFICIAL_SPLIT,
+        seed=0,
+        out_dir=root / "dataset",
+        link_images=False,
+    )

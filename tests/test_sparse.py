@@ -13,41 +13,15 @@ import pytest
 
 from descloc.align import AlignOptions
 from descloc.datasets.base import read_gt_poses
-from descloc.ingest import ingest_dataset
 from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
-from descloc.synthetic import SceneOptions, generate_scene
 
-OFFICIAL = {
-    "method": "official",
-    "fraction": 0.1,
-    "step": 5,
-    "offset": 0,
-    "stride": {"train": 1, "query": 1},
-}
 OPTIONS = SparseStageOptions(sfm=SparseOptions(max_num_features=2048), align=AlignOptions())
 
 
-@pytest.fixture(scope="module")
-def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("sparse")
-    scene = generate_scene(
-        root / "scene", SceneOptions(n_train=24, n_query=4, scanner_points=20_000)
-    )
-    return ingest_dataset(
-        name="small",
-        fmt="synthetic",
-        root=scene,
-        split=OFFICIAL,
-        seed=0,
-        out_dir=root / "dataset",
-        link_images=False,
-    )
-
-
-def test_sparse_stage_aligns_to_ground_truth(small_dataset: Path, tmp_path: Path) -> None:
+def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Path) -> None:
     # a corrupt image must be recorded as unregistered, not crash the stage
-    corrupt = small_dataset.parent / "dataset_corrupt"
-    shutil.copytree(small_dataset, corrupt)
+    corrupt = small_synthetic.parent / "dataset_corrupt"
+    shutil.copytree(small_synthetic, corrupt)
     bad = corrupt / "images" / "query" / "0001.jpg"
     bad.write_bytes(b"not a jpeg at all")
     out = tmp_path / "sparse"
@@ -77,9 +51,9 @@ def test_sparse_stage_aligns_to_ground_truth(small_dataset: Path, tmp_path: Path
     )
 
 
-def test_without_ground_truth_keeps_colmap_frame(small_dataset: Path, tmp_path: Path) -> None:
+def test_without_ground_truth_keeps_colmap_frame(small_synthetic: Path, tmp_path: Path) -> None:
     ds = tmp_path / "nogt"
-    shutil.copytree(small_dataset, ds)
+    shutil.copytree(small_synthetic, ds)
     (ds / "gt_poses.csv").unlink()
     out = tmp_path / "sparse"
     report = run_sparse(dataset="nogt", dataset_dir=ds, out_dir=out, options=OPTIONS)

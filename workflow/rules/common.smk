@@ -56,3 +56,18 @@ def dataset_root(wildcards):
         Path(f"results/{name}/scene") if CFG.source_kind(name) == "generate" else None
     )
     return str(CFG.dataset_root(name, scene_dir=scene))
+
+
+def map_input(wildcards):
+    """The cloud the map is built from: the fused MVS cloud or the dataset's scanner.ply."""
+    name = wildcards.dataset
+    split = f"results/{name}/dataset/split.csv"
+    if CFG.params(name)["dense"]["map_source"] == "scanner":
+        # scanner.ply is written by ingestion where the dataset has one (dataset.json says)
+        return {"meta": f"results/{name}/dataset/dataset.json", "split": split}
+    return {
+        "cloud": f"results/{name}/dense/fused.ply",
+        "vis": f"results/{name}/dense/fused.ply.vis",
+        "images": f"results/{name}/dense/fused.ply.images.txt",
+        "split": split,
+    }

@@ -1,0 +1,39 @@
+rule dense_mvs:
+    input:
+        model="results/{dataset}/sparse/model",
+        split="results/{dataset}/dataset/split.csv",
+    output:
+        fused="results/{dataset}/dense/fused.ply",
+        vis="results/{dataset}/dense/fused.ply.vis",
+        images="results/{dataset}/dense/fused.ply.images.txt",
+        report="results/{dataset}/dense/mvs.json",
+    params:
+        params=lambda wc: CFG.params(wc.dataset),
+        # undistorted images and depth/normal maps: kept so that a killed run resumes
+        workspace="results/{dataset}/dense/workspace",
+        images="results/{dataset}/dataset/images",
+    log:
+        "logs/dense_mvs/{dataset}.log",
+    benchmark:
+        "benchmarks/dense_mvs/{dataset}.tsv"
+    threads: 2
+    resources:
+        mem_mb=12000,
+    script:
+        "../scripts/dense_mvs.py"
+
+
+rule dense_map:
+    input:
+        unpack(map_input),
+    output:
+        map="results/{dataset}/dense/map.ply",
+        report="results/{dataset}/dense/map.json",
+    params:
+        params=lambda wc: CFG.params(wc.dataset),
+    log:
+        "logs/dense_map/{dataset}.log",
+    resources:
+        mem_mb=8000,
+    script:
+        "../scripts/dense_map.py"
