@@ -185,7 +185,9 @@ def write_normalized(
 
     if records.scanner is not None:
         if not records.scanner.is_file():
-            raise FileNotFoundError(f"Dataset {name!r}: no scanner point cloud at {records.scanner}")
+            raise FileNotFoundError(
+                f"Dataset {name!r}: no scanner point cloud at {records.scanner}"
+            )
         if records.scanner.suffix.lower() == ".ply":
             _place(records.scanner, out / "scanner.ply", link=False)
         else:  # PCD / LAS / LAZ / E57 -> PLY
