@@ -40,7 +40,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--baseline-features", type=int, default=2048)
-    ap.add_argument("--skip-dense", action="store_true", help="time ingest and sparse only")
+    ap.add_argument(
+        "--dense-repeats",
+        type=int,
+        default=None,
+        help="repeat the dense stages only this many times (default: --repeats)",
+    )
     args = ap.parse_args()
 
     with open(REPO / "config" / "datasets.yaml") as f:
@@ -75,7 +80,15 @@ def main() -> None:
                     run_sparse, dataset=name, dataset_dir=ds, out_dir=tmp / "sparse_b", options=opts
                 )
             )
-            if args.skip_dense:
+            dense_repeats = args.repeats if args.dense_repeats is None else args.dense_repeats
+            if rep >= dense_repeats:
+                print(
+                    f"repeat {rep + 1}/{args.repeats}: "
+                    + ", ".join(
+                        f"{k} {v[-1]:.1f} s" for k, v in times.items() if not k.startswith("dense")
+                    ),
+                    flush=True,
+                )
                 continue
             split = read_split(ds)
             train = set(split.loc[split.split == "train", "image"])

@@ -20,12 +20,18 @@ from descloc.pointcloud import read_point_cloud
 
 def report(results: Path, name: str) -> None:
     base = results / name
+    print(f"== {name}")
+    if (base / "sparse" / "alignment.json").is_file():
+        sparse_report(base)
+    map_report(base)
+
+
+def sparse_report(base: Path) -> None:
     align = json.loads((base / "sparse" / "alignment.json").read_text())
     if isinstance(align.get("images"), list):  # an alignment.json from before the per_image key
         align["per_image"] = align["images"]
         align["images"] = len(read_split(base / "dataset"))
     unreg = (base / "sparse" / "unregistered.txt").read_text().split()
-    print(f"== {name}")
     print(
         f"  registered {align['registered']}/{align['images']} "
         f"(train {align['train_registered']}, query {align['query_registered']}); "
@@ -46,6 +52,9 @@ def report(results: Path, name: str) -> None:
             f"scale {align['scale']:.6g}, {align['inliers']}/{align['train_centres_used']} "
             "train inliers"
         )
+
+
+def map_report(base: Path) -> None:
     map_json = base / "dense" / "map.json"
     if not map_json.is_file():
         return

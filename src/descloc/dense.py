@@ -97,6 +97,7 @@ def reconstruct_dense(
         tmp = workspace.with_name(workspace.name + ".partial")
         if tmp.exists():
             shutil.rmtree(tmp)
+        tmp.parent.mkdir(parents=True, exist_ok=True)
         undistort = pycolmap.UndistortCameraOptions()
         undistort.max_image_size = options.max_image_size
         pycolmap.undistort_images(

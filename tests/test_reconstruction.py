@@ -1,0 +1,67 @@
+"""The reconstruction chain end to end on a reduced synthetic scene: SfM, alignment into the
+metric ground-truth frame, CPU multi-view stereo, COLMAP fusion, query-only point removal,
+SOR; the map is compared with the scene's laser-scanner cloud."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from descloc.align import AlignOptions
+from descloc.datasets.base import read_split
+from descloc.dense import DenseOptions, MapOptions, build_map, reconstruct_dense
+from descloc.mvs.testing import cloud_metrics, mesh_distances, visible_scanner_mask
+from descloc.pointcloud import read_point_cloud
+from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
+
+pytestmark = pytest.mark.slow
+
+
+def test_map_matches_the_scanner_cloud(small_synthetic: Path, tmp_path: Path) -> None:
+    options = SparseStageOptions(sfm=SparseOptions(max_num_features=4096), align=AlignOptions())
+    report = run_sparse(
+        dataset="small", dataset_dir=small_synthetic, out_dir=tmp_path / "sparse", options=options
+    )
+    assert report["registered"] == report["images"] == 28
+    scene_size = 40.0  # metres, the diagonal of the 32 m x 22 m corner
+    assert report["train"]["position_median"] < 0.005 * scene_size
+
+    split = read_split(small_synthetic)
+    train = set(split.loc[split.split == "train", "image"])
+    mvs = reconstruct_dense(
+        model_dir=tmp_path / "sparse" / "model",
+        image_dir=small_synthetic / "images",
+        train=train,
+        workspace=tmp_path / "dense" / "workspace",
+        fused=tmp_path / "dense" / "fused.ply",
+        options=DenseOptions(backend="cpu"),
+    )
+    assert mvs["backend"] == "cpu" and mvs["fused_points"] > 10_000
+    built = build_map(
+        cloud_path=tmp_path / "dense" / "fused.ply",
+        out=tmp_path / "dense" / "map.ply",
+        options=MapOptions(),
+        train=train,
+    )
+    assert built["points"] == len(read_point_cloud(tmp_path / "dense" / "map.ply"))
+    json.dumps(built)  # the report is plain JSON
+
+    scene = small_synthetic.parent / "scene"
+    scanner = read_point_cloud(scene / "scanner.ply").points
+    dense = read_point_cloud(tmp_path / "dense" / "map.ply").points
+    visible = visible_scanner_mask(scene, sorted(train), scanner)
+    metrics = cloud_metrics(dense, scanner, radius=0.10, reference_mask=visible)
+    to_mesh = float(np.median(mesh_distances(dense, scene / "mesh.ply")))
+    print(
+        f"reduced synthetic scene: {report['registered']}/28 registered, {metrics}, "
+        f"median distance to the mesh {to_mesh:.4f} m"
+    )
+    # the issue's bounds for the default scene are 5 cm and 60 %; this reduced scene has a
+    # third of the train images (measured: 47.5 % coverage), and its 200k-point scanner cloud
+    # is ~4 cm apart, so the distance to the true mesh is the sharper accuracy check
+    assert metrics.median_distance <= 0.05, metrics
+    assert to_mesh <= 0.02
+    assert metrics.coverage >= 0.40, metrics
