@@ -7,11 +7,6 @@ rule dense_mvs:
         vis="results/{dataset}/dense/fused.ply.vis",
         images="results/{dataset}/dense/fused.ply.images.txt",
         report="results/{dataset}/dense/mvs.json",
-    params:
-        params=lambda wc: CFG.params(wc.dataset),
-        # undistorted images and depth/normal maps: kept so that a killed run resumes
-        workspace="results/{dataset}/dense/workspace",
-        images="results/{dataset}/dataset/images",
     log:
         "logs/dense_mvs/{dataset}.log",
     benchmark:
@@ -19,6 +14,11 @@ rule dense_mvs:
     threads: 2
     resources:
         mem_mb=12000,
+    params:
+        params=lambda wc: CFG.params(wc.dataset),
+        # undistorted images and depth/normal maps: kept so that a killed run resumes
+        workspace="results/{dataset}/dense/workspace",
+        images="results/{dataset}/dataset/images",
     script:
         "../scripts/dense_mvs.py"
 
@@ -29,11 +29,11 @@ rule dense_map:
     output:
         map="results/{dataset}/dense/map.ply",
         report="results/{dataset}/dense/map.json",
-    params:
-        params=lambda wc: CFG.params(wc.dataset),
     log:
         "logs/dense_map/{dataset}.log",
     resources:
         mem_mb=8000,
+    params:
+        params=lambda wc: CFG.params(wc.dataset),
     script:
         "../scripts/dense_map.py"

@@ -7,9 +7,6 @@ rule sparse:
         database="results/{dataset}/sparse/database.db",
         unregistered="results/{dataset}/sparse/unregistered.txt",
         alignment="results/{dataset}/sparse/alignment.json",
-    params:
-        params=lambda wc: CFG.params(wc.dataset),
-        seed=CFG.seed,
     log:
         "logs/sparse/{dataset}.log",
     benchmark:
@@ -17,5 +14,8 @@ rule sparse:
     threads: 2
     resources:
         mem_mb=8000,
+    params:
+        params=lambda wc: CFG.params(wc.dataset),
+        seed=CFG.seed,
     script:
         "../scripts/sparse.py"
