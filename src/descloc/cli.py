@@ -13,19 +13,32 @@ from descloc.config import load_config
 
 
 def summary(root: Path) -> int:
-    """Print, per target dataset, the deepest result the workflow has written."""
+    """Print, per target dataset, where the results the workflow has written are."""
     with open(root / "config" / "datasets.yaml") as f:
         cfg = load_config(yaml.safe_load(f), base_dir=root)
     for name in cfg.raw["targets"]:
-        meta = root / "results" / name / "dataset" / "dataset.json"
-        if meta.is_file():
-            counts = json.loads(meta.read_text())["counts"]
-            print(
-                f"{name}: normalised dataset at {meta.parent} "
-                f"({counts['train']} train, {counts['query']} query images)"
-            )
-        else:
+        base = root / "results" / name
+        meta = base / "dataset" / "dataset.json"
+        if not meta.is_file():
             print(f"{name}: no results yet (expected {meta})")
+            continue
+        counts = json.loads(meta.read_text())["counts"]
+        print(
+            f"{name}: normalised dataset at {meta.parent} "
+            f"({counts['train']} train, {counts['query']} query images)"
+        )
+        alignment = base / "sparse" / "alignment.json"
+        if alignment.is_file():
+            a = json.loads(alignment.read_text())
+            line = f"{name}: sparse model at {base / 'sparse' / 'model'} "
+            line += f"({a['registered']}/{a['images']} registered"
+            if a["aligned"]:
+                line += f"; aligned, train centres {a['train']['position_median']:.4g} median"
+            print(line + ")")
+        map_json = base / "dense" / "map.json"
+        if map_json.is_file():
+            m = json.loads(map_json.read_text())
+            print(f"{name}: map at {base / 'dense' / 'map.ply'} ({m['points']} points)")
     return 0
 
 
