@@ -76,6 +76,13 @@ class Pose:
         """The optical axis (camera +z) in world coordinates, (3,)."""
         return self.R[2].copy()
 
+    def as_row(self) -> dict[str, float]:
+        """The pose as the columns ``qw,qx,qy,qz,tx,ty,tz`` of the project's pose CSV files."""
+        q, t = self.quat, self.t
+        return dict(
+            zip(("qw", "qx", "qy", "qz", "tx", "ty", "tz"), map(float, [*q, *t]), strict=True)
+        )
+
     def transform(self, points3D: ArrayLike) -> Array:
         """World points (N, 3) into the camera frame (N, 3)."""
         return np.asarray(points3D, dtype=np.float64) @ self.R.T + self.t

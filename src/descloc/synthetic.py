@@ -1221,20 +1221,7 @@ def generate_scene(out_dir: Path, options: SceneOptions) -> Path:
             raise OSError(f"PNG encoding failed for {name}")
         _write_bytes(out / "depth" / f"{split}/{idx:04d}.png", png.tobytes())
         hit_fractions.append(float((depth > 0).mean()))
-        q, t = pose.quat, pose.t
-        rows.append(
-            {
-                "image": name,
-                "split": split,
-                "qw": q[0],
-                "qx": q[1],
-                "qy": q[2],
-                "qz": q[3],
-                "tx": t[0],
-                "ty": t[1],
-                "tz": t[2],
-            }
-        )
+        rows.append({"image": name, "split": split, **pose.as_row()})
     write_csv(out / "poses.csv", pd.DataFrame(rows))
     if hit_fractions and min(hit_fractions) < 0.6:
         logger.warning(

@@ -168,19 +168,7 @@ def write_normalized(
         rows = []
         for r in posed:
             assert r.cam_from_world is not None  # narrowed above
-            q, t = r.cam_from_world.quat, r.cam_from_world.t
-            rows.append(
-                {
-                    "image": r.name,
-                    "qw": q[0],
-                    "qx": q[1],
-                    "qy": q[2],
-                    "qz": q[3],
-                    "tx": t[0],
-                    "ty": t[1],
-                    "tz": t[2],
-                }
-            )
+            rows.append({"image": r.name, **r.cam_from_world.as_row()})
         write_csv(out / "gt_poses.csv", pd.DataFrame(rows))
 
     if records.scanner is not None:
