@@ -237,8 +237,7 @@ def run_sparse(
             **summary,
         }
     _write_model_atomically(rec, out_dir / "model")
-    shutil.copyfile(work / "database.db", out_dir / ".database.db.tmp")
-    (out_dir / ".database.db.tmp").replace(out_dir / "database.db")
+    (work / "database.db").replace(out_dir / "database.db")  # same filesystem: atomic move
     write_json(out_dir / "alignment.json", report)
     return report
 
