@@ -28,9 +28,6 @@ def report(results: Path, name: str) -> None:
 
 def sparse_report(base: Path) -> None:
     align = json.loads((base / "sparse" / "alignment.json").read_text())
-    if isinstance(align.get("images"), list):  # an alignment.json from before the per_image key
-        align["per_image"] = align["images"]
-        align["images"] = len(read_split(base / "dataset"))
     unreg = (base / "sparse" / "unregistered.txt").read_text().split()
     print(
         f"  registered {align['registered']}/{align['images']} "

@@ -111,7 +111,8 @@ def reconstruct_dense(
             shutil.rmtree(workspace)
         tmp.rename(workspace)
     t1 = time.perf_counter()
-    run_stereo(workspace, options.stereo, backend=options.backend)
+    processed = run_stereo(workspace, options.stereo, backend=options.backend)
+    backend = "cuda" if processed is None else "cpu"  # run_stereo returns None for CUDA
     t2 = time.perf_counter()
     fuse(workspace, Path(fused), options.fusion.to_pycolmap(options.num_threads))
     # fused.ply.vis indexes the workspace model's registered images: keep their names
@@ -119,11 +120,10 @@ def reconstruct_dense(
     order = [ws_model.image(i).name for i in ws_model.reg_image_ids()]
     write_text(Path(f"{fused}.images.txt"), "".join(f"{n}\n" for n in order))
     t3 = time.perf_counter()
-    n_points = len(read_point_cloud(Path(fused)))
+    with open(f"{fused}.vis", "rb") as f:  # the .vis header is the point count
+        n_points = int(np.frombuffer(f.read(8), "<u8")[0])
     report = {
-        "backend": "cuda"
-        if (options.backend == "cuda" or (options.backend == "auto" and pycolmap.has_cuda))
-        else "cpu",
+        "backend": backend,
         "mode": options.mode,
         "fused_points": n_points,
         "seconds": {"undistort": t1 - t0, "stereo": t2 - t1, "fusion": t3 - t2},
@@ -131,7 +131,7 @@ def reconstruct_dense(
     logger.info(
         "dense: %d fused points (%s backend, %s mode); stereo %.1f s",
         n_points,
-        report["backend"],
+        backend,
         options.mode,
         t2 - t1,
     )
