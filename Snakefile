@@ -1,6 +1,6 @@
 # Camera localization in dense point clouds by direct 2D-3D descriptor matching
 # (Nadeem et al.). Stages, one rules file each, in DAG order:
-# download -> ingest -> sparse -> dense.
+# download -> ingest -> sparse -> dense -> features (3D keypoints, training pairs).
 from snakemake.utils import min_version
 
 min_version("9.0")
@@ -14,17 +14,18 @@ include: "workflow/rules/download.smk"
 include: "workflow/rules/ingest.smk"
 include: "workflow/rules/sparse.smk"
 include: "workflow/rules/dense.smk"
+include: "workflow/rules/features.smk"
 
 
 rule all:
     default_target: True
     input:
-        expand("results/{dataset}/dense/map.ply", dataset=TARGETS),
+        expand("results/{dataset}/train/pairs.json", dataset=TARGETS),
 
 
 rule all_datasets:
     input:
-        expand("results/{dataset}/dense/map.ply", dataset=DATASETS),
+        expand("results/{dataset}/train/pairs.json", dataset=DATASETS),
 
 
 rule all_ingested:

@@ -100,3 +100,16 @@ def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
         out_dir=root / "dataset",
         link_images=False,
     )
+
+
+@pytest.fixture(scope="session")
+def small_sparse(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The sparse stage run once on the reduced synthetic scene (4096 SIFT features per image);
+    returns its output folder (model/, database.db, alignment.json)."""
+    from descloc.align import AlignOptions
+    from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
+
+    out = tmp_path_factory.mktemp("small_sparse") / "sparse"
+    options = SparseStageOptions(sfm=SparseOptions(max_num_features=4096), align=AlignOptions())
+    run_sparse(dataset="small", dataset_dir=small_synthetic, out_dir=out, options=options)
+    return out

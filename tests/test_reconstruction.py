@@ -10,21 +10,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.align import AlignOptions
 from descloc.datasets.base import read_split
 from descloc.dense import DenseOptions, MapOptions, build_map, reconstruct_dense
 from descloc.mvs.testing import cloud_metrics, mesh_distances, visible_scanner_mask
 from descloc.pointcloud import read_point_cloud
-from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
 
 pytestmark = pytest.mark.slow
 
 
-def test_map_matches_the_scanner_cloud(small_synthetic: Path, tmp_path: Path) -> None:
-    options = SparseStageOptions(sfm=SparseOptions(max_num_features=4096), align=AlignOptions())
-    report = run_sparse(
-        dataset="small", dataset_dir=small_synthetic, out_dir=tmp_path / "sparse", options=options
-    )
+def test_map_matches_the_scanner_cloud(
+    small_synthetic: Path, small_sparse: Path, tmp_path: Path
+) -> None:
+    report = json.loads((small_sparse / "alignment.json").read_text())
     assert report["registered"] == report["images"] == 28
     scene_size = 40.0  # metres, the diagonal of the 32 m x 22 m corner
     assert report["train"]["position_median"] < 0.005 * scene_size
@@ -32,7 +29,7 @@ def test_map_matches_the_scanner_cloud(small_synthetic: Path, tmp_path: Path) ->
     split = read_split(small_synthetic)
     train = set(split.loc[split.split == "train", "image"])
     mvs = reconstruct_dense(
-        model_dir=tmp_path / "sparse" / "model",
+        model_dir=small_sparse / "model",
         image_dir=small_synthetic / "images",
         train=train,
         workspace=tmp_path / "dense" / "workspace",

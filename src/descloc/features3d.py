@@ -202,16 +202,24 @@ def intensity_gradient(
     intensity: np.ndarray,
     *,
     radius: float,
+    at: np.ndarray | None = None,
 ) -> np.ndarray:
-    """pcl::IntensityGradientEstimation: (N,3) tangential gradients, NaN with < 3 neighbours."""
+    """pcl::IntensityGradientEstimation: (N,3) tangential gradients, NaN with < 3 neighbours.
+
+    With ``at`` (indices), only those points' gradients are computed (the others stay NaN);
+    their neighbourhoods still use the whole cloud."""
     pts = np.asarray(points, dtype=np.float64)
     inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
+    if radius <= 0:
+        raise ValueError(f"intensity_gradient: radius must be positive, got {radius}")
     tree = cKDTree(pts)
-    counts = np.asarray(tree.query_ball_point(pts, radius, return_length=True))
+    where = np.arange(pts.shape[0]) if at is None else np.asarray(at, dtype=np.int64)
+    qpts = pts[where]
+    counts = np.asarray(tree.query_ball_point(qpts, radius, return_length=True))
     out = np.full((pts.shape[0], 3), np.nan)
     for a, b in _chunks(counts):
         kmax = int(counts[a:b].max())
-        d, nn = tree.query(pts[a:b], k=max(kmax, 1), distance_upper_bound=radius * (1 + 1e-12))
+        d, nn = tree.query(qpts[a:b], k=max(kmax, 1), distance_upper_bound=radius * (1 + 1e-12))
         nn = nn.reshape(b - a, -1)
         valid = nn < pts.shape[0]
         safe = np.where(valid, nn, 0)
@@ -230,11 +238,11 @@ def intensity_gradient(
             _, vec = np.linalg.eigh(amat)
             nrm = vec[:, :, 0]
         else:
-            nrm = np.asarray(normals, dtype=np.float64)[a:b]
+            nrm = np.asarray(normals, dtype=np.float64)[where[a:b]]
         x = _pinv_solve(amat, bvec)
         g = x - nrm * np.einsum("ni,ni->n", nrm, x)[:, None]
         g[~good] = np.nan
-        out[a:b] = g
+        out[where[a:b]] = g
     return out
 
 
@@ -266,7 +274,10 @@ def rift_descriptors(
         g = grads[safe]
         off = pts[safe] - centres[a:b, None, :]
         onorm = np.linalg.norm(off, axis=2)
-        vhat = np.where(onorm[..., None] > 0, off / np.where(onorm > 0, onorm, 1)[..., None], 0)
+        # an offset below float32 resolution is the centre itself (PCL: zero offset, theta
+        # pi/2); a keypoint stored as float32 must not get a random direction from rounding
+        far = onorm > radius * 1e-6
+        vhat = np.where(far[..., None], off / np.where(far, onorm, 1)[..., None], 0)
         m = np.linalg.norm(g, axis=2)
         with np.errstate(invalid="ignore", divide="ignore"):
             theta = np.arccos(np.einsum("nki,nki->nk", g, vhat) / m)

@@ -33,6 +33,15 @@ class SparseOptions:
     seed: int = 0
 
 
+def sift_extraction_options(options: SparseOptions) -> pycolmap.FeatureExtractionOptions:
+    """The one SIFT configuration of the project: SfM, training pairs and queries all use it."""
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.max_image_size = options.max_image_size
+    extraction.num_threads = options.num_threads
+    extraction.sift.max_num_features = options.max_num_features
+    return extraction
+
+
 def _camera_groups(
     image_names: list[str], cameras: Mapping[str, Camera]
 ) -> list[tuple[Camera, list[str]]]:
@@ -75,10 +84,7 @@ def reconstruct_sparse(
     pycolmap.set_random_seed(options.seed)
     t0 = time.perf_counter()
 
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.max_image_size = options.max_image_size
-    extraction.num_threads = options.num_threads
-    extraction.sift.max_num_features = options.max_num_features
+    extraction = sift_extraction_options(options)
     if cameras is None:
         pycolmap.extract_features(
             database,

@@ -24,6 +24,14 @@ TARGETS = CFG.raw["targets"]
 
 wildcard_constraints:
     dataset="|".join(DATASETS),
+    detector="sift3d|harris3d",
+    descriptor="rift",
+
+
+def stage_params(*sections):
+    """A params function giving a rule only its config sections, so that a change elsewhere
+    in the configuration does not re-run it."""
+    return lambda wc: {s: CFG.params(wc.dataset)[s] for s in sections}
 
 
 def download_item(wildcards):
@@ -47,7 +55,9 @@ def ingest_input(wildcards):
     problem = missing_source(CFG, name)
     if problem:
         raise WorkflowError(problem)
-    return {"source": str(CFG.dataset_root(name))}
+    # ancient: a local dataset is read-only input; copying it anew (new mtimes) must not
+    # re-run the whole chain. Re-ingest by hand (--forcerun ingest) after editing it.
+    return {"source": ancient(str(CFG.dataset_root(name)))}
 
 
 def dataset_root(wildcards):
@@ -71,3 +81,11 @@ def map_input(wildcards):
         "images": f"results/{name}/dense/fused.ply.images.txt",
         "split": split,
     }
+
+
+def features3d_for_training(wildcards):
+    """The 3D features of the configured detector/descriptor: what the matcher trains on."""
+    f = CFG.params(wildcards.dataset)["features3d"]
+    return (
+        f"results/{wildcards.dataset}/features3d/{f['detector']}_{f['descriptor']}.npz"
+    )

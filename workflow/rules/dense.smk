@@ -15,7 +15,7 @@ rule dense_mvs:
     resources:
         mem_mb=12000,
     params:
-        params=lambda wc: CFG.params(wc.dataset),
+        params=stage_params("dense"),
         # undistorted images and depth/normal maps: kept so that a killed run resumes
         workspace="results/{dataset}/dense/workspace",
         images="results/{dataset}/dataset/images",
@@ -34,6 +34,6 @@ rule dense_map:
     resources:
         mem_mb=8000,
     params:
-        params=lambda wc: CFG.params(wc.dataset),
+        params=stage_params("dense"),
     script:
         "../scripts/dense_map.py"

@@ -15,7 +15,7 @@ rule sparse:
     resources:
         mem_mb=8000,
     params:
-        params=lambda wc: CFG.params(wc.dataset),
+        params=stage_params("sparse", "align"),
         seed=CFG.seed,
     script:
         "../scripts/sparse.py"

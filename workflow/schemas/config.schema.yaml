@@ -117,6 +117,39 @@ $defs:
               geom_max_rel_depth_diff: {type: number, exclusiveMinimum: 0, default: 0.01, description: Relative depth difference bound.}
           sor_neighbors: {type: integer, minimum: 1, default: 20, description: Statistical outlier removal; k neighbours of the mean distance.}
           sor_std_ratio: {type: number, exclusiveMinimum: 0, default: 2.0, description: Statistical outlier removal drops points beyond mean + std_ratio * std.}
+      features3d:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          3D keypoints and descriptors on the map (descloc.features.Features3DOptions). Lengths
+          are multiples of the map's median point spacing h unless units is absolute.
+        properties:
+          detector: {enum: [sift3d, harris3d], default: sift3d, description: The detector whose keypoints the training pairs and the matcher use.}
+          descriptor: {enum: [rift], default: rift, description: The 3D descriptor.}
+          units: {enum: [spacing, absolute], default: spacing, description: spacing -> lengths below are multiples of h; absolute -> map units.}
+          spacing: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: h itself; null measures the map's median nearest-neighbour spacing.}
+          sift_min_scale: {type: number, exclusiveMinimum: 0, default: 2.0, description: 3D SIFT smallest scale s0.}
+          sift_octaves: {type: integer, minimum: 1, default: 4, description: 3D SIFT octaves.}
+          sift_scales_per_octave: {type: integer, minimum: 1, default: 4, description: 3D SIFT scales per octave.}
+          sift_min_contrast: {type: number, minimum: 0, default: 0.003, description: 3D SIFT DoG contrast threshold on 0..1 intensity.}
+          harris_radius: {type: number, exclusiveMinimum: 0, default: 4.0, description: Harris 3D neighbourhood radius (normals and their covariance).}
+          harris_threshold: {type: number, default: 1.0e-4, description: Harris 3D response threshold.}
+          gradient_radius: {type: number, exclusiveMinimum: 0, default: 3.0, description: Intensity-gradient (and normal) neighbourhood radius.}
+          rift_radius: {type: number, exclusiveMinimum: 0, default: 8.0, description: RIFT support radius.}
+          rift_distance_bins: {type: integer, minimum: 1, default: 4, description: RIFT distance bins.}
+          rift_gradient_bins: {type: integer, minimum: 1, default: 8, description: RIFT gradient-orientation bins.}
+      pairs:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: ζ-matching training pairs (descloc.pairs.PairsOptions); lengths in units of h unless units is absolute.
+        properties:
+          units: {enum: [spacing, absolute], default: spacing, description: spacing -> alpha and beta are multiples of h; absolute -> map units.}
+          alpha: {type: number, exclusiveMinimum: 0, default: 3.0, description: A 3D keypoint pairs with every sparse point closer than alpha (paper eq. 4).}
+          beta: {type: number, exclusiveMinimum: 0, default: 50.0, description: Negative pairs are farther apart than beta.}
+          negative_ratio: {type: number, minimum: 0, default: 8.0, description: Negatives per positive.}
+          min_train_observations: {type: integer, minimum: 1, default: 2, description: Sparse points need this many train observations.}
       synthetic:
         type: object
         default: {}

@@ -1,0 +1,82 @@
+"""2D features: COLMAP's SIFT, from the one extractor configuration the sparse stage uses.
+
+The train images' keypoints are the ones in the sparse stage's ``database.db`` (the model's
+tracks index them); a query is extracted later with :func:`extract_sift` and the same
+:class:`~descloc.sparse.SparseOptions`, which runs the same COLMAP code path (image reader,
+downscaling, SIFT) into a scratch database, so a query's features are exactly what SfM would
+have extracted from it (tested)."""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from descloc.sparse import SparseOptions, sift_extraction_options
+
+
+@dataclass
+class Features2D:
+    """One image's SIFT: (N, 2) float32 keypoints in COLMAP pixels (top-left pixel centre at
+    (0.5, 0.5)), (N,) float32 scales and (N, 128) uint8 descriptors."""
+
+    points2D: np.ndarray
+    scales: np.ndarray
+    descriptors: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.points2D.shape[0])
+
+
+def _from_database(db: pycolmap.Database, image_id: int) -> Features2D:
+    kp = np.asarray(db.read_keypoints(image_id), dtype=np.float32).reshape(-1, 6)
+    desc = np.asarray(db.read_descriptors(image_id).data, dtype=np.uint8).reshape(-1, 128)
+    # affine shape a11 a12 a21 a22: the scale is the square root of its determinant
+    scales = np.sqrt(np.abs(kp[:, 2] * kp[:, 5] - kp[:, 3] * kp[:, 4])).astype(np.float32)
+    return Features2D(kp[:, :2].copy(), scales, desc)
+
+
+def read_database_features(database: Path, names: Iterable[str]) -> dict[str, Features2D]:
+    """The SIFT features of ``names`` stored in a COLMAP database; KeyError names a missing one."""
+    database = Path(database)
+    if not database.is_file():
+        raise FileNotFoundError(f"No COLMAP database at {database}")
+    db = pycolmap.Database.open(str(database))
+    try:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        out = {}
+        for name in names:
+            if name not in ids:
+                raise KeyError(f"{database}: no image named {name!r}")
+            out[name] = _from_database(db, ids[name])
+        return out
+    finally:
+        db.close()
+
+
+def extract_sift(
+    image_dir: Path, names: list[str], *, options: SparseOptions
+) -> dict[str, Features2D]:
+    """COLMAP SIFT of ``names`` (relative to ``image_dir``) with the sparse stage's settings."""
+    image_dir = Path(image_dir)
+    for name in names:
+        if not (image_dir / name).is_file():
+            raise FileNotFoundError(f"No image at {image_dir / name}")
+    with tempfile.TemporaryDirectory(prefix="descloc-sift-") as tmp:
+        database = Path(tmp) / "features.db"
+        pycolmap.extract_features(
+            database,
+            image_dir,
+            image_names=names,
+            camera_mode=pycolmap.CameraMode.PER_IMAGE,
+            extraction_options=sift_extraction_options(options),
+            device=pycolmap.Device.cpu,
+        )
+        return read_database_features(database, names)
+
+
+__all__ = ["Features2D", "extract_sift", "read_database_features"]

@@ -1,0 +1,291 @@
+"""Training pairs for the Descriptor-Matcher: ζ-matching (paper eq. 4) of 3D keypoints with the
+sparse model's points, positives through the tracks, negatives farther apart than β.
+
+Decision: "sparse points built without query images" are the model's points with their query
+observations removed and at least ``min_train_observations`` train observations left; their
+positions come from the joint bundle adjustment (the queries only add constraints)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pycolmap
+from scipy.spatial import cKDTree
+
+from descloc.features import Features3D
+from descloc.features2d import read_database_features
+from descloc.io import atomic_path, write_json
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(kw_only=True)
+class PairsOptions:
+    """Options of :func:`build_training_pairs`; α and β in units of h unless ``units`` is
+    absolute (h: the spacing the 3D features were computed with)."""
+
+    units: str = "spacing"  # spacing or absolute
+    alpha: float = 3.0  # ζ: a 3D keypoint pairs with every sparse point closer than α
+    beta: float = 50.0  # negatives: 3D keypoint and 2D observation's point farther than β
+    negative_ratio: float = 8.0  # negatives per positive
+    min_train_observations: int = 2  # sparse points need this many train observations
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.units not in ("spacing", "absolute"):
+            raise ValueError(f"Unknown units: {self.units!r} (spacing or absolute)")
+        if not 0 < self.alpha < self.beta:
+            raise ValueError(f"pairs: need 0 < alpha < beta, got {self.alpha}, {self.beta}")
+        if self.negative_ratio < 0:
+            raise ValueError(f"pairs.negative_ratio must be >= 0, got {self.negative_ratio}")
+        if self.min_train_observations < 1:
+            raise ValueError("pairs.min_train_observations must be >= 1")
+
+
+@dataclass
+class SparseTracks:
+    """Sparse points with train observations: (M, 3) positions, point ids, and the flat list of
+    observations (obs_point: row into positions, obs_image: image name index, obs_idx: 2D
+    keypoint index in that image)."""
+
+    points3D: np.ndarray
+    point_ids: np.ndarray
+    obs_point: np.ndarray
+    obs_image: np.ndarray
+    obs_idx: np.ndarray
+    image_names: list[str]
+
+
+def train_tracks(
+    rec: pycolmap.Reconstruction, train: set[str], *, min_observations: int
+) -> SparseTracks:
+    """The model's points restricted to their train observations (>= ``min_observations``)."""
+    names = sorted(im.name for im in rec.images.values() if im.has_pose and im.name in train)
+    index = {n: i for i, n in enumerate(names)}
+    image_of = {im.image_id: index.get(im.name, -1) for im in rec.images.values()}
+    pos, ids, op, oi, ox = [], [], [], [], []
+    for pid, p in rec.points3D.items():
+        obs = [
+            (image_of[e.image_id], e.point2D_idx)
+            for e in p.track.elements
+            if image_of.get(e.image_id, -1) >= 0
+        ]
+        if len(obs) < min_observations:
+            continue
+        row = len(pos)
+        pos.append(p.xyz)
+        ids.append(pid)
+        for i, k in obs:
+            op.append(row)
+            oi.append(i)
+            ox.append(k)
+    return SparseTracks(
+        np.asarray(pos, dtype=np.float64).reshape(-1, 3),
+        np.asarray(ids, dtype=np.int64),
+        np.asarray(op, dtype=np.int64),
+        np.asarray(oi, dtype=np.int32),
+        np.asarray(ox, dtype=np.int64),
+        names,
+    )
+
+
+def _reprojection(
+    rec: pycolmap.Reconstruction, names: list[str], image: np.ndarray, xyz: np.ndarray
+) -> np.ndarray:
+    """Pixel positions of ``xyz`` (M, 3) in images ``names[image]`` with the model's poses."""
+    by_name = {im.name: im for im in rec.images.values()}
+    out = np.full((xyz.shape[0], 2), np.nan)
+    for i in np.unique(image):
+        im = by_name[names[i]]
+        sel = np.flatnonzero(image == i)
+        cam = rec.cameras[im.camera_id]
+        pose = im.cam_from_world()
+        pc = (pose.rotation.matrix() @ xyz[sel].T).T + pose.translation
+        front = pc[:, 2] > 0
+        uv = np.full((sel.size, 2), np.nan)
+        if front.any():
+            uv[front] = cam.img_from_cam(pc[front])
+        out[sel] = uv
+    return out
+
+
+def build_training_pairs(
+    *,
+    features: Features3D,
+    model_dir: Path,
+    database: Path,
+    train: set[str],
+    options: PairsOptions,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """ζ-matching positives and β negatives: arrays for ``pairs.npz`` and the report."""
+    rec = pycolmap.Reconstruction(str(model_dir))
+    tracks = train_tracks(rec, train, min_observations=options.min_train_observations)
+    if tracks.points3D.shape[0] == 0:
+        raise ValueError(
+            f"{model_dir}: no sparse point has {options.min_train_observations} train observations"
+        )
+    h = float(features.meta["spacing"])
+    k = h if options.units == "spacing" else 1.0
+    alpha, beta = options.alpha * k, options.beta * k
+    kp = features.points3D.astype(np.float64)
+
+    # ζ (eq. 4): every (3D keypoint, sparse point) closer than α
+    sparse_tree = cKDTree(tracks.points3D)
+    near = sparse_tree.query_ball_point(kp, alpha)
+    zeta_kp = np.repeat(np.arange(kp.shape[0]), [len(n) for n in near])
+    zeta_pt = np.concatenate([np.asarray(n, dtype=np.int64) for n in near] + [np.zeros(0, int)])
+    # through the track: one positive per train observation of the sparse point
+    order = np.argsort(tracks.obs_point, kind="stable")
+    starts = np.searchsorted(tracks.obs_point[order], np.arange(tracks.points3D.shape[0]))
+    ends = np.searchsorted(tracks.obs_point[order], np.arange(tracks.points3D.shape[0]), "right")
+    lens = ends[zeta_pt] - starts[zeta_pt]
+    pos_kp = np.repeat(zeta_kp, lens)
+    offs = np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens)
+    pos_obs = order[np.repeat(starts[zeta_pt], lens) + offs]
+
+    # negatives: random 3D keypoint x random train observation, farther apart than β
+    rng = np.random.default_rng(options.seed)
+    n_neg = int(round(options.negative_ratio * pos_kp.size))
+    neg_kp_parts, neg_obs_parts, have = [], [], 0
+    for _ in range(100):
+        if have >= n_neg:
+            break
+        m = max(2 * (n_neg - have), 1024)
+        ck = rng.integers(0, kp.shape[0], m)
+        co = rng.integers(0, tracks.obs_point.size, m)
+        d = np.linalg.norm(kp[ck] - tracks.points3D[tracks.obs_point[co]], axis=1)
+        ok = d > beta
+        neg_kp_parts.append(ck[ok])
+        neg_obs_parts.append(co[ok])
+        have += int(ok.sum())
+    neg_kp = np.concatenate(neg_kp_parts + [np.zeros(0, int)])[:n_neg]
+    neg_obs = np.concatenate(neg_obs_parts + [np.zeros(0, int)])[:n_neg]
+    if neg_kp.size < n_neg:
+        logger.warning("pairs: only %d of %d negatives are farther than beta", neg_kp.size, n_neg)
+
+    kp_index = np.concatenate([pos_kp, neg_kp]).astype(np.int64)
+    obs = np.concatenate([pos_obs, neg_obs]).astype(np.int64)
+    label = np.concatenate([np.ones(pos_kp.size, np.uint8), np.zeros(neg_kp.size, np.uint8)])
+    image = tracks.obs_image[obs]
+    point2d = tracks.obs_idx[obs]
+    feats = read_database_features(Path(database), tracks.image_names)
+    desc2d = np.zeros((obs.size, 128), dtype=np.uint8)
+    xy = np.zeros((obs.size, 2), dtype=np.float32)
+    for i, name in enumerate(tracks.image_names):
+        sel = np.flatnonzero(image == i)
+        f = feats[name]
+        desc2d[sel] = f.descriptors[point2d[sel]]
+        xy[sel] = f.points2D[point2d[sel]]
+    distance = np.linalg.norm(kp[kp_index] - tracks.points3D[tracks.obs_point[obs]], axis=1)
+
+    # diagnostics: where a positive's 3D keypoint lands in its image (model poses)
+    uv = _reprojection(rec, tracks.image_names, image[: pos_kp.size], kp[pos_kp])
+    err = np.linalg.norm(uv - xy[: pos_kp.size], axis=1)
+    err = np.where(np.isfinite(err), err, np.inf)
+    arrays = {
+        "kp_index": kp_index,
+        "label": label,
+        "desc2d": desc2d,
+        "points2D": xy,
+        "image_index": image.astype(np.int32),
+        "point2D_idx": point2d.astype(np.int64),
+        "point3D_id": tracks.point_ids[tracks.obs_point[obs]],
+        "distance": distance.astype(np.float32),
+        "image_names": np.array(tracks.image_names),
+    }
+    pct = {f"p{q}": float(np.percentile(err, q)) for q in (25, 50, 75, 90, 95)} if err.size else {}
+    report = {
+        "keypoints_3d": len(features),
+        "keypoints_with_pairs": int(np.unique(pos_kp).size),
+        "keypoints_with_pairs_fraction": float(np.unique(pos_kp).size / max(len(features), 1)),
+        "zeta_pairs": int(zeta_kp.size),
+        "positives": int(pos_kp.size),
+        "negatives": int(neg_kp.size),
+        "sparse_points": int(tracks.points3D.shape[0]),
+        "train_images": len(tracks.image_names),
+        "spacing": h,
+        "alpha": alpha,
+        "beta": beta,
+        "options": asdict(options),
+        "positive_reprojection_px": {
+            **pct,
+            "within_6px": float(np.mean(err <= 6.0)) if err.size else None,
+            "poses": "sparse model (ground-truth frame where the dataset has one)",
+        },
+    }
+    logger.info(
+        "pairs: %d/%d keypoints paired, %d positives, %d negatives (alpha %.4g, beta %.4g)",
+        report["keypoints_with_pairs"],
+        len(features),
+        report["positives"],
+        report["negatives"],
+        alpha,
+        beta,
+    )
+    return arrays, report
+
+
+def write_pairs(npz: Path, report_json: Path, arrays: dict[str, np.ndarray], report: dict) -> None:
+    """``pairs.npz`` then ``pairs.json``, each atomically."""
+    with atomic_path(npz) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+    write_json(report_json, report)
+
+
+def run_pairs(
+    *,
+    features_path: Path,
+    model_dir: Path,
+    database: Path,
+    split_dir: Path,
+    out: Path,
+    options: PairsOptions,
+) -> dict[str, Any]:
+    """The stage: ``train/pairs.npz`` and ``train/pairs.json`` (``out`` with suffix .json)."""
+    from descloc.datasets.base import read_split
+    from descloc.features import read_features3d
+
+    split = read_split(Path(split_dir))
+    train = set(split.loc[split.split == "train", "image"])
+    arrays, report = build_training_pairs(
+        features=read_features3d(Path(features_path)),
+        model_dir=Path(model_dir),
+        database=Path(database),
+        train=train,
+        options=options,
+    )
+    report = {"features3d": str(features_path), **report}
+    write_pairs(Path(out), Path(out).with_suffix(".json"), arrays, report)
+    return report
+
+
+def pairs_options(params: Mapping[str, Any], *, seed: int) -> PairsOptions:
+    """PairsOptions from a dataset's validated ``params`` (section pairs)."""
+    return PairsOptions(**params["pairs"], seed=seed)
+
+
+def read_pairs(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of ``pairs.npz``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"No training pairs at {path}")
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+__all__ = [
+    "PairsOptions",
+    "SparseTracks",
+    "build_training_pairs",
+    "pairs_options",
+    "read_pairs",
+    "run_pairs",
+    "train_tracks",
+    "write_pairs",
+]

@@ -1,0 +1,168 @@
+"""The 3D feature stage (keypoints + RIFT on a map, lengths relative to the spacing) and the 2D
+features (COLMAP SIFT from the sparse stage's one extractor configuration)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from descloc.features import (
+    Features3DOptions,
+    compute_features3d,
+    features3d_options,
+    read_features3d,
+    run_features3d,
+)
+from descloc.features3d import intensity_from_rgb, intensity_gradient
+from descloc.pointcloud import PointCloud, median_spacing, write_ply
+
+
+def _textured_corner(n: int = 30_000, seed: int = 0) -> PointCloud:
+    """Two walls and a floor (2 m each), coloured by a smooth random pattern with blobs."""
+    rng = np.random.default_rng(seed)
+    k = n // 3
+    uv = rng.uniform(0, 2, size=(3, k, 2))
+    pts = np.concatenate(
+        [
+            np.column_stack([uv[0, :, 0], uv[0, :, 1], np.zeros(k)]),  # floor z=0
+            np.column_stack([uv[1, :, 0], np.zeros(k), uv[1, :, 1]]),  # wall y=0
+            np.column_stack([np.zeros(k), uv[2, :, 0], uv[2, :, 1]]),  # wall x=0
+        ]
+    )
+    centres = rng.uniform(0, 2, size=(40, 3))
+    widths = rng.uniform(0.05, 0.2, size=40)
+    amp = rng.uniform(-1, 1, size=40)
+    d2 = ((pts[:, None, :] - centres[None]) ** 2).sum(axis=2)
+    grey = 0.5 + 0.5 * np.tanh((amp * np.exp(-d2 / (2 * widths**2))).sum(axis=1))
+    rgb = np.clip(np.round(np.column_stack([grey, grey * 0.9, grey * 0.8]) * 255), 0, 255)
+    return PointCloud(pts, rgb.astype(np.uint8))
+
+
+@pytest.fixture(scope="module")
+def corner() -> PointCloud:
+    return _textured_corner()
+
+
+def test_lengths_follow_the_spacing_and_descriptors_are_scale_free(corner: PointCloud) -> None:
+    a = compute_features3d(corner, Features3DOptions(sift_min_contrast=0.002))
+    big = PointCloud(corner.points * 10.0, corner.colors)
+    b = compute_features3d(big, Features3DOptions(sift_min_contrast=0.002))
+    h = median_spacing(corner.points)
+    assert a.meta["spacing"] == pytest.approx(h)
+    assert a.meta["lengths"]["rift_radius"] == pytest.approx(8 * h)
+    assert len(a) > 20 and a.descriptors.shape == (len(a), 32)
+    np.testing.assert_allclose(np.linalg.norm(a.descriptors, axis=1), 1.0, atol=1e-5)
+    # scaling the scene by 10 scales h, hence every length: same keypoints, x10
+    assert len(b) == len(a)
+    np.testing.assert_allclose(b.points3D, a.points3D * 10, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(b.scales, a.scales * 10, rtol=1e-4)
+    # descriptors agree except where a neighbour's gradient is numerically degenerate (a
+    # near-collinear 3h neighbourhood at the cloud's border; measured: 4 of 96 differ)
+    agree = np.abs(b.descriptors - a.descriptors).max(axis=1) < 1e-3
+    assert agree.mean() >= 0.9, agree.mean()
+    assert len(np.unique(a.points3D, axis=0)) == len(a)  # repeated levels are merged
+
+
+def test_absolute_units_and_a_smaller_scale_give_more_keypoints(corner: PointCloud) -> None:
+    h = median_spacing(corner.points)
+    rel = compute_features3d(corner, Features3DOptions(sift_min_scale=2.0))
+    absolute = compute_features3d(
+        corner,
+        Features3DOptions(
+            units="absolute",
+            sift_min_scale=2.0 * h,
+            gradient_radius=3.0 * h,
+            rift_radius=8.0 * h,
+            harris_radius=4.0 * h,
+        ),
+    )
+    np.testing.assert_array_equal(absolute.points3D, rel.points3D)
+    finer = compute_features3d(corner, Features3DOptions(sift_min_scale=1.0))
+    assert len(finer) > len(rel)
+
+
+def test_gradient_at_a_subset_equals_the_full_computation(corner: PointCloud) -> None:
+    inten = intensity_from_rgb(corner.colors) / np.float32(255)
+    h = median_spacing(corner.points)
+    full = intensity_gradient(corner.points, None, inten, radius=3 * h)
+    at = np.arange(0, len(corner), 97)
+    part = intensity_gradient(corner.points, None, inten, radius=3 * h, at=at)
+    np.testing.assert_allclose(part[at], full[at], rtol=1e-9, atol=1e-12)
+    others = np.setdiff1d(np.arange(len(corner)), at)
+    assert np.isnan(part[others]).all()
+
+
+def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path: Path) -> None:
+    map_path = write_ply(tmp_path / "map.ply", corner)
+    out = tmp_path / "features3d" / "sift3d_rift.npz"
+    report = run_features3d(map_path=map_path, out=out, options=Features3DOptions())
+    back = read_features3d(out)
+    assert report["keypoints"] == len(back) > 0
+    assert back.points3D.dtype == np.float32 and back.descriptors.shape == (len(back), 32)
+    saved = json.loads(out.with_suffix(".json").read_text())
+    assert saved["options"]["detector"] == "sift3d" and saved["keypoints"] == len(back)
+    # points far outside the map's bounding box would mean a unit mix-up
+    assert (back.points3D.min(axis=0) >= corner.points.min(axis=0) - 1e-3).all()
+    assert (back.points3D.max(axis=0) <= corner.points.max(axis=0) + 1e-3).all()
+
+
+def test_harris_detector_runs_through_the_stage(corner: PointCloud) -> None:
+    pytest.importorskip("descloc.harris3d", reason="Harris 3D module not present")
+    f = compute_features3d(corner, Features3DOptions(detector="harris3d"))
+    assert f.meta["options"]["detector"] == "harris3d"
+    assert f.descriptors.shape == (len(f), 32)
+    # the corner's edges are where normals vary: keypoints lie near x=0, y=0 or z=0 edges
+    if len(f):
+        near_edge = (np.sort(np.abs(f.points3D), axis=1)[:, 1] < 0.2).mean()
+        assert near_edge > 0.8
+
+
+def test_bad_options_and_inputs_are_named() -> None:
+    with pytest.raises(ValueError, match="Unknown 3D detector"):
+        Features3DOptions(detector="iss")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="rift_radius"):
+        Features3DOptions(rift_radius=0)
+    with pytest.raises(ValueError, match="coloured"):
+        compute_features3d(PointCloud(np.zeros((10, 3))), Features3DOptions())
+    with pytest.raises(FileNotFoundError, match="nothere.npz"):
+        read_features3d(Path("nothere.npz"))
+
+
+def test_options_from_config_params() -> None:
+    from descloc.config import load_config
+
+    cfg = load_config(
+        {"datasets": {"synthetic": {"format": "synthetic", "source": {"generate": True}}}},
+        base_dir=Path(__file__).resolve().parents[1],
+    )
+    opts = features3d_options(cfg.params("synthetic"), detector="sift3d", descriptor="rift")
+    assert opts == Features3DOptions()  # the schema's defaults are the dataclass's
+
+
+def test_query_sift_equals_the_sparse_stage_features(
+    small_synthetic: Path, small_sparse: Path
+) -> None:
+    from descloc.datasets.base import read_split
+    from descloc.features2d import extract_sift, read_database_features
+    from descloc.sparse import SparseOptions
+
+    split = read_split(small_synthetic)
+    names = [
+        split.image[split.split == "train"].iloc[3],
+        split.image[split.split == "query"].iloc[0],
+    ]
+    stored = read_database_features(small_sparse / "database.db", names)
+    fresh = extract_sift(
+        small_synthetic / "images", names, options=SparseOptions(max_num_features=4096)
+    )
+    for name in names:
+        assert len(fresh[name]) == len(stored[name]) > 500
+        np.testing.assert_array_equal(fresh[name].points2D, stored[name].points2D)
+        np.testing.assert_array_equal(fresh[name].descriptors, stored[name].descriptors)
+    other = extract_sift(
+        small_synthetic / "images", names[:1], options=SparseOptions(max_num_features=1024)
+    )
+    assert len(other[names[0]]) < len(stored[names[0]])  # the setting matters: same one needed

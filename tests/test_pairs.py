@@ -1,0 +1,145 @@
+"""ζ-matching training pairs on the reduced synthetic scene: positives follow the tracks and are
+geometrically right under the ground-truth poses; negatives are farther than β."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+import pytest
+
+from descloc.datasets.base import read_cameras, read_gt_poses, read_split
+from descloc.features import (
+    Features3DOptions,
+    compute_features3d,
+    read_features3d,
+    write_features3d,
+)
+from descloc.features2d import read_database_features
+from descloc.pairs import PairsOptions, build_training_pairs, read_pairs, run_pairs, train_tracks
+from descloc.pointcloud import read_point_cloud
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def scene_features(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """3D SIFT + RIFT on the reduced scene's scanner cloud (a metric map in the GT frame)."""
+    cloud = read_point_cloud(small_synthetic / "scanner.ply")
+    features = compute_features3d(cloud, Features3DOptions())
+    return write_features3d(tmp_path_factory.mktemp("f3d") / "sift3d_rift.npz", features)
+
+
+def _train(small_synthetic: Path) -> set[str]:
+    split = read_split(small_synthetic)
+    return set(split.loc[split.split == "train", "image"])
+
+
+def test_pairs_stage_and_positives_project_onto_their_keypoints(
+    small_synthetic: Path, small_sparse: Path, scene_features: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "train" / "pairs.npz"
+    report = run_pairs(
+        features_path=scene_features,
+        model_dir=small_sparse / "model",
+        database=small_sparse / "database.db",
+        split_dir=small_synthetic,
+        out=out,
+        # the reduced scene's 200k-point scanner cloud is ~2x sparser than the full scene's
+        # MVS map (h 2.25 cm); alpha = 3 h of the full scene keeps the test at its geometry
+        options=PairsOptions(units="absolute", alpha=0.0675, beta=1.125),
+    )
+    print(f"reduced scene: h {report['spacing']:.4f} m, {report['keypoints_3d']} keypoints")
+    saved = json.loads(out.with_suffix(".json").read_text())
+    assert saved["positives"] == report["positives"] > 1000
+    assert saved["negatives"] == round(8 * saved["positives"])
+    assert 0 < saved["keypoints_with_pairs"] <= saved["keypoints_3d"]
+    pairs = read_pairs(out)
+    names = pairs["image_names"]
+    train = _train(small_synthetic)
+    assert set(names) <= train  # no query observation makes a pair
+
+    pos = pairs["label"] == 1
+    assert (pairs["distance"][pos] < saved["alpha"]).all()
+    assert (pairs["distance"][~pos] > saved["beta"]).all()
+
+    # the 2D descriptors are the database's, at the tracks' keypoint indices
+    feats = read_database_features(small_sparse / "database.db", list(names))
+    for row in np.flatnonzero(pos)[:: max(1, pos.sum() // 200)]:
+        f = feats[names[pairs["image_index"][row]]]
+        k = pairs["point2D_idx"][row]
+        np.testing.assert_array_equal(pairs["desc2d"][row], f.descriptors[k])
+        np.testing.assert_array_equal(pairs["points2D"][row], f.points2D[k])
+
+    # geometry with the GROUND-TRUTH poses: the 3D keypoint lands near its 2D keypoint
+    kp = read_features3d(scene_features).points3D.astype(np.float64)
+    gt, cams = read_gt_poses(small_synthetic), read_cameras(small_synthetic)
+    err = np.empty(int(pos.sum()))
+    for j, row in enumerate(np.flatnonzero(pos)):
+        name = names[pairs["image_index"][row]]
+        pose, c = gt[name], cams[name]
+        cam = pycolmap.Camera(model=c.model, width=c.width, height=c.height, params=c.params)
+        x = pose.R @ kp[pairs["kp_index"][row]] + pose.t
+        err[j] = np.linalg.norm(cam.img_from_cam(x[None])[0] - pairs["points2D"][row])
+    within = float(np.mean(err <= 6.0))
+    print(
+        f"positives {err.size}: reprojection with GT poses median {np.median(err):.2f} px, "
+        f"p90 {np.percentile(err, 90):.2f} px, within 6 px {within:.3f}"
+    )
+    assert within >= 0.9
+
+
+def test_tracks_lose_their_query_observations(small_synthetic: Path, small_sparse: Path) -> None:
+    rec = pycolmap.Reconstruction(str(small_sparse / "model"))
+    train = _train(small_synthetic)
+    tracks = train_tracks(rec, train, min_observations=2)
+    assert set(tracks.image_names) <= train
+    counts = np.bincount(tracks.obs_point, minlength=tracks.points3D.shape[0])
+    assert counts.min() >= 2
+    # every observation listed is in the model's track of that point
+    for r in range(0, tracks.obs_point.size, max(1, tracks.obs_point.size // 100)):
+        p = rec.points3D[int(tracks.point_ids[tracks.obs_point[r]])]
+        ids = {(e.image_id, e.point2D_idx) for e in p.track.elements}
+        name = tracks.image_names[tracks.obs_image[r]]
+        image_id = next(im.image_id for im in rec.images.values() if im.name == name)
+        assert (image_id, int(tracks.obs_idx[r])) in ids
+    stricter = train_tracks(rec, train, min_observations=4)
+    assert stricter.points3D.shape[0] < tracks.points3D.shape[0]
+
+
+def test_pairs_are_seeded_and_alpha_controls_them(
+    small_synthetic: Path, small_sparse: Path, scene_features: Path
+) -> None:
+    f = read_features3d(scene_features)
+    kw = dict(
+        features=f,
+        model_dir=small_sparse / "model",
+        database=small_sparse / "database.db",
+        train=_train(small_synthetic),
+    )
+    a, ra = build_training_pairs(**kw, options=PairsOptions(seed=3))
+    b, _ = build_training_pairs(**kw, options=PairsOptions(seed=3))
+    c, _ = build_training_pairs(**kw, options=PairsOptions(seed=4))
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    assert not np.array_equal(a["kp_index"], c["kp_index"])  # only the negatives differ
+    np.testing.assert_array_equal(a["kp_index"][a["label"] == 1], c["kp_index"][c["label"] == 1])
+    _, wide = build_training_pairs(**kw, options=PairsOptions(alpha=6.0))
+    assert wide["positives"] > ra["positives"]
+    # absolute units: alpha in metres equal to 3 h gives the same positives
+    h = float(f.meta["spacing"])
+    _, ab = build_training_pairs(
+        **kw, options=PairsOptions(units="absolute", alpha=3 * h, beta=50 * h)
+    )
+    assert ab["positives"] == ra["positives"]
+
+
+def test_bad_pairs_options() -> None:
+    with pytest.raises(ValueError, match="alpha < beta"):
+        PairsOptions(alpha=10, beta=5)
+    with pytest.raises(ValueError, match="units"):
+        PairsOptions(units="feet")
+    with pytest.raises(FileNotFoundError, match="pairs.npz"):
+        read_pairs(Path("/nonexistent/pairs.npz"))

@@ -1,0 +1,36 @@
+rule features3d:
+    input:
+        map="results/{dataset}/dense/map.ply",
+    output:
+        features="results/{dataset}/features3d/{detector}_{descriptor}.npz",
+        report="results/{dataset}/features3d/{detector}_{descriptor}.json",
+    log:
+        "logs/features3d/{dataset}_{detector}_{descriptor}.log",
+    benchmark:
+        "benchmarks/features3d/{dataset}_{detector}_{descriptor}.tsv"
+    resources:
+        mem_mb=8000,
+    params:
+        params=stage_params("features3d"),
+    script:
+        "../scripts/features3d.py"
+
+
+rule train_pairs:
+    input:
+        features=features3d_for_training,
+        model="results/{dataset}/sparse/model",
+        database="results/{dataset}/sparse/database.db",
+        split="results/{dataset}/dataset/split.csv",
+    output:
+        pairs="results/{dataset}/train/pairs.npz",
+        report="results/{dataset}/train/pairs.json",
+    log:
+        "logs/train_pairs/{dataset}.log",
+    resources:
+        mem_mb=8000,
+    params:
+        params=stage_params("pairs"),
+        seed=CFG.seed,
+    script:
+        "../scripts/train_pairs.py"

@@ -1,0 +1,18 @@
+"""Adapter: rule features3d -> descloc.features.run_features3d."""
+
+from pathlib import Path
+
+from descloc.features import features3d_options, run_features3d
+from descloc.logutil import step_logging
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+wc = snakemake.wildcards
+with step_logging(snakemake.log[0], step="features3d", dataset=wc.dataset):
+    run_features3d(
+        map_path=Path(snakemake.input.map),
+        out=Path(snakemake.output.features),
+        options=features3d_options(
+            snakemake.params.params, detector=wc.detector, descriptor=wc.descriptor
+        ),
+    )

@@ -1,0 +1,18 @@
+"""Adapter: rule train_pairs -> descloc.pairs.run_pairs."""
+
+from pathlib import Path
+
+from descloc.logutil import step_logging
+from descloc.pairs import pairs_options, run_pairs
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+with step_logging(snakemake.log[0], step="train_pairs", dataset=snakemake.wildcards.dataset):
+    run_pairs(
+        features_path=Path(snakemake.input.features),
+        model_dir=Path(snakemake.input.model),
+        database=Path(snakemake.input.database),
+        split_dir=Path(snakemake.input.split).parent,
+        out=Path(snakemake.output.pairs),
+        options=pairs_options(snakemake.params.params, seed=snakemake.params.seed),
+    )
