@@ -1,6 +1,7 @@
 # Camera localization in dense point clouds by direct 2D-3D descriptor matching
 # (Nadeem et al.). Stages, one rules file each, in DAG order:
-# download -> ingest -> sparse -> dense -> features (3D keypoints, training pairs).
+# download -> ingest -> sparse -> dense -> features (3D keypoints, training pairs)
+# -> matcher -> localize (Descriptor-Matcher and the SfM baseline).
 from snakemake.utils import min_version
 
 min_version("9.0")
@@ -15,17 +16,27 @@ include: "workflow/rules/ingest.smk"
 include: "workflow/rules/sparse.smk"
 include: "workflow/rules/dense.smk"
 include: "workflow/rules/features.smk"
+include: "workflow/rules/matcher.smk"
+include: "workflow/rules/localize.smk"
 
 
 rule all:
     default_target: True
     input:
-        expand("results/{dataset}/train/pairs.json", dataset=TARGETS),
+        expand(
+            "results/{dataset}/localize/{method}/poses.csv",
+            dataset=TARGETS,
+            method=METHODS,
+        ),
 
 
 rule all_datasets:
     input:
-        expand("results/{dataset}/train/pairs.json", dataset=DATASETS),
+        expand(
+            "results/{dataset}/localize/{method}/poses.csv",
+            dataset=DATASETS,
+            method=METHODS,
+        ),
 
 
 rule all_ingested:

@@ -26,6 +26,8 @@ wildcard_constraints:
     dataset="|".join(DATASETS),
     detector="sift3d|harris3d",
     descriptor="rift",
+    method="descriptor_matcher|sfm_baseline",
+    chunk=r"\d+",
 
 
 def stage_params(*sections):
@@ -89,3 +91,31 @@ def features3d_for_training(wildcards):
     return (
         f"results/{wildcards.dataset}/features3d/{f['detector']}_{f['descriptor']}.npz"
     )
+
+
+METHODS = ["descriptor_matcher", "sfm_baseline"]
+
+
+def localize_input(wildcards):
+    """What one chunk of queries needs, per method."""
+    d = wildcards.dataset
+    common = {
+        "split": f"results/{d}/dataset/split.csv",
+        "meta": f"results/{d}/dataset/dataset.json",
+        "model": f"results/{d}/sparse/model",
+    }
+    if wildcards.method == "descriptor_matcher":
+        return {
+            **common,
+            "matcher": f"results/{d}/model/matcher.joblib",
+            "features": features3d_for_training(wildcards),
+        }
+    return {**common, "index": f"results/{d}/model/baseline_index.npz"}
+
+
+def localize_chunks(wildcards):
+    n = CFG.params(wildcards.dataset)["localize"]["chunks"]
+    return [
+        f"results/{wildcards.dataset}/localize/{wildcards.method}/chunks/{k}.csv"
+        for k in range(n)
+    ]

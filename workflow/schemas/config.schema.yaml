@@ -150,6 +150,69 @@ $defs:
           beta: {type: number, exclusiveMinimum: 0, default: 50.0, description: Negative pairs are farther apart than beta.}
           negative_ratio: {type: number, minimum: 0, default: 8.0, description: Negatives per positive.}
           min_train_observations: {type: integer, minimum: 1, default: 2, description: Sparse points need this many train observations.}
+      matcher:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: The Descriptor-Matcher (descloc.matcher.MatcherOptions) and its candidate shortlist.
+        properties:
+          validation_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.15, description: Held-out share of the 3D keypoints (validation grouped by 3D keypoint).}
+          grid:
+            type: object
+            default: {n_estimators: [32], max_depth: [12, 18, 24], min_samples_leaf: [4], max_features: [sqrt]}
+            description: Random Forest settings searched on the validation split (lists of values per sklearn parameter).
+            additionalProperties: false
+            properties:
+              n_estimators: {type: array, minItems: 1, items: {type: integer, minimum: 1}}
+              max_depth: {type: array, minItems: 1, items: {type: [integer, "null"], minimum: 1}}
+              min_samples_leaf: {type: array, minItems: 1, items: {type: integer, minimum: 1}}
+              min_samples_split: {type: array, minItems: 1, items: {type: integer, minimum: 2}}
+              max_features: {type: array, minItems: 1, items: {type: [string, number]}}
+          max_tuning_pairs: {type: integer, minimum: 100, default: 60000, description: Pairs each grid setting is fitted on.}
+          max_training_pairs: {type: integer, minimum: 100, default: 150000, description: Pairs of the final refit (positives first).}
+          shortlist: {enum: [cca, exhaustive], default: cca, description: Candidate 3D keypoints per 2D feature; exhaustive lets the forest score every pair (small maps only).}
+          shortlist_components: {type: integer, minimum: 1, default: 16, description: Dimensions of the CCA space.}
+          shortlist_fit_pairs: {type: integer, minimum: 100, default: 20000, description: Positive pairs the CCA is fitted on.}
+          shortlist_length:
+            oneOf: [{type: integer, minimum: 1}, {const: auto}]
+            default: auto
+            description: Candidates per 2D feature; auto picks it from the validation recall curve.
+          shortlist_max_length: {type: integer, minimum: 1, default: 200, description: The most candidates auto chooses.}
+      localize:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: Query localization (descloc.localize.LocalizeOptions, descloc.pose.PoseOptions, descloc.baseline.BaselineOptions).
+        properties:
+          chunks: {type: integer, minimum: 1, default: 2, description: Independent jobs the query list is split into.}
+          max_query_features: {type: [integer, "null"], minimum: 1, default: null, description: Descriptor-Matcher uses at most this many (largest-scale) query features.}
+          shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null uses the matcher's.}
+          min_score: {type: number, minimum: 0, maximum: 1, default: 0.0, description: A selected match needs at least this forest probability.}
+          max_matches: {type: integer, minimum: 4, default: 1000, description: Best-scored one-to-one matches given to P3P + MLESAC.}
+          max_per_keypoint: {type: integer, minimum: 1, default: 1, description: Query features one 3D keypoint may be matched with.}
+          inlier_threshold_rel: {type: number, exclusiveMinimum: 0, default: 0.006, description: Inlier reprojection threshold as a share of the image's larger side.}
+          inlier_threshold_min_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: The threshold is at least this many pixels.}
+          pose:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: P3P inside MLESAC and the verification of a pose.
+            properties:
+              confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.9999, description: Wanted chance of one all-inlier sample.}
+              min_iterations: {type: integer, minimum: 0, default: 100, description: Samples drawn at least.}
+              max_iterations: {type: integer, minimum: 1, default: 100000, description: Samples drawn at most.}
+              min_inliers: {type: integer, minimum: 3, default: 12, description: A registered pose has at least this many inliers.}
+              min_inlier_ratio: {type: number, minimum: 0, maximum: 1, default: 0.03, description: ... and at least this share of the matches as inliers.}
+              min_coverage: {type: number, minimum: 0, maximum: 1, default: 0.02, description: ... and inliers whose convex hull covers this share of the image.}
+          baseline:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: The SfM baseline (query SIFT against the sparse model's train descriptors).
+            properties:
+              ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: Lowe's ratio test.}
+              max_error_px: {type: number, exclusiveMinimum: 0, default: 12.0, description: RANSAC inlier threshold (pixels).}
+              min_inliers: {type: integer, minimum: 3, default: 12, description: Registered with at least this many inliers.}
       synthetic:
         type: object
         default: {}

@@ -1,0 +1,340 @@
+"""Query localization: COLMAP SIFT of the query, then either the Descriptor-Matcher (shortlist,
+forest scores, one-to-one selection, P3P + MLESAC) or the SfM baseline; one row per query in
+``poses.csv`` (world-to-camera, in the ground-truth frame), failures recorded, never dropped."""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pycolmap
+
+from descloc.datasets.base import Camera, read_cameras, read_split
+from descloc.features2d import Features2D, extract_sift
+from descloc.geometry import quat_from_rotmat
+from descloc.io import write_csv
+from descloc.pose import PoseOptions, estimate_pose
+from descloc.sparse import SparseOptions
+
+logger = logging.getLogger(__name__)
+
+SCORE_CHUNK_PAIRS = 65_536  # pairs the forest scores at once
+Method = Literal["descriptor_matcher", "sfm_baseline"]
+METHODS: tuple[str, ...] = ("descriptor_matcher", "sfm_baseline")
+POSE_COLUMNS = ["image", "registered", "qw", "qx", "qy", "qz", "tx", "ty", "tz", "inliers",
+                "matches", "seconds"]  # fmt: skip
+
+
+@dataclass(kw_only=True)
+class LocalizeOptions:
+    """Options of the query step (both methods)."""
+
+    sift: SparseOptions = field(default_factory=SparseOptions)  # the sparse stage's SIFT
+    max_query_features: int | None = None  # DM: use at most this many (largest-scale) features
+    shortlist_length: int | None = None  # DM: candidates per 2D feature; None: the matcher's
+    min_score: float = 0.0  # DM: a selected match needs at least this forest probability
+    max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator
+    max_per_keypoint: int = 1  # DM: 2D features one 3D keypoint may be matched with
+    inlier_threshold_rel: float = 0.006  # inlier threshold as a share of the image's larger side
+    inlier_threshold_min_px: float = 4.0  # ... but at least this many pixels
+    pose: PoseOptions = field(default_factory=PoseOptions)  # DM: MLESAC and verification
+
+    def threshold_px(self, width: int, height: int) -> float:
+        return max(self.inlier_threshold_min_px, self.inlier_threshold_rel * max(width, height))
+
+
+@dataclass
+class QueryResult:
+    """One query's outcome (a row of poses.csv plus diagnostics)."""
+
+    image: str
+    registered: bool
+    R: np.ndarray | None = None
+    t: np.ndarray | None = None
+    inliers: int = 0
+    matches: int = 0
+    seconds: float = 0.0
+    timing: dict[str, float] = field(default_factory=dict)
+    reason: str = ""
+
+    def row(self) -> dict[str, Any]:
+        q = quat_from_rotmat(self.R) if self.registered else [np.nan] * 4
+        t = self.t if self.registered else [np.nan] * 3
+        return {
+            "image": self.image,
+            "registered": bool(self.registered),
+            "qw": q[0],
+            "qx": q[1],
+            "qy": q[2],
+            "qz": q[3],
+            "tx": t[0],
+            "ty": t[1],
+            "tz": t[2],
+            "inliers": int(self.inliers),
+            "matches": int(self.matches),
+            "seconds": float(self.seconds),
+        }
+
+
+def pinhole_view(camera: pycolmap.Camera, points2D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undistorted pixel coordinates and the 3x3 K of the camera's pinhole part."""
+    K = camera.calibration_matrix()
+    if camera.model.name in ("SIMPLE_PINHOLE", "PINHOLE"):
+        return np.asarray(points2D, dtype=np.float64), K
+    rays = camera.cam_from_img(np.asarray(points2D, dtype=np.float64))
+    return (K @ np.c_[rays, np.ones(len(rays))].T).T[:, :2], K
+
+
+def query_camera(
+    name: str, cameras: Mapping[str, Camera] | None, model: Any | None
+) -> pycolmap.Camera:
+    """The query's intrinsics: cameras.csv where the dataset gives them, else the SfM model's
+    estimate for that image (the queries are part of the SfM, SPEC.md section 1)."""
+    if cameras is not None and name in cameras:
+        c = cameras[name]
+        return pycolmap.Camera(model=c.model, width=c.width, height=c.height, params=c.params)
+    if model is not None:
+        for im in model.images.values():
+            if im.name == name:
+                return model.cameras[im.camera_id]
+    raise KeyError(f"No intrinsics for query {name!r}: not in cameras.csv nor in the SfM model")
+
+
+class DescriptorMatcherLocalizer:
+    """The paper's method: 2D SIFT against the map's 3D keypoints through the trained forest."""
+
+    def __init__(self, matcher: Any, points3D: np.ndarray, desc3d: np.ndarray,
+                 options: LocalizeOptions) -> None:  # fmt: skip
+        self.matcher = matcher
+        self.points3D = np.asarray(points3D, dtype=np.float64)
+        self.desc3d = np.asarray(desc3d, dtype=np.float32)
+        self.options = options
+
+    def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
+        o = self.options
+        timing: dict[str, float] = {}
+        t0 = time.perf_counter()
+        idx = np.arange(len(features))
+        if o.max_query_features is not None and idx.size > o.max_query_features:
+            idx = np.sort(np.argsort(-features.scales, kind="stable")[: o.max_query_features])
+        d2 = features.descriptors[idx]
+        cand = self.matcher.shortlist.candidates(d2, o.shortlist_length)
+        t1 = time.perf_counter()
+        timing["shortlist"] = t1 - t0
+        n, ell = cand.shape
+        scores = np.empty((n, ell), dtype=np.float32)
+        step = max(1, SCORE_CHUNK_PAIRS // max(ell, 1))  # bounded memory, cache-friendly
+        for a in range(0, n, step):
+            c = cand[a : a + step]
+            scores[a : a + step] = self.matcher.score(
+                self.desc3d[c.reshape(-1)], np.repeat(d2[a : a + step], ell, axis=0)
+            ).reshape(c.shape)
+        t2 = time.perf_counter()
+        timing["forest"] = t2 - t1
+        # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
+        best = np.argmax(scores, axis=1)
+        s = scores[np.arange(n), best]
+        kp = cand[np.arange(n), best]
+        keep = np.flatnonzero(s >= o.min_score)
+        keep = keep[np.argsort(-s[keep], kind="stable")]
+        # ... and each 3D keypoint with at most max_per_keypoint 2D features (best first)
+        _, first = np.unique(kp[keep], return_index=True)
+        if o.max_per_keypoint == 1:
+            keep = keep[np.sort(first)]
+        keep = keep[: o.max_matches]
+        pts2d, K = pinhole_view(camera, features.points2D[idx[keep]])
+        pose_opts = replace(o.pose, inlier_threshold_px=o.threshold_px(camera.width, camera.height))
+        res = estimate_pose(
+            pts2d, self.points3D[kp[keep]], K, (camera.width, camera.height),
+            scores=s[keep], options=pose_opts,
+        )  # fmt: skip
+        timing["pose"] = time.perf_counter() - t2
+        return QueryResult(
+            image=name,
+            registered=res.registered,
+            R=res.cam_from_world_R,
+            t=res.cam_from_world_t,
+            inliers=res.num_inliers,
+            matches=int(keep.size),
+            timing=timing,
+            reason=res.reason,
+        )
+
+
+class BaselineLocalizer:
+    """COLMAP alone: query SIFT against the sparse model's train descriptors."""
+
+    def __init__(self, index: Any, options: Any) -> None:
+        self.index = index
+        self.options = options
+
+    def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
+        from descloc.baseline import localize_baseline
+
+        r = localize_baseline(self.index, features, camera, self.options)
+        return QueryResult(
+            image=name,
+            registered=r.registered,
+            R=r.cam_from_world_R,
+            t=r.cam_from_world_t,
+            inliers=r.num_inliers,
+            matches=r.num_matches,
+            timing=dict(r.seconds),
+            reason=r.reason,
+        )
+
+
+def localize_queries(
+    localizer: Any,
+    *,
+    image_dir: Path,
+    names: list[str],
+    cameras: Mapping[str, Camera] | None,
+    model: Any | None,
+    options: LocalizeOptions,
+) -> list[QueryResult]:
+    """Localize each query; an exception is recorded in that query's result, the rest go on."""
+    out = []
+    for name in names:
+        t0 = time.perf_counter()
+        try:
+            camera = query_camera(name, cameras, model)
+            feats = extract_sift(image_dir, [name], options=options.sift)[name]
+            t1 = time.perf_counter()
+            r = localizer.localize(name, feats, camera)
+            r.timing = {"sift": t1 - t0, **r.timing}
+        except Exception as err:  # noqa: BLE001  (recorded in the row; the others go on)
+            logger.error("%s: %s\n%s", name, err, traceback.format_exc())
+            r = QueryResult(image=name, registered=False, reason=f"error: {err}")
+        r.seconds = time.perf_counter() - t0
+        logger.info(
+            "%s: %s, %d inliers / %d matches, %.2f s %s%s",
+            name,
+            "registered" if r.registered else "NOT registered",
+            r.inliers,
+            r.matches,
+            r.seconds,
+            {k: round(v, 2) for k, v in r.timing.items()},
+            f" ({r.reason})" if r.reason else "",
+        )
+        out.append(r)
+    return out
+
+
+def write_results(path: Path, results: list[QueryResult]) -> Path:
+    """poses.csv rows plus diagnostics (timing split, reason) in the same table."""
+    rows = []
+    for r in results:
+        row = r.row()
+        row.update({f"seconds_{k}": v for k, v in r.timing.items()})
+        row["reason"] = r.reason
+        rows.append(row)
+    return write_csv(Path(path), pd.DataFrame(rows))
+
+
+def chunk_queries(split_dir: Path, chunk: int, chunks: int) -> list[str]:
+    """Queries of chunk ``chunk`` of ``chunks`` (every chunks-th query, in split order)."""
+    if not 0 <= chunk < chunks:
+        raise ValueError(f"chunk {chunk} is outside 0..{chunks - 1}")
+    split = read_split(Path(split_dir))
+    return split.loc[split.split == "query", "image"].tolist()[chunk::chunks]
+
+
+def run_localize_chunk(
+    *,
+    method: str,
+    dataset_dir: Path,
+    chunk: int,
+    chunks: int,
+    out: Path,
+    options: LocalizeOptions,
+    matcher_path: Path | None = None,
+    features_path: Path | None = None,
+    index_path: Path | None = None,
+    model_dir: Path | None = None,
+    baseline_options: Any | None = None,
+) -> list[QueryResult]:
+    """The stage for one chunk of queries and one method."""
+    dataset_dir = Path(dataset_dir)
+    names = chunk_queries(dataset_dir, chunk, chunks)
+    cameras = read_cameras(dataset_dir) if (dataset_dir / "cameras.csv").is_file() else None
+    model = pycolmap.Reconstruction(str(model_dir)) if model_dir is not None else None
+    if method == "descriptor_matcher":
+        from descloc.features import read_features3d
+        from descloc.matcher import load_matcher
+
+        f = read_features3d(Path(features_path))
+        localizer: Any = DescriptorMatcherLocalizer(
+            load_matcher(Path(matcher_path), f.descriptors), f.points3D, f.descriptors, options
+        )
+    elif method == "sfm_baseline":
+        from descloc.baseline import BaselineIndex
+
+        localizer = BaselineLocalizer(BaselineIndex.load(Path(index_path)), baseline_options)
+    else:
+        raise ValueError(f"Unknown localization method: {method!r} (one of {METHODS})")
+    results = localize_queries(
+        localizer, image_dir=dataset_dir / "images", names=names, cameras=cameras, model=model,
+        options=options,
+    )  # fmt: skip
+    write_results(Path(out), results)
+    return results
+
+
+def merge_chunks(chunk_files: list[Path], out: Path, details_out: Path) -> pd.DataFrame:
+    """``poses.csv`` (the issue's columns) and ``details.csv`` (with timings and reasons)."""
+    frames = [pd.read_csv(p, keep_default_na=True) for p in chunk_files]
+    df = pd.concat(frames, ignore_index=True).sort_values("image", kind="stable")
+    write_csv(Path(details_out), df)
+    write_csv(Path(out), df[POSE_COLUMNS])
+    return df
+
+
+def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> LocalizeOptions:
+    """LocalizeOptions from a dataset's validated ``params`` (sections sparse and localize)."""
+    sp, lo = params["sparse"], dict(params["localize"])
+    pose = PoseOptions(**lo.pop("pose"), seed=seed)
+    lo.pop("chunks", None)
+    lo.pop("baseline", None)
+    return LocalizeOptions(
+        sift=SparseOptions(
+            max_image_size=sp["max_image_size"],
+            max_num_features=sp["max_num_features"],
+            num_threads=threads,
+            seed=seed,
+        ),
+        pose=pose,
+        **lo,
+    )
+
+
+def baseline_options(params: Mapping[str, Any], *, threads: int, seed: int) -> Any:
+    """BaselineOptions from a dataset's validated ``params`` (section localize.baseline)."""
+    from descloc.baseline import BaselineOptions
+
+    return BaselineOptions(**params["localize"]["baseline"], num_threads=threads, seed=seed)
+
+
+__all__ = [
+    "METHODS",
+    "POSE_COLUMNS",
+    "baseline_options",
+    "BaselineLocalizer",
+    "DescriptorMatcherLocalizer",
+    "LocalizeOptions",
+    "QueryResult",
+    "chunk_queries",
+    "localize_options",
+    "localize_queries",
+    "merge_chunks",
+    "pinhole_view",
+    "query_camera",
+    "run_localize_chunk",
+]

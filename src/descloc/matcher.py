@@ -1,0 +1,426 @@
+"""The Descriptor-Matcher: a Random Forest on concatenated [3D descriptor, 2D descriptor] pairs
+(paper section 3.2), tuned on a validation split grouped by 3D keypoint, and the candidate
+shortlist that keeps scoring linear: a canonical-correlation space shared by both descriptor
+types, where each 2D descriptor's nearest 3D keypoints are the forest's candidates."""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import platform
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from descloc.io import atomic_path, write_json
+
+logger = logging.getLogger(__name__)
+
+MATCHER_VERSION = 1
+RECALL_LENGTHS = (5, 10, 25, 50, 100, 200, 400, 800)
+AP_TOLERANCE = 0.005
+
+
+def _default_grid() -> dict[str, list[Any]]:
+    return {
+        "n_estimators": [32],
+        "max_depth": [12, 18, 24],
+        "min_samples_leaf": [4],
+        "max_features": ["sqrt"],
+    }
+
+
+@dataclass(kw_only=True)
+class MatcherOptions:
+    """Options of :func:`train_matcher`."""
+
+    validation_fraction: float = 0.15  # held-out share of the 3D keypoints (grouped split)
+    grid: dict[str, list[Any]] = field(default_factory=_default_grid)  # forest settings tried
+    max_tuning_pairs: int = 60_000  # pairs the grid search fits on (random subset)
+    max_training_pairs: int = 150_000  # pairs of the final refit (positives first)
+    shortlist: Literal["cca", "exhaustive"] = "cca"  # exhaustive: the forest scores every pair
+    shortlist_components: int = 16  # dimensions of the shared space
+    shortlist_fit_pairs: int = 20_000  # positive pairs the CCA is fitted on
+    shortlist_length: int | Literal["auto"] = "auto"  # candidates per 2D descriptor
+    shortlist_max_length: int = 200  # auto never exceeds this (forest cost per query)
+    num_threads: int = 2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.validation_fraction < 1:
+            raise ValueError("matcher.validation_fraction must lie in (0, 1)")
+        if self.shortlist not in ("cca", "exhaustive"):
+            raise ValueError(f"Unknown shortlist: {self.shortlist!r}")
+        if self.shortlist_length != "auto" and int(self.shortlist_length) < 1:
+            raise ValueError("matcher.shortlist_length must be >= 1 or 'auto'")
+        unknown = set(self.grid) - {
+            "n_estimators",
+            "max_depth",
+            "min_samples_leaf",
+            "max_features",
+            "min_samples_split",
+        }
+        if unknown:
+            raise ValueError(f"matcher.grid: unknown forest settings {sorted(unknown)}")
+
+
+def _t3(x: np.ndarray) -> np.ndarray:
+    """3D descriptors for the linear shortlist: square root (Hellinger-like) of RIFT."""
+    return np.sqrt(np.maximum(np.asarray(x, dtype=np.float32), 0))
+
+
+def _t2(x: np.ndarray) -> np.ndarray:
+    """2D descriptors for the linear shortlist: RootSIFT of COLMAP's uint8 SIFT."""
+    x = np.asarray(x, dtype=np.float32)
+    return np.sqrt(x / np.maximum(x.sum(axis=1, keepdims=True), 1e-9))
+
+
+def pair_features(desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
+    """The forest's input: (M, D3 + 128) float32 [3D descriptor, 2D descriptor]."""
+    return np.concatenate(
+        [np.asarray(desc3d, dtype=np.float32), np.asarray(desc2d, dtype=np.float32)], axis=1
+    )
+
+
+class Shortlist:
+    """Candidate 3D keypoints per 2D descriptor: cosine nearest neighbours in a CCA space."""
+
+    def __init__(self, cca: Any | None, keypoints: np.ndarray, length: int) -> None:
+        self.cca = cca
+        self.length = int(length)
+        self.set_keypoints(keypoints)
+
+    def set_keypoints(self, desc3d: np.ndarray) -> None:
+        """Embed the map's 3D descriptors once (K, D3)."""
+        self.num_keypoints = int(desc3d.shape[0])
+        if self.cca is None:
+            self.z3 = None
+            return
+        z = self._x_scores(_t3(desc3d))
+        self.z3 = (z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)).astype(
+            np.float32
+        )
+
+    def _x_scores(self, x: np.ndarray) -> np.ndarray:
+        c = self.cca
+        return (x - c._x_mean) / c._x_std @ c.x_rotations_
+
+    def _y_scores(self, y: np.ndarray) -> np.ndarray:
+        c = self.cca
+        return (y - c._y_mean) / c._y_std @ c.y_rotations_
+
+    def embed2d(self, desc2d: np.ndarray) -> np.ndarray:
+        z = self._y_scores(_t2(desc2d))
+        return (z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+
+    def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
+        """(N, L) indices of the L best 3D keypoints per 2D descriptor (all K if exhaustive)."""
+        n = desc2d.shape[0]
+        if self.z3 is None:
+            return np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
+        ell = min(int(length or self.length), self.num_keypoints)
+        z2 = self.embed2d(desc2d)
+        out = np.empty((n, ell), dtype=np.int64)
+        step = max(1, 4_000_000 // max(self.num_keypoints, 1))
+        for a in range(0, n, step):
+            s = z2[a : a + step] @ self.z3.T
+            part = np.argpartition(-s, ell - 1, axis=1)[:, :ell]
+            order = np.argsort(-np.take_along_axis(s, part, axis=1), axis=1, kind="stable")
+            out[a : a + step] = np.take_along_axis(part, order, axis=1)
+        return out
+
+    def ranks(self, desc2d: np.ndarray, true_kp: np.ndarray) -> np.ndarray:
+        """Rank (0 = first) of each 2D descriptor's true 3D keypoint among all keypoints."""
+        z2 = self.embed2d(desc2d)
+        out = np.empty(desc2d.shape[0], dtype=np.int64)
+        step = max(1, 4_000_000 // max(self.num_keypoints, 1))
+        for a in range(0, desc2d.shape[0], step):
+            s = z2[a : a + step] @ self.z3.T
+            t = s[np.arange(s.shape[0]), true_kp[a : a + step]]
+            out[a : a + step] = (s > t[:, None]).sum(axis=1)
+        return out
+
+
+@dataclass
+class Matcher:
+    """A trained Descriptor-Matcher: forest, shortlist, operating threshold and metadata."""
+
+    forest: Any
+    shortlist: Shortlist
+    threshold: float
+    meta: dict[str, Any]
+
+    def score(self, desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
+        """Forest probability that each (3D, 2D) pair is a match."""
+        if desc3d.shape[0] == 0:
+            return np.zeros(0, dtype=np.float32)
+        return self.forest.predict_proba(pair_features(desc3d, desc2d))[:, 1].astype(np.float32)
+
+
+def _forest(settings: Mapping[str, Any], *, seed: int, threads: int) -> Any:
+    from sklearn.ensemble import RandomForestClassifier
+
+    return RandomForestClassifier(**settings, n_jobs=threads, random_state=seed)
+
+
+def _metrics(y: np.ndarray, p: np.ndarray, threshold: float | None = None) -> dict[str, float]:
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    out = {
+        "roc_auc": float(roc_auc_score(y, p)),
+        "average_precision": float(average_precision_score(y, p)),
+    }
+    if threshold is None:  # the F1-optimal threshold
+        grid = np.unique(np.round(p, 3))
+        best = (-1.0, 0.5)
+        for t in grid:
+            sel = p >= t
+            tp = float((sel & (y == 1)).sum())
+            if sel.sum() == 0 or tp == 0:
+                continue
+            prec, rec = tp / sel.sum(), tp / (y == 1).sum()
+            f1 = 2 * prec * rec / (prec + rec)
+            if f1 > best[0]:
+                best = (f1, float(t))
+        threshold = best[1]
+    sel = p >= threshold
+    tp = float((sel & (y == 1)).sum())
+    out["threshold"] = float(threshold)
+    out["precision"] = tp / max(float(sel.sum()), 1.0)
+    out["recall"] = tp / max(float((y == 1).sum()), 1.0)
+    return out
+
+
+def _subset(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
+    return np.sort(rng.choice(idx, n, replace=False)) if idx.size > n else idx
+
+
+def _auto_length(curve: dict[int, float], num_keypoints: int, cap: int) -> int:
+    """Shortest list beyond which a further candidate is hardly better than a random one:
+    the first length whose next step adds recall at under twice the random rate 1/K."""
+    lengths = sorted(curve)
+    for a, b in itertools.pairwise(lengths):
+        if b > cap:
+            return min(a, cap)
+        if (curve[b] - curve[a]) / (b - a) < 2.0 / max(num_keypoints, 1):
+            return a
+    return min(lengths[-1], cap)
+
+
+def train_matcher(
+    *, desc3d: np.ndarray, pairs: Mapping[str, np.ndarray], options: MatcherOptions
+) -> tuple[Matcher, dict[str, Any]]:
+    """Grid search on a grouped validation split, validation metrics, shortlist recall curve,
+    then the refit on all pairs (up to ``max_training_pairs``)."""
+    import sklearn
+    from sklearn.cross_decomposition import CCA
+    from sklearn.model_selection import GroupShuffleSplit
+
+    rng = np.random.default_rng(options.seed)
+    label = np.asarray(pairs["label"]).astype(np.int64)
+    kp = np.asarray(pairs["kp_index"]).astype(np.int64)
+    d2 = np.asarray(pairs["desc2d"])
+    if label.sum() == 0 or (label == 0).sum() == 0:
+        raise ValueError("matcher: the training pairs need both positives and negatives")
+    split = GroupShuffleSplit(
+        n_splits=1, test_size=options.validation_fraction, random_state=options.seed
+    )
+    tr, va = next(split.split(kp, label, groups=kp))
+    report: dict[str, Any] = {
+        "pairs": int(label.size),
+        "positives": int(label.sum()),
+        "train_pairs": int(tr.size),
+        "validation_pairs": int(va.size),
+        "validation_keypoints": int(np.unique(kp[va]).size),
+        "grouped_by": "3D keypoint",
+    }
+    tune = _subset(rng, tr, options.max_tuning_pairs)
+    val = _subset(rng, va, max(options.max_tuning_pairs // 2, 1))
+    x_tune, y_tune = pair_features(desc3d[kp[tune]], d2[tune]), label[tune]
+    x_val, y_val = pair_features(desc3d[kp[val]], d2[val]), label[val]
+    keys = sorted(options.grid)
+    trials = []
+    for values in itertools.product(*(options.grid[k] for k in keys)):
+        settings = dict(zip(keys, values, strict=True))
+        t0 = time.perf_counter()
+        forest = _forest(settings, seed=options.seed, threads=options.num_threads).fit(
+            x_tune, y_tune
+        )
+        t1 = time.perf_counter()
+        p = forest.predict_proba(x_val)[:, 1]
+        t2 = time.perf_counter()
+        m = _metrics(y_val, p)
+        trials.append(
+            {
+                "settings": settings,
+                **m,
+                "fit_seconds": t1 - t0,
+                "us_per_pair": 1e6 * (t2 - t1) / max(len(y_val), 1),
+            }
+        )
+        logger.info(
+            "matcher grid %s: AUC %.4f AP %.4f (%.0f us/pair)",
+            settings,
+            m["roc_auc"],
+            m["average_precision"],
+            trials[-1]["us_per_pair"],
+        )
+    # the forest scores ~1e6 pairs per query: among settings within AP_TOLERANCE of the best
+    # average precision, the cheapest to evaluate wins
+    top = max(t["average_precision"] for t in trials)
+    best = min(
+        (t for t in trials if t["average_precision"] >= top - AP_TOLERANCE),
+        key=lambda t: t["us_per_pair"],
+    )
+    report["grid"] = trials
+    report["chosen"] = best["settings"]
+    report["validation"] = {
+        k: best[k] for k in ("roc_auc", "average_precision", "threshold", "precision", "recall")
+    }
+
+    # shortlist: CCA on positive train pairs, recall of the true 3D keypoint on validation
+    cca = None
+    curve: dict[int, float] = {}
+    length = desc3d.shape[0]
+    if options.shortlist == "cca":
+        pos_tr = _subset(rng, tr[label[tr] == 1], options.shortlist_fit_pairs)
+        cca = CCA(n_components=options.shortlist_components, max_iter=1000).fit(
+            _t3(desc3d[kp[pos_tr]]), _t2(d2[pos_tr])
+        )
+        sl = Shortlist(cca, desc3d, 1)
+        pos_va = va[label[va] == 1]
+        pos_va = _subset(rng, pos_va, 20_000)
+        ranks = sl.ranks(d2[pos_va], kp[pos_va])
+        curve = {n: float((ranks < n).mean()) for n in RECALL_LENGTHS if n <= desc3d.shape[0]}
+        length = (
+            _auto_length(curve, desc3d.shape[0], options.shortlist_max_length)
+            if options.shortlist_length == "auto"
+            else int(options.shortlist_length)
+        )
+        report["shortlist"] = {
+            "method": "cca",
+            "components": options.shortlist_components,
+            "keypoints": int(desc3d.shape[0]),
+            "recall": {str(k): v for k, v in curve.items()},
+            "random_recall": {str(k): k / desc3d.shape[0] for k in curve},
+            "length": int(length),
+            "length_rule": "auto: next step adds recall at < 2/K per candidate"
+            if options.shortlist_length == "auto"
+            else "configured",
+        }
+    else:
+        report["shortlist"] = {"method": "exhaustive", "length": int(length)}
+
+    # refit on all pairs: every positive (up to the cap), negatives fill the rest
+    pos_all = np.flatnonzero(label == 1)
+    neg_all = np.flatnonzero(label == 0)
+    n_pos = min(pos_all.size, options.max_training_pairs // 2)
+    pos_use = _subset(rng, pos_all, n_pos)
+    neg_use = _subset(rng, neg_all, min(neg_all.size, options.max_training_pairs - n_pos))
+    use = np.sort(np.concatenate([pos_use, neg_use]))
+    t0 = time.perf_counter()
+    forest = _forest(best["settings"], seed=options.seed, threads=options.num_threads).fit(
+        pair_features(desc3d[kp[use]], d2[use]), label[use]
+    )
+    report["refit"] = {
+        "pairs": int(use.size),
+        "positives": int(pos_use.size),
+        "seconds": time.perf_counter() - t0,
+    }
+    meta = {
+        "version": MATCHER_VERSION,
+        "layout": {
+            "input": f"[3D descriptor ({desc3d.shape[1]} float32), 2D SIFT (128 uint8 as float32)]",
+            "dims": int(desc3d.shape[1] + 128),
+        },
+        "settings": best["settings"],
+        "threshold": best["threshold"],
+        "options": asdict(options),
+        "versions": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "scikit-learn": sklearn.__version__,
+        },
+    }
+    matcher = Matcher(forest, Shortlist(cca, desc3d, length), best["threshold"], meta)
+    return matcher, report
+
+
+def save_matcher(path: Path, matcher: Matcher) -> Path:
+    """joblib dump, atomically."""
+    import joblib
+
+    with atomic_path(path) as tmp:
+        joblib.dump(
+            {
+                "forest": matcher.forest,
+                "cca": matcher.shortlist.cca,
+                "length": matcher.shortlist.length,
+                "threshold": matcher.threshold,
+                "meta": matcher.meta,
+            },
+            tmp,
+            compress=3,
+        )
+    return Path(path)
+
+
+def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
+    """The saved matcher, with its shortlist set up for the map's 3D descriptors."""
+    import joblib
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"No matcher at {path}")
+    d = joblib.load(path)
+    if desc3d.shape[1] + 128 != d["meta"]["layout"]["dims"]:
+        raise ValueError(
+            f"{path}: trained on {d['meta']['layout']['dims'] - 128}-D 3D descriptors, "
+            f"got {desc3d.shape[1]}-D"
+        )
+    return Matcher(d["forest"], Shortlist(d["cca"], desc3d, d["length"]), d["threshold"], d["meta"])
+
+
+def run_train_matcher(
+    *,
+    features_path: Path,
+    pairs_path: Path,
+    out: Path,
+    validation_out: Path,
+    options: MatcherOptions,
+) -> dict[str, Any]:
+    """The stage: ``model/matcher.joblib`` and ``model/validation.json``."""
+    from descloc.features import read_features3d
+    from descloc.pairs import read_pairs
+
+    f = read_features3d(Path(features_path))
+    matcher, report = train_matcher(
+        desc3d=f.descriptors, pairs=read_pairs(Path(pairs_path)), options=options
+    )
+    save_matcher(Path(out), matcher)
+    write_json(
+        Path(validation_out), {"features3d": str(features_path), **report, "meta": matcher.meta}
+    )
+    return report
+
+
+def matcher_options(params: Mapping[str, Any], *, seed: int, threads: int) -> MatcherOptions:
+    """MatcherOptions from a dataset's validated ``params`` (section matcher)."""
+    return MatcherOptions(**params["matcher"], seed=seed, num_threads=threads)
+
+
+__all__ = [
+    "Matcher",
+    "MatcherOptions",
+    "Shortlist",
+    "load_matcher",
+    "matcher_options",
+    "pair_features",
+    "run_train_matcher",
+    "save_matcher",
+    "train_matcher",
+]

@@ -1,0 +1,19 @@
+rule train_matcher:
+    input:
+        features=features3d_for_training,
+        pairs="results/{dataset}/train/pairs.npz",
+    output:
+        matcher="results/{dataset}/model/matcher.joblib",
+        validation="results/{dataset}/model/validation.json",
+    log:
+        "logs/train_matcher/{dataset}.log",
+    benchmark:
+        "benchmarks/train_matcher/{dataset}.tsv"
+    threads: 2
+    resources:
+        mem_mb=8000,
+    params:
+        params=stage_params("matcher"),
+        seed=CFG.seed,
+    script:
+        "../scripts/train_matcher.py"

@@ -1,0 +1,19 @@
+"""Adapter: rule baseline_index -> descloc.baseline.BaselineIndex.build / save."""
+
+from pathlib import Path
+
+from descloc.baseline import BaselineIndex
+from descloc.datasets.base import read_split
+from descloc.localize import baseline_options
+from descloc.logutil import step_logging
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+with step_logging(snakemake.log[0], step="baseline_index", dataset=snakemake.wildcards.dataset):
+    split = read_split(Path(snakemake.input.split).parent)
+    BaselineIndex.build(
+        Path(snakemake.input.model),
+        Path(snakemake.input.database),
+        set(split.loc[split.split == "train", "image"]),
+        baseline_options(snakemake.params.params, threads=1, seed=snakemake.params.seed),
+    ).save(Path(snakemake.output.index))

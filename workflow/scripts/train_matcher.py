@@ -1,0 +1,19 @@
+"""Adapter: rule train_matcher -> descloc.matcher.run_train_matcher."""
+
+from pathlib import Path
+
+from descloc.logutil import step_logging
+from descloc.matcher import matcher_options, run_train_matcher
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+with step_logging(snakemake.log[0], step="train_matcher", dataset=snakemake.wildcards.dataset):
+    run_train_matcher(
+        features_path=Path(snakemake.input.features),
+        pairs_path=Path(snakemake.input.pairs),
+        out=Path(snakemake.output.matcher),
+        validation_out=Path(snakemake.output.validation),
+        options=matcher_options(
+            snakemake.params.params, seed=snakemake.params.seed, threads=snakemake.threads
+        ),
+    )
