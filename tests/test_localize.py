@@ -1,0 +1,134 @@
+"""Query localization plumbing: chunks, camera handling, failures recorded per query, poses.csv
+columns; and the Descriptor-Matcher localizer on exact synthetic 2D-3D data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pycolmap
+import pytest
+
+from descloc.datasets.base import Camera
+from descloc.features2d import Features2D
+from descloc.geometry import rotation_error_deg
+from descloc.localize import (
+    POSE_COLUMNS,
+    DescriptorMatcherLocalizer,
+    LocalizeOptions,
+    QueryResult,
+    chunk_queries,
+    localize_queries,
+    merge_chunks,
+    pinhole_view,
+    query_camera,
+    write_results,
+)
+
+
+def _split(tmp_path: Path, n_query: int = 7) -> Path:
+    rows = [(f"train/{i:03d}.jpg", "train") for i in range(5)]
+    rows += [(f"query/{i:03d}.jpg", "query") for i in range(n_query)]
+    pd.DataFrame(rows, columns=["image", "split"]).to_csv(tmp_path / "split.csv", index=False)
+    return tmp_path
+
+
+def test_chunks_partition_the_queries(tmp_path: Path) -> None:
+    d = _split(tmp_path)
+    parts = [chunk_queries(d, k, 3) for k in range(3)]
+    flat = sorted(sum(parts, []))
+    assert flat == sorted(f"query/{i:03d}.jpg" for i in range(7))
+    assert all(parts) and len(set(flat)) == 7
+    with pytest.raises(ValueError, match="outside"):
+        chunk_queries(d, 3, 3)
+
+
+def test_failures_are_rows_and_poses_csv_has_the_issue_columns(tmp_path: Path) -> None:
+    cams = {"query/a.jpg": Camera(model="PINHOLE", width=64, height=48, params=(50, 50, 32, 24))}
+
+    class Never:
+        def localize(self, name, feats, camera):  # pragma: no cover - never reached
+            raise AssertionError
+
+    # the image does not exist: the error is recorded in the row, the loop goes on
+    results = localize_queries(
+        Never(), image_dir=tmp_path, names=["query/a.jpg", "query/b.jpg"], cameras=cams,
+        model=None, options=LocalizeOptions(),
+    )  # fmt: skip
+    assert [r.registered for r in results] == [False, False]
+    assert "No image at" in results[0].reason and "No intrinsics" in results[1].reason
+    ok = QueryResult("query/c.jpg", True, np.eye(3), np.array([1.0, 2, 3]), 40, 100, 1.5)
+    write_results(tmp_path / "chunks" / "0.csv", results[:1])
+    write_results(tmp_path / "chunks" / "1.csv", [results[1], ok])
+    df = merge_chunks(
+        [tmp_path / "chunks" / "0.csv", tmp_path / "chunks" / "1.csv"],
+        tmp_path / "poses.csv",
+        tmp_path / "details.csv",
+    )
+    poses = pd.read_csv(tmp_path / "poses.csv")
+    assert list(poses.columns) == POSE_COLUMNS
+    assert poses.image.tolist() == ["query/a.jpg", "query/b.jpg", "query/c.jpg"]
+    assert poses.registered.tolist() == [False, False, True]
+    assert poses.loc[2, ["qw", "tx", "ty", "tz"]].tolist() == [1.0, 1.0, 2.0, 3.0]
+    assert poses.loc[0, ["qw", "tx"]].isna().all()
+    assert "reason" in df.columns
+
+
+def test_pinhole_view_undistorts() -> None:
+    cam = pycolmap.Camera(model="SIMPLE_RADIAL", width=640, height=480, params=[500, 320, 240, 0.1])
+    rays = np.array([[0.3, -0.2], [0.0, 0.0], [-0.4, 0.25]])
+    px = cam.img_from_cam(np.c_[rays, np.ones(3)])
+    und, K = pinhole_view(cam, px)
+    np.testing.assert_allclose(und, (K @ np.c_[rays, np.ones(3)].T).T[:, :2], atol=1e-6)
+    assert K[0, 0] == 500 and K[0, 2] == 320
+
+
+def test_query_camera_prefers_cameras_csv_and_names_the_missing_one() -> None:
+    cams = {"q.jpg": Camera(model="SIMPLE_PINHOLE", width=10, height=8, params=(9.0, 5.0, 4.0))}
+    cam = query_camera("q.jpg", cams, None)
+    assert cam.model.name == "SIMPLE_PINHOLE" and cam.width == 10
+    with pytest.raises(KeyError, match="other.jpg"):
+        query_camera("other.jpg", cams, None)
+
+
+class _OracleMatcher:
+    """Stands in for the trained forest: shortlist = every keypoint, score 1 for the true
+    partner (known from construction), small noise elsewhere. Tests the selection and pose
+    plumbing, not learning (that is test_matcher's)."""
+
+    def __init__(self, truth: np.ndarray, k: int) -> None:
+        self.truth, self.k = truth, k
+
+        class SL:
+            def candidates(_self, d2, length=None):
+                return np.broadcast_to(np.arange(k), (d2.shape[0], k))
+
+        self.shortlist = SL()
+
+    def score(self, desc3d, desc2d):
+        # descriptors encode identity: desc3d[:,0] = keypoint id, desc2d[:,0] = partner id
+        return np.where(desc3d[:, 0] == desc2d[:, 0].astype(np.float32), 0.9, 0.1).astype(
+            np.float32
+        )
+
+
+def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
+    rng = np.random.default_rng(0)
+    k = 200
+    pts3d = np.c_[rng.uniform(-4, 4, (k, 2)), rng.uniform(6, 12, k)]
+    cam = pycolmap.Camera(model="PINHOLE", width=640, height=480, params=[525, 525, 320, 240])
+    uv = cam.img_from_cam(pts3d) + rng.normal(0, 0.5, (k, 2))
+    inside = (uv[:, 0] > 0) & (uv[:, 0] < 640) & (uv[:, 1] > 0) & (uv[:, 1] < 480)
+    ids = np.flatnonzero(inside)
+    desc3d = np.zeros((k, 32), np.float32)
+    desc3d[:, 0] = np.arange(k)
+    d2 = np.zeros((ids.size, 128), np.uint8)
+    d2[:, 0] = ids % 256  # k <= 256: the id survives uint8
+    feats = Features2D(uv[ids].astype(np.float32), np.ones(ids.size, np.float32), d2)
+    loc = DescriptorMatcherLocalizer(_OracleMatcher(ids, k), pts3d, desc3d, LocalizeOptions())
+    r = loc.localize("q", feats, cam)
+    assert r.registered, r.reason
+    assert r.inliers >= 0.9 * ids.size and r.matches == ids.size
+    assert np.linalg.norm(-r.R.T @ r.t) < 0.02  # the camera sits at the origin
+    assert rotation_error_deg(np.eye(3), r.R) < 0.1
