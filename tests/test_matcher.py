@@ -59,7 +59,9 @@ def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
     # the shortlist finds true partners far above chance (random recall@L = L / K)
     curve = {int(k): r for k, r in report["shortlist"]["recall"].items()}
     assert curve[10] > 5 * 10 / 600
-    assert all(a <= b for a, b in zip(list(curve.values())[:-1], list(curve.values())[1:], strict=True))
+    assert all(
+        a <= b for a, b in zip(list(curve.values())[:-1], list(curve.values())[1:], strict=True)
+    )
     assert 1 <= report["shortlist"]["length"] <= options.shortlist_max_length
     # scores: a fresh true pair beats a fresh wrong pair on average
     rows = np.arange(0, 600, 7)
