@@ -39,6 +39,7 @@ class LocalizeOptions:
     sift: SparseOptions = field(default_factory=SparseOptions)  # the sparse stage's SIFT
     max_query_features: int | None = None  # DM: use at most this many (largest-scale) features
     shortlist_length: int | None = None  # DM: candidates per 2D feature; None: the matcher's
+    pair_budget: int | None = 600_000  # DM: most (2D, 3D) pairs the forest scores per query
     min_score: float = 0.0  # DM: a selected match needs at least this forest probability
     max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator
     max_per_keypoint: int = 1  # DM: 2D features one 3D keypoint may be matched with
@@ -125,19 +126,24 @@ class DescriptorMatcherLocalizer:
         if o.max_query_features is not None and idx.size > o.max_query_features:
             idx = np.sort(np.argsort(-features.scales, kind="stable")[: o.max_query_features])
         d2 = features.descriptors[idx]
-        cand = self.matcher.shortlist.candidates(d2, o.shortlist_length)
+        cand, sim = self.matcher.shortlist.candidates_with_similarity(d2, o.shortlist_length)
+        n, ell = cand.shape
+        # the forest scores at most pair_budget pairs: the most similar ones in the shortlist
+        # space over the whole image (a feature with only poor candidates gets fewer)
+        rows, cols = np.nonzero(np.ones((n, ell), dtype=bool))
+        if o.pair_budget is not None and rows.size > o.pair_budget:
+            top = np.argpartition(-sim.reshape(-1), o.pair_budget - 1)[: o.pair_budget]
+            top.sort()
+            rows, cols = rows[top], cols[top]
         t1 = time.perf_counter()
         timing["shortlist"] = t1 - t0
-        n, ell = cand.shape
-        scores = np.empty((n, ell), dtype=np.float32)
-        step = max(1, SCORE_CHUNK_PAIRS // max(ell, 1))  # bounded memory, cache-friendly
-        for a in range(0, n, step):
-            c = cand[a : a + step]
-            scores[a : a + step] = self.matcher.score(
-                self.desc3d[c.reshape(-1)], np.repeat(d2[a : a + step], ell, axis=0)
-            ).reshape(c.shape)
+        scores = np.full((n, ell), -1.0, dtype=np.float32)
+        for a in range(0, rows.size, SCORE_CHUNK_PAIRS):
+            r, c = rows[a : a + SCORE_CHUNK_PAIRS], cols[a : a + SCORE_CHUNK_PAIRS]
+            scores[r, c] = self.matcher.score(self.desc3d[cand[r, c]], d2[r])
         t2 = time.perf_counter()
         timing["forest"] = t2 - t1
+        timing["pairs"] = float(rows.size)
         # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
         best = np.argmax(scores, axis=1)
         s = scores[np.arange(n), best]

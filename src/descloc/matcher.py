@@ -41,7 +41,7 @@ class MatcherOptions:
     validation_fraction: float = 0.15  # held-out share of the 3D keypoints (grouped split)
     grid: dict[str, list[Any]] = field(default_factory=_default_grid)  # forest settings tried
     max_tuning_pairs: int = 60_000  # pairs the grid search fits on (random subset)
-    max_training_pairs: int = 150_000  # pairs of the final refit (positives first)
+    max_training_pairs: int = 150_000  # pairs of the final refit (stratified subset)
     shortlist: Literal["cca", "exhaustive"] = "cca"  # exhaustive: the forest scores every pair
     shortlist_components: int = 16  # dimensions of the shared space
     shortlist_fit_pairs: int = 20_000  # positive pairs the CCA is fitted on
@@ -119,19 +119,30 @@ class Shortlist:
 
     def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
         """(N, L) indices of the L best 3D keypoints per 2D descriptor (all K if exhaustive)."""
+        return self.candidates_with_similarity(desc2d, length)[0]
+
+    def candidates_with_similarity(
+        self, desc2d: np.ndarray, length: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(N, L) candidate indices, best first, and their (N, L) cosine similarities (ones
+        when exhaustive)."""
         n = desc2d.shape[0]
         if self.z3 is None:
-            return np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
+            idx = np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
+            return idx, np.ones(idx.shape, dtype=np.float32)
         ell = min(int(length or self.length), self.num_keypoints)
         z2 = self.embed2d(desc2d)
         out = np.empty((n, ell), dtype=np.int64)
+        sim = np.empty((n, ell), dtype=np.float32)
         step = max(1, 4_000_000 // max(self.num_keypoints, 1))
         for a in range(0, n, step):
             s = z2[a : a + step] @ self.z3.T
             part = np.argpartition(-s, ell - 1, axis=1)[:, :ell]
-            order = np.argsort(-np.take_along_axis(s, part, axis=1), axis=1, kind="stable")
+            ps = np.take_along_axis(s, part, axis=1)
+            order = np.argsort(-ps, axis=1, kind="stable")
             out[a : a + step] = np.take_along_axis(part, order, axis=1)
-        return out
+            sim[a : a + step] = np.take_along_axis(ps, order, axis=1)
+        return out, sim
 
     def ranks(self, desc2d: np.ndarray, true_kp: np.ndarray) -> np.ndarray:
         """Rank (0 = first) of each 2D descriptor's true 3D keypoint among all keypoints."""
@@ -315,12 +326,13 @@ def train_matcher(
     else:
         report["shortlist"] = {"method": "exhaustive", "length": int(length)}
 
-    # refit on all pairs: every positive (up to the cap), negatives fill the rest
+    # refit on all pairs (a random subset of max_training_pairs, stratified so that the class
+    # ratio, and with it the meaning of the operating threshold, stays the validated one)
     pos_all = np.flatnonzero(label == 1)
     neg_all = np.flatnonzero(label == 0)
-    n_pos = min(pos_all.size, options.max_training_pairs // 2)
-    pos_use = _subset(rng, pos_all, n_pos)
-    neg_use = _subset(rng, neg_all, min(neg_all.size, options.max_training_pairs - n_pos))
+    keep = min(1.0, options.max_training_pairs / label.size)
+    pos_use = _subset(rng, pos_all, int(round(keep * pos_all.size)))
+    neg_use = _subset(rng, neg_all, int(round(keep * neg_all.size)))
     use = np.sort(np.concatenate([pos_use, neg_use]))
     t0 = time.perf_counter()
     forest = _forest(best["settings"], seed=options.seed, threads=options.num_threads).fit(

@@ -169,7 +169,7 @@ $defs:
               min_samples_split: {type: array, minItems: 1, items: {type: integer, minimum: 2}}
               max_features: {type: array, minItems: 1, items: {type: [string, number]}}
           max_tuning_pairs: {type: integer, minimum: 100, default: 60000, description: Pairs each grid setting is fitted on.}
-          max_training_pairs: {type: integer, minimum: 100, default: 150000, description: Pairs of the final refit (positives first).}
+          max_training_pairs: {type: integer, minimum: 100, default: 150000, description: Pairs of the final refit (a stratified random subset).}
           shortlist: {enum: [cca, exhaustive], default: cca, description: Candidate 3D keypoints per 2D feature; exhaustive lets the forest score every pair (small maps only).}
           shortlist_components: {type: integer, minimum: 1, default: 16, description: Dimensions of the CCA space.}
           shortlist_fit_pairs: {type: integer, minimum: 100, default: 20000, description: Positive pairs the CCA is fitted on.}
