@@ -179,6 +179,9 @@ def test_build_match_and_localize_synthetic(scene: Scene, kind: str) -> None:
     assert result.reason == ""
     assert result.num_matches == kp.size and result.num_inliers >= 0.95 * correct.sum()
     assert set(result.seconds) == {"match", "pose"}
+    again = localize_baseline(index, features, to_pycolmap_camera(CAMERA), options)
+    np.testing.assert_array_equal(again.cam_from_world_R, result.cam_from_world_R)  # seeded
+    np.testing.assert_array_equal(again.cam_from_world_t, result.cam_from_world_t)
     pos, rot = _errors(scene.query_pose, result.cam_from_world_R, result.cam_from_world_t)
     print(f"{kind}: {result.num_inliers}/{result.num_matches} inliers, {pos:.5f} m, {rot:.4f} deg")
     assert pos < 0.01 and rot < 0.1

@@ -54,7 +54,9 @@ def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
     assert report["validation_keypoints"] == pytest.approx(0.15 * 600, abs=2)
     assert len(report["grid"]) == 2 and report["chosen"] in [t["settings"] for t in report["grid"]]
     v = report["validation"]
-    assert v["roc_auc"] > 0.7  # learnable on unseen keypoints; chance is 0.5
+    # validation negatives include shortlist hard negatives: harder than random ones
+    assert v["roc_auc"] > 0.6  # learnable on unseen keypoints; chance is 0.5
+    assert 0 <= v["shortlist_top1"] <= 1 and v["shortlist_top1_queries"] > 0
     assert 0 < v["precision"] <= 1 and 0 < v["recall"] <= 1
     # the shortlist finds true partners far above chance (random recall@L = L / K)
     curve = {int(k): r for k, r in report["shortlist"]["recall"].items()}

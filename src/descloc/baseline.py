@@ -13,16 +13,31 @@ Matching (:meth:`BaselineIndex.match`): each query descriptor takes its ``k`` ne
 observations. The ratio test (Lowe) compares the nearest one with the nearest observation of a
 **different** 3D point: a point's observations are near-duplicates of one another, so the
 plain second neighbour would reject almost every correct match. When all ``k`` neighbours see
-the nearest point, the k-th distance is a lower bound of that competitor's distance and the
-match is kept only if it passes against the bound (sound: it would pass against the true one).
-Then one-to-one as in COLMAP: a 3D point claimed by several query keypoints keeps the one with
-the smallest descriptor distance (ties: the lowest keypoint index); the others are dropped, not
-re-assigned to their second choice.
+the nearest point, the farthest of them is a lower bound of the other point's distance: a match
+that passes against the bound is kept (it would pass against the true distance); one that does
+not is searched again with 4k neighbours (up to ``MAX_K``), so long tracks do not reject good
+matches (on the synthetic scene, 72 train images, 2-3% of the descriptors need that second,
+64-neighbour search; none on herzjesu25). Then one-to-one as in COLMAP: a 3D point claimed by
+several query keypoints keeps the one with the smallest descriptor distance (ties: the lowest
+keypoint index); the others are dropped, not re-assigned to their second choice.
 
-Measured on herzjesu25 (94,758 indexed observations of 19,860 points, 10-14k query SIFT, 2
-cores): see the module's report in the session notes; HNSW (M 32, efSearch 64, k 16) keeps
->= 99% of the exact search's final matches and is an order of magnitude faster per query, so it
-is the default; ``exact`` is there for reference and for tiny models.
+Default index, measured on the 2-core development machine (shared, so times are +-30%), final
+matches of HNSW that are also exact-search matches ("recall"), per query image:
+
+- herzjesu25 (94,758 observations of 19,860 points, 10-14k query SIFT): exact 2.2-2.7 s;
+  HNSW M 16, efConstruction 80 (build 11.7 s): efSearch 16 0.38 s / 0.9973, efSearch 32
+  0.62 s / 0.9996, efSearch 64 1.04 s / 0.9999 (efConstruction 40: build 4.7 s, 0.9977 at
+  efSearch 32). M 32 was slower at equal recall; IVF (1024 lists) needed nprobe 16 (0.67 s)
+  for 0.9969.
+- templering (37,057 observations, 1.3-1.7k query SIFT): exact 0.29 s, HNSW efSearch 32
+  0.06 s / 0.9996.
+- synthetic (315,686 observations, 4-6k query SIFT): exact 7.2 s, HNSW (build 80 s) efSearch
+  32 0.57 s / 0.9972, efSearch 64 0.94 s / 0.9994.
+
+The position / rotation errors of the poses from HNSW and from exact matches differ by at most
+0.2 mm / 0.001 deg on every query of the three datasets, so HNSW (M 16, efConstruction 80,
+efSearch 32) is the default: 4-13x faster per query at the cost of a one-off build; ``exact``
+suits tiny models or a reference run.
 
 Pose: ``pycolmap.estimate_and_refine_absolute_pose`` (P3P LO-RANSAC + nonlinear refinement),
 inlier threshold ``max_error_px`` in COLMAP pixels (top-left pixel centre at (0.5, 0.5)),
@@ -67,7 +82,7 @@ class BaselineOptions:
     index: str = "hnsw"  # "hnsw" (faiss HNSW, approximate) or "exact" (faiss brute force)
     k: int = 16  # neighbours searched per query descriptor (to find another point's nearest)
     hnsw_m: int = 16  # HNSW graph degree
-    ef_construction: int = 80  # HNSW build beam width
+    ef_construction: int = 80  # HNSW build beam width (build time grows with it)
     ef_search: int = 32  # HNSW search beam width (at least k)
     min_track_length: int = 2  # train observations a sparse point needs to be indexed
     max_error_px: float = 12.0  # RANSAC inlier threshold for estimate_and_refine_absolute_pose

@@ -38,8 +38,9 @@ class LocalizeOptions:
 
     sift: SparseOptions = field(default_factory=SparseOptions)  # the sparse stage's SIFT
     max_query_features: int | None = None  # DM: use at most this many (largest-scale) features
-    shortlist_length: int | None = None  # DM: candidates per 2D feature; None: the matcher's
-    pair_budget: int | None = 600_000  # DM: most (2D, 3D) pairs the forest scores per query
+    shortlist_length: int | None = None  # DM: candidates per 2D feature; None: from pair_budget
+    pair_budget: int | None = 800_000  # DM: pairs the forest scores per query (spread evenly;
+    # None with no shortlist_length: the matcher's validated length)
     min_score: float = 0.0  # DM: a selected match needs at least this forest probability
     max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator
     max_per_keypoint: int = 1  # DM: 2D features one 3D keypoint may be matched with
@@ -126,15 +127,13 @@ class DescriptorMatcherLocalizer:
         if o.max_query_features is not None and idx.size > o.max_query_features:
             idx = np.sort(np.argsort(-features.scales, kind="stable")[: o.max_query_features])
         d2 = features.descriptors[idx]
-        cand, sim = self.matcher.shortlist.candidates_with_similarity(d2, o.shortlist_length)
+        # a fixed forest cost per query: pair_budget pairs, spread evenly over the features
+        length = o.shortlist_length
+        if length is None and o.pair_budget is not None:
+            length = max(1, min(o.pair_budget // max(len(d2), 1), len(self.desc3d)))
+        cand = self.matcher.shortlist.candidates(d2, length)
         n, ell = cand.shape
-        # the forest scores at most pair_budget pairs: the most similar ones in the shortlist
-        # space over the whole image (a feature with only poor candidates gets fewer)
         rows, cols = np.nonzero(np.ones((n, ell), dtype=bool))
-        if o.pair_budget is not None and rows.size > o.pair_budget:
-            top = np.argpartition(-sim.reshape(-1), o.pair_budget - 1)[: o.pair_budget]
-            top.sort()
-            rows, cols = rows[top], cols[top]
         t1 = time.perf_counter()
         timing["shortlist"] = t1 - t0
         scores = np.full((n, ell), -1.0, dtype=np.float32)

@@ -6,6 +6,7 @@ types, where each 2D descriptor's nearest 3D keypoints are the forest's candidat
 from __future__ import annotations
 
 import itertools
+import json
 import logging
 import platform
 import time
@@ -22,13 +23,13 @@ logger = logging.getLogger(__name__)
 
 MATCHER_VERSION = 1
 RECALL_LENGTHS = (5, 10, 25, 50, 100, 200, 400, 800)
-AP_TOLERANCE = 0.005
+TOP1_TOLERANCE = 0.01
 
 
 def _default_grid() -> dict[str, list[Any]]:
     return {
-        "n_estimators": [32],
-        "max_depth": [12, 18, 24],
+        "n_estimators": [32, 64],
+        "max_depth": [12, 24],
         "min_samples_leaf": [4],
         "max_features": ["sqrt"],
     }
@@ -42,6 +43,8 @@ class MatcherOptions:
     grid: dict[str, list[Any]] = field(default_factory=_default_grid)  # forest settings tried
     max_tuning_pairs: int = 60_000  # pairs the grid search fits on (random subset)
     max_training_pairs: int = 150_000  # pairs of the final refit (stratified subset)
+    hard_negative_ratio: int = 4  # shortlist hard negatives per positive (0: none)
+    top1_queries: int = 2000  # validation positives of the shortlist top-1 criterion
     shortlist: Literal["cca", "exhaustive"] = "cca"  # exhaustive: the forest scores every pair
     shortlist_components: int = 16  # dimensions of the shared space
     shortlist_fit_pairs: int = 20_000  # positive pairs the CCA is fitted on
@@ -222,11 +225,75 @@ def _auto_length(curve: dict[int, float], num_keypoints: int, cap: int) -> int:
     return min(lengths[-1], cap)
 
 
+def _hard_negatives(
+    sl: Shortlist,
+    rows: np.ndarray,
+    kp: np.ndarray,
+    d2: np.ndarray,
+    points3D: np.ndarray | None,
+    beta: float,
+    per_positive: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Negatives the forest meets at query time: shortlist candidates of a positive's 2D
+    descriptor whose 3D keypoint lies farther than beta from the true one. Returns (3D keypoint
+    index, row of the 2D descriptor) pairs."""
+    if per_positive <= 0 or rows.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    cand = sl.candidates(d2[rows])
+    pick = rng.integers(0, cand.shape[1], size=(rows.size, per_positive))
+    neg = np.take_along_axis(cand, pick, axis=1)
+    true = kp[rows][:, None]
+    if points3D is not None:
+        far = np.linalg.norm(points3D[neg] - points3D[true], axis=2) > beta
+    else:
+        far = neg != true
+    r = np.broadcast_to(rows[:, None], neg.shape)
+    return neg[far], r[far]
+
+
+def _top1_in_shortlist(
+    forest: Any,
+    sl: Shortlist,
+    desc3d: np.ndarray,
+    d2: np.ndarray,
+    true_kp: np.ndarray,
+    points3D: np.ndarray | None,
+    radius: float,
+) -> tuple[float, int]:
+    """Among validation positives with a correct candidate in their shortlist, the share for
+    which the forest's best candidate is correct: the decision it makes per query feature.
+    Correct: the true 3D keypoint, or one within ``radius`` of it (keypoints found at
+    neighbouring scales sit a voxel apart and serve the pose equally)."""
+    cand = sl.candidates(d2)
+    if points3D is not None and radius > 0:
+        ok = np.linalg.norm(points3D[cand] - points3D[true_kp][:, None], axis=2) <= radius
+    else:
+        ok = cand == true_kp[:, None]
+    hit = ok.any(axis=1)
+    if not hit.any():
+        return 0.0, 0
+    c, q, okh = cand[hit], d2[hit], ok[hit]
+    n, ell = c.shape
+    p = forest.predict_proba(pair_features(desc3d[c.reshape(-1)], np.repeat(q, ell, axis=0)))
+    best = np.argmax(p[:, 1].reshape(n, ell), axis=1)
+    return float(np.mean(okh[np.arange(n), best])), int(n)
+
+
 def train_matcher(
-    *, desc3d: np.ndarray, pairs: Mapping[str, np.ndarray], options: MatcherOptions
+    *,
+    desc3d: np.ndarray,
+    pairs: Mapping[str, np.ndarray],
+    options: MatcherOptions,
+    points3D: np.ndarray | None = None,
+    alpha: float = 0.0,
+    beta: float = 0.0,
 ) -> tuple[Matcher, dict[str, Any]]:
-    """Grid search on a grouped validation split, validation metrics, shortlist recall curve,
-    then the refit on all pairs (up to ``max_training_pairs``)."""
+    """Shortlist (CCA) and its recall curve, hard negatives from it, grid search on a grouped
+    validation split, validation metrics, then the refit on all pairs.
+
+    ``points3D`` (K, 3), ``alpha`` and ``beta`` (the pairs' α and β, map units) let hard
+    negatives respect β and count a candidate within 2α of the true keypoint as correct."""
     import sklearn
     from sklearn.cross_decomposition import CCA
     from sklearn.model_selection import GroupShuffleSplit
@@ -249,63 +316,18 @@ def train_matcher(
         "validation_keypoints": int(np.unique(kp[va]).size),
         "grouped_by": "3D keypoint",
     }
-    tune = _subset(rng, tr, options.max_tuning_pairs)
-    val = _subset(rng, va, max(options.max_tuning_pairs // 2, 1))
-    x_tune, y_tune = pair_features(desc3d[kp[tune]], d2[tune]), label[tune]
-    x_val, y_val = pair_features(desc3d[kp[val]], d2[val]), label[val]
-    keys = sorted(options.grid)
-    trials = []
-    for values in itertools.product(*(options.grid[k] for k in keys)):
-        settings = dict(zip(keys, values, strict=True))
-        t0 = time.perf_counter()
-        forest = _forest(settings, seed=options.seed, threads=options.num_threads).fit(
-            x_tune, y_tune
-        )
-        t1 = time.perf_counter()
-        p = forest.predict_proba(x_val)[:, 1]
-        t2 = time.perf_counter()
-        m = _metrics(y_val, p)
-        trials.append(
-            {
-                "settings": settings,
-                **m,
-                "fit_seconds": t1 - t0,
-                "us_per_pair": 1e6 * (t2 - t1) / max(len(y_val), 1),
-            }
-        )
-        logger.info(
-            "matcher grid %s: AUC %.4f AP %.4f (%.0f us/pair)",
-            settings,
-            m["roc_auc"],
-            m["average_precision"],
-            trials[-1]["us_per_pair"],
-        )
-    # the forest scores ~1e6 pairs per query: among settings within AP_TOLERANCE of the best
-    # average precision, the cheapest to evaluate wins
-    top = max(t["average_precision"] for t in trials)
-    best = min(
-        (t for t in trials if t["average_precision"] >= top - AP_TOLERANCE),
-        key=lambda t: t["us_per_pair"],
-    )
-    report["grid"] = trials
-    report["chosen"] = best["settings"]
-    report["validation"] = {
-        k: best[k] for k in ("roc_auc", "average_precision", "threshold", "precision", "recall")
-    }
 
     # shortlist: CCA on positive train pairs, recall of the true 3D keypoint on validation
     cca = None
     curve: dict[int, float] = {}
     length = desc3d.shape[0]
+    pos_va = _subset(rng, va[label[va] == 1], 20_000)
     if options.shortlist == "cca":
         pos_tr = _subset(rng, tr[label[tr] == 1], options.shortlist_fit_pairs)
         cca = CCA(n_components=options.shortlist_components, max_iter=1000).fit(
             _t3(desc3d[kp[pos_tr]]), _t2(d2[pos_tr])
         )
-        sl = Shortlist(cca, desc3d, 1)
-        pos_va = va[label[va] == 1]
-        pos_va = _subset(rng, pos_va, 20_000)
-        ranks = sl.ranks(d2[pos_va], kp[pos_va])
+        ranks = Shortlist(cca, desc3d, 1).ranks(d2[pos_va], kp[pos_va])
         curve = {n: float((ranks < n).mean()) for n in RECALL_LENGTHS if n <= desc3d.shape[0]}
         length = (
             _auto_length(curve, desc3d.shape[0], options.shortlist_max_length)
@@ -325,22 +347,100 @@ def train_matcher(
         }
     else:
         report["shortlist"] = {"method": "exhaustive", "length": int(length)}
+    sl = Shortlist(cca, desc3d, length)
+
+    # hard negatives (shortlist candidates) beside the random beta negatives of pairs.npz
+    def with_hard(rows: np.ndarray, n_pos_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pos_rows = rows[label[rows] == 1]
+        src = _subset(rng, pos_rows, n_pos_rows)
+        hk, hr = _hard_negatives(sl, src, kp, d2, points3D, beta, options.hard_negative_ratio, rng)
+        k = np.concatenate([kp[rows], hk])
+        r = np.concatenate([rows, hr])
+        y = np.concatenate([label[rows], np.zeros(hk.size, np.int64)])
+        return k, r, y
+
+    tune = _subset(rng, tr, options.max_tuning_pairs)
+    val = _subset(rng, va, max(options.max_tuning_pairs // 2, 1))
+    n_hard_src = int(label[tune].sum())
+    tk, trw, ty = with_hard(tune, n_hard_src)
+    vk, vrw, vy = with_hard(val, int(label[val].sum()))
+    x_tune, x_val = pair_features(desc3d[tk], d2[trw]), pair_features(desc3d[vk], d2[vrw])
+    top1_rows = _subset(rng, pos_va, options.top1_queries)
+    keys = sorted(options.grid)
+    trials = []
+    for values in itertools.product(*(options.grid[k] for k in keys)):
+        settings = dict(zip(keys, values, strict=True))
+        t0 = time.perf_counter()
+        forest = _forest(settings, seed=options.seed, threads=options.num_threads).fit(x_tune, ty)
+        t1 = time.perf_counter()
+        p = forest.predict_proba(x_val)[:, 1]
+        t2 = time.perf_counter()
+        m = _metrics(vy, p)
+        top1, n_top1 = _top1_in_shortlist(
+            forest, sl, desc3d, d2[top1_rows], kp[top1_rows], points3D, 2 * alpha
+        )
+        trials.append(
+            {
+                "settings": settings,
+                **m,
+                "shortlist_top1": top1,
+                "shortlist_top1_queries": n_top1,
+                "fit_seconds": t1 - t0,
+                "us_per_pair": 1e6 * (t2 - t1) / max(len(vy), 1),
+            }
+        )
+        logger.info(
+            "matcher grid %s: AUC %.4f AP %.4f top-1 in shortlist %.3f (%.1f us/pair)",
+            settings,
+            m["roc_auc"],
+            m["average_precision"],
+            top1,
+            trials[-1]["us_per_pair"],
+        )
+    # what the forest decides at query time is the best of a feature's candidates: the best
+    # shortlist top-1 wins; within TOP1_TOLERANCE of it, the cheapest forest to evaluate
+    top = max(t["shortlist_top1"] for t in trials)
+    best = min(
+        (t for t in trials if t["shortlist_top1"] >= top - TOP1_TOLERANCE),
+        key=lambda t: t["us_per_pair"],
+    )
+    report["grid"] = trials
+    report["chosen"] = best["settings"]
+    report["validation"] = {
+        k: best[k]
+        for k in (
+            "roc_auc",
+            "average_precision",
+            "threshold",
+            "precision",
+            "recall",
+            "shortlist_top1",
+            "shortlist_top1_queries",
+        )
+    }
+    report["validation"]["negatives"] = "random beyond beta (pairs.npz) + shortlist hard negatives"
 
     # refit on all pairs (a random subset of max_training_pairs, stratified so that the class
     # ratio, and with it the meaning of the operating threshold, stays the validated one)
-    pos_all = np.flatnonzero(label == 1)
-    neg_all = np.flatnonzero(label == 0)
     keep = min(1.0, options.max_training_pairs / label.size)
-    pos_use = _subset(rng, pos_all, int(round(keep * pos_all.size)))
-    neg_use = _subset(rng, neg_all, int(round(keep * neg_all.size)))
-    use = np.sort(np.concatenate([pos_use, neg_use]))
+    pos_all, neg_all = np.flatnonzero(label == 1), np.flatnonzero(label == 0)
+    use = np.sort(
+        np.concatenate(
+            [
+                _subset(rng, pos_all, int(round(keep * pos_all.size))),
+                _subset(rng, neg_all, int(round(keep * neg_all.size))),
+            ]
+        )
+    )
+    fk, frw, fy = with_hard(use, int(label[use].sum()))
     t0 = time.perf_counter()
     forest = _forest(best["settings"], seed=options.seed, threads=options.num_threads).fit(
-        pair_features(desc3d[kp[use]], d2[use]), label[use]
+        pair_features(desc3d[fk], d2[frw]), fy
     )
     report["refit"] = {
-        "pairs": int(use.size),
-        "positives": int(pos_use.size),
+        "pairs": int(fy.size),
+        "positives": int(fy.sum()),
+        "hard_negatives": int(fy.size - use.size),
         "seconds": time.perf_counter() - t0,
     }
     meta = {
@@ -410,8 +510,15 @@ def run_train_matcher(
     from descloc.pairs import read_pairs
 
     f = read_features3d(Path(features_path))
+    pairs_json = Path(pairs_path).with_suffix(".json")
+    info = json.loads(pairs_json.read_text()) if pairs_json.is_file() else {}
     matcher, report = train_matcher(
-        desc3d=f.descriptors, pairs=read_pairs(Path(pairs_path)), options=options
+        desc3d=f.descriptors,
+        pairs=read_pairs(Path(pairs_path)),
+        options=options,
+        points3D=f.points3D.astype(np.float64),
+        alpha=float(info.get("alpha", 0.0)),
+        beta=float(info.get("beta", 0.0)),
     )
     save_matcher(Path(out), matcher)
     write_json(

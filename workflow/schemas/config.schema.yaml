@@ -159,7 +159,7 @@ $defs:
           validation_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.15, description: Held-out share of the 3D keypoints (validation grouped by 3D keypoint).}
           grid:
             type: object
-            default: {n_estimators: [32], max_depth: [12, 18, 24], min_samples_leaf: [4], max_features: [sqrt]}
+            default: {n_estimators: [32, 64], max_depth: [12, 24], min_samples_leaf: [4], max_features: [sqrt]}
             description: Random Forest settings searched on the validation split (lists of values per sklearn parameter).
             additionalProperties: false
             properties:
@@ -168,6 +168,8 @@ $defs:
               min_samples_leaf: {type: array, minItems: 1, items: {type: integer, minimum: 1}}
               min_samples_split: {type: array, minItems: 1, items: {type: integer, minimum: 2}}
               max_features: {type: array, minItems: 1, items: {type: [string, number]}}
+          hard_negative_ratio: {type: integer, minimum: 0, default: 4, description: Hard negatives per positive, drawn from the positive's shortlist candidates farther than beta.}
+          top1_queries: {type: integer, minimum: 10, default: 2000, description: Validation positives of the selection criterion (the forest ranks the true partner first among the shortlist).}
           max_tuning_pairs: {type: integer, minimum: 100, default: 60000, description: Pairs each grid setting is fitted on.}
           max_training_pairs: {type: integer, minimum: 100, default: 150000, description: Pairs of the final refit (a stratified random subset).}
           shortlist: {enum: [cca, exhaustive], default: cca, description: Candidate 3D keypoints per 2D feature; exhaustive lets the forest score every pair (small maps only).}
@@ -186,7 +188,8 @@ $defs:
         properties:
           chunks: {type: integer, minimum: 1, default: 2, description: Independent jobs the query list is split into.}
           max_query_features: {type: [integer, "null"], minimum: 1, default: null, description: Descriptor-Matcher uses at most this many (largest-scale) query features.}
-          shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null uses the matcher's.}
+          shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null derives it from pair_budget.}
+          pair_budget: {type: [integer, "null"], minimum: 1, default: 800000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
           min_score: {type: number, minimum: 0, maximum: 1, default: 0.0, description: A selected match needs at least this forest probability.}
           max_matches: {type: integer, minimum: 4, default: 1000, description: Best-scored one-to-one matches given to P3P + MLESAC.}
           max_per_keypoint: {type: integer, minimum: 1, default: 1, description: Query features one 3D keypoint may be matched with.}
