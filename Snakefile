@@ -1,7 +1,7 @@
 # Camera localization in dense point clouds by direct 2D-3D descriptor matching
 # (Nadeem et al.). Stages, one rules file each, in DAG order:
 # download -> ingest -> sparse -> dense -> features (3D keypoints, training pairs)
-# -> matcher -> localize (Descriptor-Matcher and the SfM baseline).
+# -> matcher -> localize (Descriptor-Matcher and the SfM baseline) -> evaluate (tables).
 from snakemake.utils import min_version
 
 min_version("9.0")
@@ -18,25 +18,18 @@ include: "workflow/rules/dense.smk"
 include: "workflow/rules/features.smk"
 include: "workflow/rules/matcher.smk"
 include: "workflow/rules/localize.smk"
+include: "workflow/rules/evaluate.smk"
 
 
 rule all:
     default_target: True
     input:
-        expand(
-            "results/{dataset}/localize/{method}/poses.csv",
-            dataset=TARGETS,
-            method=METHODS,
-        ),
+        expand("results/{dataset}/table.csv", dataset=TARGETS),
 
 
 rule all_datasets:
     input:
-        expand(
-            "results/{dataset}/localize/{method}/poses.csv",
-            dataset=DATASETS,
-            method=METHODS,
-        ),
+        expand("results/{dataset}/table.csv", dataset=DATASETS),
 
 
 rule all_ingested:

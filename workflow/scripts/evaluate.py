@@ -1,0 +1,17 @@
+"""Adapter: rule evaluate -> descloc.evaluate.run_evaluate."""
+
+from pathlib import Path
+
+from descloc.evaluate import run_evaluate
+from descloc.logutil import step_logging
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+with step_logging(snakemake.log[0], step="evaluate", dataset=snakemake.wildcards.dataset):
+    run_evaluate(
+        dataset_dir=Path(snakemake.input.split).parent,
+        poses=dict(zip(snakemake.params.methods, map(Path, snakemake.input.poses), strict=True)),
+        errors_out=Path(snakemake.output.errors),
+        table_out=Path(snakemake.output.table),
+        table_all_out=Path(snakemake.output.table_all),
+    )
