@@ -1,0 +1,61 @@
+"""Check: localization results of a dataset against its ground truth, per method: registered
+count, false registrations (registered but more than --max-position m or --max-rotation deg
+off), median errors, and the median per-query time with its split (details.csv).
+
+    .venv/bin/python bench/check_localization.py --dataset herzjesu25
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from descloc.datasets.base import read_gt_poses, read_split
+from descloc.evaluate import localization_errors
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--dataset", default="synthetic")
+    ap.add_argument("--max-position", type=float, default=1.0)
+    ap.add_argument("--max-rotation", type=float, default=10.0)
+    args = ap.parse_args()
+    res = REPO / "results" / args.dataset
+    split = read_split(res / "dataset")
+    queries = split.loc[split.split == "query", "image"].tolist()
+    gt = read_gt_poses(res / "dataset")
+    for method in ("descriptor_matcher", "sfm_baseline"):
+        path = res / "localize" / method / "details.csv"
+        if not path.is_file():
+            print(f"{method}: no {path}")
+            continue
+        details = pd.read_csv(path)
+        err = localization_errors(details, gt, method=method, queries=queries)
+        reg = err[err.registered]
+        false = reg[
+            (reg.position_error > args.max_position) | (reg.rotation_error_deg > args.max_rotation)
+        ]
+        times = {c[8:]: details[c].median() for c in details.columns if c.startswith("seconds_")}
+        print(
+            f"{args.dataset} {method}: {len(reg)}/{len(err)} registered, {len(false)} false; "
+            f"median {reg.position_error.median():.4f} m / {reg.rotation_error_deg.median():.3f} deg; "
+            f"median {details.seconds.median():.2f} s per query "
+            + "("
+            + ", ".join(f"{k} {v:.2f}" for k, v in times.items())
+            + ")"
+        )
+        for r in err.itertuples():
+            d = details[details.image == r.image]
+            why = "" if r.registered else f"  [{d.reason.iloc[0] if len(d) else 'missing'}]"
+            print(
+                f"    {r.image}: {r.position_error:.4f} m {r.rotation_error_deg:.3f} deg, "
+                f"{int(d.inliers.iloc[0]) if len(d) else 0} inliers{why}"
+            )
+
+
+if __name__ == "__main__":
+    main()
