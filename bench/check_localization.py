@@ -42,7 +42,8 @@ def main() -> None:
         times = {c[8:]: details[c].median() for c in details.columns if c.startswith("seconds_")}
         print(
             f"{args.dataset} {method}: {len(reg)}/{len(err)} registered, {len(false)} false; "
-            f"median {reg.position_error.median():.4f} m / {reg.rotation_error_deg.median():.3f} deg; "
+            f"median {reg.position_error.median():.4f} m / "
+            f"{reg.rotation_error_deg.median():.3f} deg; "
             f"median {details.seconds.median():.2f} s per query "
             + "("
             + ", ".join(f"{k} {v:.2f}" for k, v in times.items())
