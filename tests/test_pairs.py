@@ -143,3 +143,70 @@ def test_bad_pairs_options() -> None:
         PairsOptions(units="feet")
     with pytest.raises(FileNotFoundError, match="pairs.npz"):
         read_pairs(Path("/nonexistent/pairs.npz"))
+
+
+def test_chain_localizes_queries_of_the_reduced_scene(
+    small_synthetic: Path, small_sparse: Path, scene_features: Path, tmp_path: Path
+) -> None:
+    """pairs -> matcher -> Descriptor-Matcher localization of the reduced scene's 4 queries,
+    and the SfM baseline on the same queries (the scene's scanner cloud is the map)."""
+    from descloc.baseline import BaselineIndex, BaselineOptions, localize_baseline
+    from descloc.evaluate import localization_errors
+    from descloc.localize import (
+        BaselineLocalizer,
+        DescriptorMatcherLocalizer,
+        LocalizeOptions,
+        localize_queries,
+    )
+    from descloc.matcher import MatcherOptions, run_train_matcher
+    from descloc.sparse import SparseOptions
+
+    assert localize_baseline  # the baseline localizer the wrapper calls
+    run_pairs(
+        features_path=scene_features,
+        model_dir=small_sparse / "model",
+        database=small_sparse / "database.db",
+        split_dir=small_synthetic,
+        out=tmp_path / "pairs.npz",
+        options=PairsOptions(units="absolute", alpha=0.0675, beta=1.125),
+    )
+    report = run_train_matcher(
+        features_path=scene_features,
+        pairs_path=tmp_path / "pairs.npz",
+        out=tmp_path / "matcher.joblib",
+        validation_out=tmp_path / "validation.json",
+        options=MatcherOptions(grid={"n_estimators": [32], "max_depth": [24]}),
+    )
+    print(f"validation: {report['validation']}, shortlist {report['shortlist']['recall']}")
+    from descloc.matcher import load_matcher
+
+    f = read_features3d(scene_features)
+    options = LocalizeOptions(sift=SparseOptions(max_num_features=4096))
+    split = read_split(small_synthetic)
+    queries = split.loc[split.split == "query", "image"].tolist()
+    gt = read_gt_poses(small_synthetic)
+    cams = read_cameras(small_synthetic)
+    dm = DescriptorMatcherLocalizer(
+        load_matcher(tmp_path / "matcher.joblib", f.descriptors), f.points3D, f.descriptors, options
+    )
+    train = _train(small_synthetic)
+    index = BaselineIndex.build(
+        small_sparse / "model", small_sparse / "database.db", train, BaselineOptions()
+    )
+    for name, localizer, bound in (
+        ("descriptor_matcher", dm, 0.25),
+        ("sfm_baseline", BaselineLocalizer(index, BaselineOptions()), 0.05),
+    ):
+        results = localize_queries(
+            localizer, image_dir=small_synthetic / "images", names=queries, cameras=cams,
+            model=None, options=options,
+        )  # fmt: skip
+        rows = [r.row() for r in results]
+        import pandas as pd
+
+        err = localization_errors(pd.DataFrame(rows), gt, method=name, queries=queries)
+        print(name, err.to_string())
+        reg = err[err.registered]
+        assert len(reg) >= 3, (name, [r.reason for r in results])
+        assert reg.position_error.median() < bound and reg.rotation_error_deg.median() < 2.0
+        assert (reg.position_error < 1.0).all()  # no false registration

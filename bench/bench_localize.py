@@ -1,0 +1,108 @@
+"""Benchmark: per-query localization time, split into SIFT extraction, shortlist, forest
+scoring and pose estimation, for the Descriptor-Matcher and the SfM baseline, on the queries
+of a dataset whose workflow outputs exist (matcher.joblib, features3d, baseline_index.npz).
+
+Each query is localized --repeats times per method; the medians over repeats and queries are
+printed. The baseline in the same run is exhaustive scoring: the forest scores every
+(2D, 3D) pair of --exhaustive-features query features (all 3D keypoints each), and the per-pair
+time gives the exhaustive cost of a whole query at equal forest settings; the ratio
+shortlist / exhaustive is printed. Not a test: these machines are shared and noisy.
+
+    .venv/bin/python bench/bench_localize.py --dataset herzjesu25 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from descloc.baseline import BaselineIndex
+from descloc.config import load_config
+from descloc.datasets.base import read_cameras, read_split
+from descloc.features import read_features3d
+from descloc.localize import (
+    BaselineLocalizer,
+    DescriptorMatcherLocalizer,
+    baseline_options,
+    localize_options,
+    localize_queries,
+)
+from descloc.matcher import load_matcher
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--dataset", default="herzjesu25")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--exhaustive-features", type=int, default=100)
+    args = ap.parse_args()
+    with open(REPO / "config" / "datasets.yaml") as fh:
+        cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
+    params = cfg.params(args.dataset)
+    res = REPO / "results" / args.dataset
+    ds = res / "dataset"
+    split = read_split(ds)
+    queries = split.loc[split.split == "query", "image"].tolist()
+    cams = read_cameras(ds)
+    opts = localize_options(params, threads=args.threads, seed=cfg.seed)
+    f3d = params["features3d"]
+    f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
+    matcher = load_matcher(res / "model" / "matcher.joblib", f.descriptors)
+    matcher.forest.n_jobs = args.threads
+    localizers = {
+        "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),
+        "sfm_baseline": BaselineLocalizer(
+            BaselineIndex.load(res / "model" / "baseline_index.npz"),
+            baseline_options(params, threads=args.threads, seed=cfg.seed),
+        ),
+    }
+    print(f"{args.dataset}: {len(queries)} queries x {args.repeats} repeats, "
+          f"{len(f)} 3D keypoints, {args.threads} threads")  # fmt: skip
+    for method, loc in localizers.items():
+        rows = []
+        for _ in range(args.repeats):
+            for r in localize_queries(loc, image_dir=ds / "images", names=queries, cameras=cams,
+                                      model=None, options=opts):  # fmt: skip
+                rows.append({"total": r.seconds, **r.timing, "registered": r.registered})
+        keys = [k for k in rows[0] if k not in ("registered", "pairs")]
+        med = {k: statistics.median(r[k] for r in rows) for k in keys}
+        reg = sum(r["registered"] for r in rows) / args.repeats
+        print(f"  {method:20s} median per query {med['total']:.2f} s = "
+              + ", ".join(f"{k} {v:.2f}" for k, v in med.items() if k != "total")
+              + f"; registered {reg:.0f}/{len(queries)}")  # fmt: skip
+        if method == "descriptor_matcher":
+            pairs = statistics.median(r["pairs"] for r in rows)
+            per_pair = med["forest"] / max(pairs, 1)
+    # exhaustive scoring at equal forest settings, on a subset of features
+    from descloc.features2d import extract_sift
+
+    feats = extract_sift(ds / "images", queries[:1], options=opts.sift)[queries[0]]
+    d2 = feats.descriptors[: args.exhaustive_features]
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        for row in d2:
+            matcher.score(f.descriptors, np.repeat(row[None], len(f), axis=0))
+        times.append(time.perf_counter() - t0)
+    ex_pair = statistics.median(times) / (len(d2) * len(f))
+    ex_query = ex_pair * len(feats) * len(f)
+    print(f"  exhaustive scoring: {1e6 * ex_pair:.2f} us/pair -> {ex_query:.0f} s for one query "
+          f"({len(feats)} features x {len(f)} keypoints, extrapolated from {len(d2)} features); "
+          f"shortlist forest {med_forest(per_pair, pairs):.2f} s, ratio shortlist/exhaustive "
+          f"{per_pair * pairs / ex_query:.4f}")  # fmt: skip
+
+
+def med_forest(per_pair: float, pairs: float) -> float:
+    return per_pair * pairs
+
+
+if __name__ == "__main__":
+    main()
