@@ -64,7 +64,7 @@ import pycolmap
 
 from descloc.datasets.base import Camera
 from descloc.features2d import Features2D, read_database_features
-from descloc.io import atomic_path
+from descloc.io import write_npz
 from descloc.pairs import train_tracks
 
 logger = logging.getLogger(__name__)
@@ -227,17 +227,14 @@ class BaselineIndex:
         path = Path(path)
         blob = faiss.serialize_index(self.index)
         header = {"version": FORMAT_VERSION, "options": asdict(self.options), "meta": self.meta}
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(
-                    fh,
-                    points3D=self.points3D,
-                    point_ids=self.point_ids,
-                    obs_point=self.obs_point,
-                    faiss_index=np.asarray(blob, dtype=np.uint8),
-                    header=np.array(json.dumps(header, sort_keys=True)),
-                )
-        return path
+        return write_npz(
+            path,
+            points3D=self.points3D,
+            point_ids=self.point_ids,
+            obs_point=self.obs_point,
+            faiss_index=np.asarray(blob, dtype=np.uint8),
+            header=np.array(json.dumps(header, sort_keys=True)),
+        )
 
     @staticmethod
     def load(path: Path) -> BaselineIndex:

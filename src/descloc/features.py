@@ -22,7 +22,7 @@ from descloc.features3d import (
     rift_descriptors,
     sift3d_keypoints,
 )
-from descloc.io import atomic_path, write_json
+from descloc.io import write_json, write_npz
 from descloc.pointcloud import PointCloud, median_spacing, read_point_cloud
 
 logger = logging.getLogger(__name__)
@@ -172,16 +172,13 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
 
 def write_features3d(path: Path, features: Features3D) -> Path:
     """``{detector}_{descriptor}.npz``: points3D, scales, descriptors, meta (JSON text)."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                points3D=features.points3D,
-                scales=features.scales,
-                descriptors=features.descriptors,
-                meta=np.array(json.dumps(features.meta)),
-            )
-    return Path(path)
+    return write_npz(
+        path,
+        points3D=features.points3D,
+        scales=features.scales,
+        descriptors=features.descriptors,
+        meta=np.array(json.dumps(features.meta)),
+    )
 
 
 def read_features3d(path: Path) -> Features3D:

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from descloc.features import Features3D
 from descloc.features2d import read_database_features
-from descloc.io import atomic_path, write_json
+from descloc.io import write_json, write_npz
 
 logger = logging.getLogger(__name__)
 
@@ -232,9 +232,7 @@ def build_training_pairs(
 
 def write_pairs(npz: Path, report_json: Path, arrays: dict[str, np.ndarray], report: dict) -> None:
     """``pairs.npz`` then ``pairs.json``, each atomically."""
-    with atomic_path(npz) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+    write_npz(npz, **arrays)
     write_json(report_json, report)
 
 
