@@ -25,11 +25,23 @@ rule all:
     default_target: True
     input:
         expand("results/{dataset}/table.csv", dataset=TARGETS),
+        expand("results/{dataset}/plots/top_view.png", dataset=TARGETS),
 
 
 rule all_datasets:
     input:
         expand("results/{dataset}/table.csv", dataset=DATASETS),
+        expand("results/{dataset}/plots/top_view.png", dataset=DATASETS),
+
+
+rule all_tables:
+    input:
+        rules.paper_tables.output,
+
+
+rule all_offline_tables:
+    input:
+        rules.offline_tables.output,
 
 
 rule all_ingested:

@@ -154,7 +154,12 @@ def test_query_sift_equals_the_sparse_stage_features(
         split.image[split.split == "train"].iloc[3],
         split.image[split.split == "query"].iloc[0],
     ]
+    import hashlib
+
+    before = hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest()
     stored = read_database_features(small_sparse / "database.db", names)
+    # reading must not write: a touched database.db would re-run every later step
+    assert hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest() == before
     fresh = extract_sift(
         small_synthetic / "images", names, options=SparseOptions(max_num_features=4096)
     )

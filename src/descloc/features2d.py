@@ -8,6 +8,7 @@ have extracted from it (tested)."""
 
 from __future__ import annotations
 
+import sqlite3
 import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -32,30 +33,49 @@ class Features2D:
         return int(self.points2D.shape[0])
 
 
-def _from_database(db: pycolmap.Database, image_id: int) -> Features2D:
-    kp = np.asarray(db.read_keypoints(image_id), dtype=np.float32).reshape(-1, 6)
-    desc = np.asarray(db.read_descriptors(image_id).data, dtype=np.uint8).reshape(-1, 128)
-    # affine shape a11 a12 a21 a22: the scale is the square root of its determinant
-    scales = np.sqrt(np.abs(kp[:, 2] * kp[:, 5] - kp[:, 3] * kp[:, 4])).astype(np.float32)
-    return Features2D(kp[:, :2].copy(), scales, desc)
+def _from_rows(kp_blob: bytes, kp_cols: int, desc_blob: bytes) -> Features2D:
+    kp = np.frombuffer(kp_blob, dtype=np.float32).reshape(-1, kp_cols)
+    desc = np.frombuffer(desc_blob, dtype=np.uint8).reshape(-1, 128)
+    if kp_cols >= 6:  # affine shape a11 a12 a21 a22: scale = sqrt(|det|)
+        scales = np.sqrt(np.abs(kp[:, 2] * kp[:, 5] - kp[:, 3] * kp[:, 4]))
+    elif kp_cols == 4:  # x, y, scale, orientation
+        scales = kp[:, 2]
+    else:
+        scales = np.ones(kp.shape[0], dtype=np.float32)
+    return Features2D(kp[:, :2].copy(), scales.astype(np.float32), desc.copy())
 
 
 def read_database_features(database: Path, names: Iterable[str]) -> dict[str, Features2D]:
-    """The SIFT features of ``names`` stored in a COLMAP database; KeyError names a missing one."""
+    """The SIFT features of ``names`` stored in a COLMAP database, read through SQLite in
+    read-only mode (opening it with COLMAP would write to it and make every later step look
+    out of date); KeyError names a missing image."""
     database = Path(database)
     if not database.is_file():
         raise FileNotFoundError(f"No COLMAP database at {database}")
-    db = pycolmap.Database.open(str(database))
+    con = sqlite3.connect(f"file:{database.resolve()}?mode=ro", uri=True)
     try:
-        ids = {im.name: im.image_id for im in db.read_all_images()}
+        ids = dict(con.execute("SELECT name, image_id FROM images"))
         out = {}
         for name in names:
             if name not in ids:
                 raise KeyError(f"{database}: no image named {name!r}")
-            out[name] = _from_database(db, ids[name])
+            k = con.execute(
+                "SELECT cols, data FROM keypoints WHERE image_id = ?", (ids[name],)
+            ).fetchone()
+            d = con.execute(
+                "SELECT data FROM descriptors WHERE image_id = ?", (ids[name],)
+            ).fetchone()
+            if k is None or d is None or k[1] is None:
+                out[name] = Features2D(
+                    np.zeros((0, 2), np.float32),
+                    np.zeros(0, np.float32),
+                    np.zeros((0, 128), np.uint8),
+                )
+                continue
+            out[name] = _from_rows(k[1], int(k[0]), d[0])
         return out
     finally:
-        db.close()
+        con.close()
 
 
 def extract_sift(

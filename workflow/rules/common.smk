@@ -7,6 +7,7 @@ sys.path.insert(
     0, str(Path(workflow.basedir) / "src")
 )  # the package, when not installed
 
+from descloc import paper
 from descloc.config import ConfigError, load_config, missing_source
 
 try:
@@ -94,6 +95,9 @@ def features3d_for_training(wildcards):
 
 
 METHODS = ["descriptor_matcher", "sfm_baseline"]
+# the paper's tables 1-7 in its order, and the datasets available offline
+PAPER_DATASETS = list(paper.PAPER_DATASETS)
+OFFLINE_DATASETS = list(paper.OFFLINE_DATASETS)
 
 
 def localize_input(wildcards):

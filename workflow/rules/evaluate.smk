@@ -13,3 +13,54 @@ rule evaluate:
         methods=METHODS,
     script:
         "../scripts/evaluate.py"
+
+
+rule plots:
+    input:
+        errors="results/{dataset}/errors.csv",
+        map="results/{dataset}/dense/map.ply",
+        poses=expand("results/{{dataset}}/localize/{method}/poses.csv", method=METHODS),
+        split="results/{dataset}/dataset/split.csv",
+    output:
+        cumulative=report(
+            "results/{dataset}/plots/cumulative_errors.png",
+            caption="../report/cumulative_errors.rst",
+            category="{dataset}",
+        ),
+        top_view=report(
+            "results/{dataset}/plots/top_view.png",
+            caption="../report/top_view.rst",
+            category="{dataset}",
+        ),
+    log:
+        "logs/plots/{dataset}.log",
+    params:
+        methods=METHODS,
+    script:
+        "../scripts/plots.py"
+
+
+rule paper_tables:
+    input:
+        tables=expand("results/{dataset}/table_all.csv", dataset=PAPER_DATASETS),
+    output:
+        expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"]),
+    log:
+        "logs/paper_tables/paper.log",
+    params:
+        datasets=PAPER_DATASETS,
+    script:
+        "../scripts/paper_tables.py"
+
+
+rule offline_tables:
+    input:
+        tables=expand("results/{dataset}/table_all.csv", dataset=OFFLINE_DATASETS),
+    output:
+        expand("results/paper/offline.{ext}", ext=["csv", "md", "tex"]),
+    log:
+        "logs/paper_tables/offline.log",
+    params:
+        datasets=OFFLINE_DATASETS,
+    script:
+        "../scripts/paper_tables.py"

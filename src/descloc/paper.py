@@ -1,0 +1,778 @@
+"""The paper's published numbers (tables 1-8, transcribed as printed) and the comparison tables
+that set our results beside them (SPEC.md section 4).
+
+Source: /work/shared/paper/000_78659839a2ad300c.txt (the paper's LaTeX). Line numbers below are
+1-based lines of that file. Values are transcribed exactly as printed; floats drop only trailing
+zeros (``4.10`` is stored as ``4.1``). One typo is read as intended: table 5's P 25 % position is
+printed ``0 .008 m`` (line 209) and stored as 0.008.
+
+Our side comes from ``results/{dataset}/table_all.csv`` (written by
+:func:`descloc.evaluate.run_evaluate`): columns ``method, error, median, p25, p50, p75, p90, p95,
+registered, queries, unit``; rows ``error`` in {position, angle} for the methods
+``descriptor_matcher`` and ``sfm_baseline``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from descloc.io import write_csv, write_text
+
+PAPER_FILE = "/work/shared/paper/000_78659839a2ad300c.txt"
+
+#: Columns of the paper's tables 1-7 (and of our table_all.csv), in the paper's order.
+STAT_COLUMNS = ("median", "p25", "p50", "p75", "p90", "p95")
+STAT_HEADERS = ("Median", "P25", "P50", "P75", "P90", "P95")
+ERRORS = ("position", "angle")
+METHODS = ("descriptor_matcher", "sfm_baseline")
+METHOD_LABELS = {"descriptor_matcher": "Descriptor-Matcher", "sfm_baseline": "SfM baseline"}
+
+#: The paper's datasets in the order of its tables 1-7 (our config's names).
+PAPER_DATASETS = (
+    "southbuilding",
+    "notredame",
+    "shopfacade",
+    "oldhospital",
+    "heads",
+    "fire",
+    "pumpkin",
+)
+#: Datasets we run offline; the paper has no numbers for them.
+OFFLINE_DATASETS = ("synthetic", "herzjesu25", "templering")
+
+
+def _row(*values: float) -> dict[str, float]:
+    assert len(values) == len(STAT_COLUMNS)
+    return dict(zip(STAT_COLUMNS, values, strict=True))
+
+
+# Tables 1-7. Each entry: table number; name; caption title (the caption's first sentence with
+# its \cite removed, otherwise verbatim, including the paper's "the the"); the paper file lines
+# of the table environment, of the two value rows and of the sentence stating how many queries
+# were registered; position row (m) and angle row (deg) as (median, p25, p50, p75, p90, p95);
+# registered / queries where the paper prints counts (None otherwise); all_registered where the
+# text says every query was localized (then registered = queries if queries is printed).
+PAPER_TABLES: dict[str, dict[str, Any]] = {
+    # Table 1: lines 142-155 (values 149, 151); registration: line 294 ("register all the
+    # images of the query set"; the query count is not printed, only "randomly selected 10%").
+    "southbuilding": {
+        "table": 1,
+        "name": "South Building",
+        "caption": "Median and percentile localization errors for the South Building dataset",
+        "lines": {"table": (142, 155), "position": 149, "angle": 151, "registration": 294},
+        "position": _row(0.12, 0.086, 0.12, 0.15, 0.21, 0.48),
+        "angle": _row(0.61, 0.36, 0.61, 0.93, 1.26, 1.42),
+        "registered": None,
+        "queries": None,
+        "all_registered": True,
+    },
+    # Table 2: lines 157-170 (values 164, 166); registration: line 297 ("successfully
+    # registered 57 query images out of 72"; the table is over the registered images).
+    "notredame": {
+        "table": 2,
+        "name": "Notre Dame",
+        "caption": "Median and percentile localization errors for the Notre Dame dataset",
+        "lines": {"table": (157, 170), "position": 164, "angle": 166, "registration": 297},
+        "position": _row(4.04, 2.15, 4.04, 15.66, 33.59, 62.56),
+        "angle": _row(4.10, 2.18, 4.10, 14.63, 27.60, 66.90),
+        "registered": 57,
+        "queries": 72,
+        "all_registered": False,
+    },
+    # Table 3: lines 172-185 (values 179, 181); registration: line 300 ("The query set contains
+    # 103 images ... successfully localized all the images in the query set").
+    "shopfacade": {
+        "table": 3,
+        "name": "Shop Facade",
+        "caption": (
+            "Median and percentile localization errors for the Shop Facade dataset from the "
+            "Cambridge Land Marks database"
+        ),
+        "lines": {"table": (172, 185), "position": 179, "angle": 181, "registration": 300},
+        "position": _row(0.23, 0.09, 0.23, 1.73, 11.07, 17.31),
+        "angle": _row(1.60, 0.67, 1.60, 15.08, 86.72, 127.28),
+        "registered": 103,
+        "queries": 103,
+        "all_registered": True,
+    },
+    # Table 4: lines 187-200 (values 194, 196); registration: line 303 ("The query set contains
+    # 182 images. We were able to localize all the images of the query set").
+    "oldhospital": {
+        "table": 4,
+        "name": "Old Hospital",
+        "caption": (
+            "Median and percentile localization errors for the Old Hospital dataset from the "
+            "Cambridge Land Marks database"
+        ),
+        "lines": {"table": (187, 200), "position": 194, "angle": 196, "registration": 303},
+        "position": _row(0.65, 0.28, 0.65, 12.16, 34.42, 42.78),
+        "angle": _row(1.14, 0.61, 1.14, 47.17, 105.30, 129.24),
+        "registered": 182,
+        "queries": 182,
+        "all_registered": True,
+    },
+    # Table 5: lines 202-215 (values 209, 211; P25 position printed "0 .008 m"); registration:
+    # line 309 ("successfully localized all the images in the query set"; no count printed).
+    "heads": {
+        "table": 5,
+        "name": "Heads",
+        "caption": (
+            "Median and percentile localization errors for the Heads dataset from the the "
+            "Seven Scenes RGBD database"
+        ),
+        "lines": {"table": (202, 215), "position": 209, "angle": 211, "registration": 309},
+        "position": _row(0.01, 0.008, 0.01, 0.09, 0.67, 0.93),
+        "angle": _row(1.82, 0.84, 1.82, 7.43, 100.48, 129.75),
+        "registered": None,
+        "queries": None,
+        "all_registered": True,
+    },
+    # Table 6: lines 216-229 (values 223, 225); registration: line 313 ("We were able to
+    # localize all the images in the query set"; no count printed).
+    "fire": {
+        "table": 6,
+        "name": "Fire",
+        "caption": (
+            "Median and percentile localization errors for the Fire dataset from the the "
+            "Seven Scenes RGBD database"
+        ),
+        "lines": {"table": (216, 229), "position": 223, "angle": 225, "registration": 313},
+        "position": _row(0.02, 0.006, 0.02, 0.45, 1.06, 1.52),
+        "angle": _row(1.56, 0.86, 1.56, 50.44, 147.05, 162.42),
+        "registered": None,
+        "queries": None,
+        "all_registered": True,
+    },
+    # Table 7: lines 230-243 (values 237, 239); registration: line 316 ("successfully localized
+    # all the images in the query set"; no count printed).
+    "pumpkin": {
+        "table": 7,
+        "name": "Pumpkin",
+        "caption": (
+            "Median and percentile localization errors for the Pumpkin dataset from the the "
+            "Seven Scenes RGBD database"
+        ),
+        "lines": {"table": (230, 243), "position": 237, "angle": 239, "registration": 316},
+        "position": _row(0.01, 0.007, 0.01, 0.02, 1.93, 3.76),
+        "angle": _row(0.66, 0.40, 0.66, 1.30, 131.23, 178.37),
+        "registered": None,
+        "queries": None,
+        "all_registered": True,
+    },
+}
+
+# Table 8 (label tab:comparison): lines 244-268; header rows 249 (method, venue) and 251 (type);
+# value rows 255 (Shop Facade), 257 (Old Hospital), 259 (Heads), 261 (Fire), 263 (Pumpkin).
+# Medians (position m, rotation deg) as printed ("4\degree" -> 4.0). The "Ours" column agrees
+# with the medians of tables 3-7 (1.6 here is table 3's 1.60).
+PAPER_TABLE8: dict[str, Any] = {
+    "table": 8,
+    "caption": (
+        "Median errors for position and orientation estimation of our technique compared to "
+        "other approaches on indoor and outdoor datasets"
+    ),
+    "lines": {
+        "table": (244, 268),
+        "header": (249, 251),
+        "shopfacade": 255,
+        "oldhospital": 257,
+        "heads": 259,
+        "fire": 261,
+        "pumpkin": 263,
+    },
+    "datasets": ("shopfacade", "oldhospital", "heads", "fire", "pumpkin"),
+    "methods": {
+        "PoseNet": {
+            "venue": "ICCV'15",
+            "type": "Network-based",
+            "medians": {
+                "shopfacade": (1.46, 4.04),
+                "oldhospital": (2.31, 2.69),
+                "heads": (0.29, 6.0),
+                "fire": (0.47, 7.33),
+                "pumpkin": (0.47, 4.21),
+            },
+        },
+        "Geom. Loss Net": {
+            "venue": "CVPR'17",
+            "type": "Network-based",
+            "medians": {
+                "shopfacade": (1.05, 4.0),
+                "oldhospital": (2.17, 2.9),
+                "heads": (0.17, 13.0),
+                "fire": (0.27, 11.3),
+                "pumpkin": (0.26, 4.8),
+            },
+        },
+        "VLocNet": {
+            "venue": "ICRA'18",
+            "type": "Network-based",
+            "medians": {
+                "shopfacade": (0.59, 3.529),
+                "oldhospital": (1.07, 2.411),
+                "heads": (0.05, 6.64),
+                "fire": (0.04, 5.34),
+                "pumpkin": (0.04, 2.28),
+            },
+        },
+        "DSAC": {
+            "venue": "CVPR'17",
+            "type": "Network + RANSAC",
+            "medians": {
+                "shopfacade": (0.09, 0.4),
+                "oldhospital": (0.33, 0.6),
+                "heads": (0.03, 2.7),
+                "fire": (0.04, 1.5),
+                "pumpkin": (0.05, 2.0),
+            },
+        },
+        "Active Search": {
+            "venue": "TPAMI'17",
+            "type": "SfM-based",
+            "medians": {
+                "shopfacade": (0.12, 0.4),
+                "oldhospital": (0.44, 1.0),
+                "heads": (0.02, 1.5),
+                "fire": (0.03, 1.5),
+                "pumpkin": (0.08, 3.1),
+            },
+        },
+    },
+    "paper": {
+        "name": "Descriptor-Matcher (paper)",
+        "type": "2D to 3D Descriptors Matching",
+        "medians": {
+            "shopfacade": (0.23, 1.6),
+            "oldhospital": (0.65, 1.14),
+            "heads": (0.01, 1.82),
+            "fire": (0.02, 1.56),
+            "pumpkin": (0.01, 0.66),
+        },
+    },
+}
+
+OURS_COLUMNS = ("method", "error", *STAT_COLUMNS, "registered", "queries", "unit")
+NOT_RUN = "not run"
+DASH = "\u2014"
+
+
+# ---------------------------------------------------------------- reading our results
+
+
+def read_ours(path: Path | str | None) -> pd.DataFrame | None:
+    """Our ``table_all.csv``, or None when ``path`` is None or the file does not exist (the
+    dataset has not been run yet). A file that exists but lacks columns is an error."""
+    if path is None or not Path(path).is_file():
+        return None
+    frame = pd.read_csv(path)
+    missing = [c for c in OURS_COLUMNS if c not in frame.columns]
+    if missing:
+        raise ValueError(f"{path}: table_all.csv lacks columns {missing}")
+    return frame
+
+
+def _our_row(frame: pd.DataFrame | None, method: str, error: str) -> dict[str, Any] | None:
+    if frame is None:
+        return None
+    rows = frame[(frame["method"] == method) & (frame["error"] == error)]
+    if rows.empty:
+        return None
+    if len(rows) > 1:
+        raise ValueError(f"table_all.csv has {len(rows)} rows for method={method} error={error}")
+    r = rows.iloc[0]
+    out: dict[str, Any] = {c: _float(r[c]) for c in STAT_COLUMNS}
+    out["registered"] = _int(r["registered"])
+    out["queries"] = _int(r["queries"])
+    out["unit"] = str(r["unit"])
+    return out
+
+
+def _float(v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _int(v: Any) -> int | None:
+    f = _float(v)
+    return None if math.isnan(f) else int(f)
+
+
+# ---------------------------------------------------------------- formatting
+
+
+def _fmt(v: float | None, *, signed: bool = False) -> str:
+    """Display a measured value: two decimals from 1 up, two significant digits below 1."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return DASH
+    a = abs(v)
+    if a == 0:
+        decimals = 2
+    elif a >= 1:
+        decimals = 2
+    else:
+        decimals = min(6, 1 - math.floor(math.log10(a)))
+    return f"{v:+.{decimals}f}" if signed else f"{v:.{decimals}f}"
+
+
+def _fmt_paper(v: float | None) -> str:
+    """Display a paper value as printed (bar trailing zeros)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return DASH
+    return f"{v:g}"
+
+
+def _fmt_count(registered: int | None, queries: int | None, all_registered: bool = False) -> str:
+    if registered is None and queries is None:
+        return "all" if all_registered else DASH
+    r = DASH if registered is None else str(registered)
+    q = DASH if queries is None else str(queries)
+    return f"{r}/{q}"
+
+
+def _tex_escape(s: str) -> str:
+    repl = {
+        "\\": r"\textbackslash{}",
+        "&": r"\&",
+        "%": r"\%",
+        "$": r"\$",
+        "#": r"\#",
+        "_": r"\_",
+        "{": r"\{",
+        "}": r"\}",
+        "~": r"\textasciitilde{}",
+        "^": r"\textasciicircum{}",
+        DASH: "---",
+        "\u2212": "$-$",
+    }
+    return "".join(repl.get(ch, ch) for ch in s)
+
+
+def _md_escape(s: str) -> str:
+    return s.replace("|", r"\|")
+
+
+def render_markdown(
+    caption: Sequence[str], header: Sequence[str], rows: Sequence[Sequence[str]]
+) -> str:
+    """A GitHub-Markdown table preceded by its caption lines."""
+    lines = [*(f"{c}  " for c in caption)] if caption else []
+    if lines:
+        lines[-1] = lines[-1].rstrip()
+        lines.append("")
+    lines.append("| " + " | ".join(_md_escape(h) for h in header) + " |")
+    lines.append("|" + "|".join("---" for _ in header) + "|")
+    for row in rows:
+        lines.append("| " + " | ".join(_md_escape(c) for c in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render_latex(
+    caption: Sequence[str],
+    header: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    *,
+    align: str,
+    rule_after: Sequence[int] = (),
+) -> str:
+    """A booktabs ``tabular`` (needs ``\\usepackage{booktabs}``); caption lines as comments.
+    ``rule_after``: row indices followed by a ``\\midrule``."""
+    assert len(align) == len(header)
+    out = [f"% {c}" for c in caption]
+    out.append(f"\\begin{{tabular}}{{{align}}}")
+    out.append(r"\toprule")
+    out.append(" & ".join(_tex_escape(h) for h in header) + r" \\")
+    out.append(r"\midrule")
+    for i, row in enumerate(rows):
+        assert len(row) == len(header)
+        out.append(" & ".join(_tex_escape(c) for c in row) + r" \\")
+        if i in rule_after and i != len(rows) - 1:
+            out.append(r"\midrule")
+    out.append(r"\bottomrule")
+    out.append(r"\end{tabular}")
+    return "\n".join(out) + "\n"
+
+
+def _write_all(
+    out_dir: Path,
+    stem: str,
+    frame: pd.DataFrame,
+    caption: Sequence[str],
+    header: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    *,
+    align: str,
+    rule_after: Sequence[int] = (),
+) -> list[Path]:
+    out_dir = Path(out_dir)
+    return [
+        write_csv(out_dir / f"{stem}.csv", frame),
+        write_text(out_dir / f"{stem}.md", render_markdown(caption, header, rows)),
+        write_text(
+            out_dir / f"{stem}.tex",
+            render_latex(caption, header, rows, align=align, rule_after=rule_after),
+        ),
+    ]
+
+
+# ---------------------------------------------------------------- tables 1-7
+
+TABLE_CSV_COLUMNS = (
+    "table",
+    "dataset",
+    "row",
+    "source",
+    "method",
+    "error",
+    *STAT_COLUMNS,
+    "registered",
+    "queries",
+    "unit",
+    "status",
+)
+ROW_LABELS = {
+    "paper": "paper Descriptor-Matcher",
+    "ours": "ours Descriptor-Matcher",
+    "baseline": "ours SfM baseline",
+    "difference": "ours - paper",
+}
+
+
+def paper_table_frame(dataset: str, ours: pd.DataFrame | None) -> pd.DataFrame:
+    """Rows of table N for ``dataset``, for position then angle: the paper's Descriptor-Matcher,
+    ours, our SfM baseline, and ours - paper. Our cells are NaN with status "not run" where we
+    have no result. The position difference is NaN where our unit is not metres (the paper's)."""
+    spec = PAPER_TABLES[dataset]
+    records: list[dict[str, Any]] = []
+    for error in ERRORS:
+        paper_unit = "m" if error == "position" else "deg"
+        paper_vals = spec[error]
+        base = {"table": spec["table"], "dataset": dataset, "error": error}
+        records.append(
+            {
+                **base,
+                "row": ROW_LABELS["paper"],
+                "source": "paper",
+                "method": "descriptor_matcher",
+                **paper_vals,
+                "registered": spec["registered"],
+                "queries": spec["queries"],
+                "unit": paper_unit,
+                "status": "all registered" if spec["all_registered"] else "",
+            }
+        )
+        mine: dict[str, dict[str, Any] | None] = {m: _our_row(ours, m, error) for m in METHODS}
+        for method, key in (("descriptor_matcher", "ours"), ("sfm_baseline", "baseline")):
+            r = mine[method]
+            records.append(
+                {
+                    **base,
+                    "row": ROW_LABELS[key],
+                    "source": "ours",
+                    "method": method,
+                    **(
+                        {c: r[c] for c in (*STAT_COLUMNS, "registered", "queries", "unit")}
+                        if r
+                        else dict.fromkeys(STAT_COLUMNS, math.nan)
+                    ),
+                    "status": _status(r),
+                }
+            )
+        r = mine["descriptor_matcher"]
+        diff = dict.fromkeys(STAT_COLUMNS, math.nan)
+        if r is None:
+            status = NOT_RUN
+        elif r["unit"] != paper_unit:
+            status = f"not comparable: ours in {r['unit']}, paper in {paper_unit}"
+        else:
+            diff = {c: r[c] - paper_vals[c] for c in STAT_COLUMNS}
+            status = _status(r)
+        records.append(
+            {
+                **base,
+                "row": ROW_LABELS["difference"],
+                "source": "difference",
+                "method": "descriptor_matcher",
+                **diff,
+                "unit": paper_unit,
+                "status": status,
+            }
+        )
+    frame = pd.DataFrame.from_records(records, columns=list(TABLE_CSV_COLUMNS))
+    for c in ("registered", "queries"):
+        frame[c] = frame[c].astype("Int64")
+    return frame
+
+
+def _status(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return NOT_RUN
+    if r["registered"] == 0:
+        return "no query registered"
+    return "ok"
+
+
+def _paper_table_display(dataset: str, frame: pd.DataFrame) -> tuple[list[str], list[list[str]]]:
+    spec = PAPER_TABLES[dataset]
+    header = ["Row", "Error", *STAT_HEADERS, "Registered", "Unit", "Note"]
+    rows = []
+    for rec in frame.to_dict("records"):
+        src = rec["source"]
+        if src == "paper":
+            cells = [_fmt_paper(rec[c]) for c in STAT_COLUMNS]
+            count = _fmt_count(spec["registered"], spec["queries"], spec["all_registered"])
+        elif src == "difference":
+            cells = [_fmt(rec[c], signed=True) for c in STAT_COLUMNS]
+            count = ""
+        else:
+            cells = [_fmt(rec[c]) for c in STAT_COLUMNS]
+            count = _fmt_count(_na(rec["registered"]), _na(rec["queries"]))
+        unit = rec["unit"] if isinstance(rec["unit"], str) else DASH
+        note = "" if rec["status"] == "ok" else rec["status"]
+        rows.append([rec["row"], rec["error"], *cells, count, unit, note])
+    return header, rows
+
+
+def _na(v: Any) -> int | None:
+    return None if v is None or pd.isna(v) else int(v)
+
+
+def _paper_caption(dataset: str, ours_path: Path | None, ours: pd.DataFrame | None) -> list[str]:
+    spec = PAPER_TABLES[dataset]
+    lo, hi = spec["lines"]["table"]
+    lines = [
+        f'Table {spec["table"]}: {spec["name"]} ({dataset}). Paper: "{spec["caption"]}" '
+        f"(paper lines {lo}-{hi}). Nearest-rank percentiles over registered queries.",
+    ]
+    if ours is None:
+        where = f" ({ours_path})" if ours_path is not None else ""
+        lines.append(f"Ours: {NOT_RUN}{where}.")
+    else:
+        lines.append(f"Ours: {ours_path}. Difference = ours - paper.")
+    return lines
+
+
+def write_paper_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
+    """Write ``table1``..``table7`` and ``table8`` as ``.csv``, ``.md`` and ``.tex`` in
+    ``out_dir``. ``ours`` maps dataset -> its ``table_all.csv`` (None, absent or a missing
+    file: not run yet). Returns the written paths."""
+    out_dir = Path(out_dir)
+    frames = {}
+    written: list[Path] = []
+    for dataset in PAPER_DATASETS:
+        path = ours.get(dataset)
+        path = Path(path) if path is not None else None
+        mine = read_ours(path)
+        frames[dataset] = mine
+        frame = paper_table_frame(dataset, mine)
+        header, rows = _paper_table_display(dataset, frame)
+        written += _write_all(
+            out_dir,
+            f"table{PAPER_TABLES[dataset]['table']}",
+            frame,
+            _paper_caption(dataset, path, mine),
+            header,
+            rows,
+            align="ll" + "r" * len(STAT_COLUMNS) + "lll",
+            rule_after=(3,),
+        )
+    written += _write_table8(frames, out_dir)
+    return written
+
+
+# ---------------------------------------------------------------- table 8
+
+
+def table8_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
+    """One row per published method (medians as printed), the paper's row, our
+    Descriptor-Matcher row and our SfM baseline row; columns ``{dataset}_pos_m`` and
+    ``{dataset}_ang_deg`` per dataset of table 8; ``status`` names datasets not run."""
+    datasets = PAPER_TABLE8["datasets"]
+    records: list[dict[str, Any]] = []
+
+    def add(
+        name: str, source: str, kind: str, medians: Mapping[str, tuple[float, float]]
+    ) -> dict[str, Any]:
+        rec: dict[str, Any] = {"method": name, "source": source, "type": kind}
+        for d in datasets:
+            pos, ang = medians.get(d, (math.nan, math.nan))
+            rec[f"{d}_pos_m"], rec[f"{d}_ang_deg"] = pos, ang
+        return rec
+
+    for name, m in PAPER_TABLE8["methods"].items():
+        rec = add(f"{name} ({m['venue']})", "published", m["type"], m["medians"])
+        records.append({**rec, "status": "as printed in the paper"})
+    p = PAPER_TABLE8["paper"]
+    records.append({**add(p["name"], "paper", p["type"], p["medians"]), "status": ""})
+    for method, label in (
+        ("descriptor_matcher", "Descriptor-Matcher (ours)"),
+        ("sfm_baseline", "SfM baseline (ours)"),
+    ):
+        medians: dict[str, tuple[float, float]] = {}
+        missing, units = [], []
+        for d in datasets:
+            pos = _our_row(ours.get(d), method, "position")
+            ang = _our_row(ours.get(d), method, "angle")
+            if pos is None or ang is None:
+                missing.append(d)
+                continue
+            medians[d] = (pos["median"], ang["median"])
+            if pos["unit"] != "m":
+                units.append(f"{d} position in {pos['unit']}")
+        notes = [f"{NOT_RUN}: {', '.join(missing)}"] if missing else []
+        notes += units
+        kind = "2D to 3D descriptor matching" if method == "descriptor_matcher" else "SfM-based"
+        records.append({**add(label, "ours", kind, medians), "status": "; ".join(notes) or "ok"})
+    columns = ["method", "source", "type"]
+    for d in datasets:
+        columns += [f"{d}_pos_m", f"{d}_ang_deg"]
+    return pd.DataFrame.from_records(records, columns=[*columns, "status"])
+
+
+def _write_table8(ours: Mapping[str, pd.DataFrame | None], out_dir: Path) -> list[Path]:
+    frame = table8_frame(ours)
+    datasets = PAPER_TABLE8["datasets"]
+    header = ["Method", "Type"]
+    for d in datasets:
+        name = PAPER_TABLES[d]["name"]
+        header += [f"{name} pos (m)", f"{name} ang (deg)"]
+    header.append("Note")
+    rows = []
+    for rec in frame.to_dict("records"):
+        f = _fmt if rec["source"] == "ours" else _fmt_paper
+        cells = []
+        for d in datasets:
+            cells += [f(rec[f"{d}_pos_m"]), f(rec[f"{d}_ang_deg"])]
+        note = "" if rec["status"] in ("ok", "as printed in the paper") else rec["status"]
+        rows.append([rec["method"], rec["type"], *cells, note])
+    lo, hi = PAPER_TABLE8["lines"]["table"]
+    caption = [
+        f'Table 8: "{PAPER_TABLE8["caption"]}" (paper lines {lo}-{hi}); medians, '
+        "position m / rotation deg; published methods as the paper prints them.",
+    ]
+    not_run = [d for d in datasets if ours.get(d) is None]
+    if not_run:
+        caption.append(f"Ours: {NOT_RUN} on {', '.join(not_run)}.")
+    n_published = len(PAPER_TABLE8["methods"])
+    return _write_all(
+        out_dir,
+        "table8",
+        frame,
+        caption,
+        header,
+        rows,
+        align="ll" + "r" * (2 * len(datasets)) + "l",
+        rule_after=(n_published - 1, n_published),
+    )
+
+
+# ---------------------------------------------------------------- offline datasets
+
+OFFLINE_COLUMNS = (
+    "dataset",
+    "method",
+    "position_median",
+    "position_p90",
+    "position_unit",
+    "angle_median_deg",
+    "angle_p90_deg",
+    "registered",
+    "queries",
+    "status",
+)
+
+
+def offline_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
+    """Per offline dataset and method: position and angle median and P90, registered/queries."""
+    records = []
+    for d in OFFLINE_DATASETS:
+        for method in METHODS:
+            pos = _our_row(ours.get(d), method, "position")
+            ang = _our_row(ours.get(d), method, "angle")
+            rec: dict[str, Any] = {"dataset": d, "method": method}
+            if pos is None or ang is None:
+                rec.update(
+                    position_median=math.nan,
+                    position_p90=math.nan,
+                    position_unit=None,
+                    angle_median_deg=math.nan,
+                    angle_p90_deg=math.nan,
+                    registered=None,
+                    queries=None,
+                    status=NOT_RUN,
+                )
+            else:
+                rec.update(
+                    position_median=pos["median"],
+                    position_p90=pos["p90"],
+                    position_unit=pos["unit"],
+                    angle_median_deg=ang["median"],
+                    angle_p90_deg=ang["p90"],
+                    registered=pos["registered"],
+                    queries=pos["queries"],
+                    status=_status(pos),
+                )
+            records.append(rec)
+    frame = pd.DataFrame.from_records(records, columns=list(OFFLINE_COLUMNS))
+    for c in ("registered", "queries"):
+        frame[c] = frame[c].astype("Int64")
+    return frame
+
+
+def write_offline_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
+    """Write ``offline.csv``, ``offline.md`` and ``offline.tex`` for the offline datasets
+    (synthetic, herzjesu25, templering): both methods' medians and P90, registered/queries."""
+    frames = {}
+    for d in OFFLINE_DATASETS:
+        path = ours.get(d)
+        frames[d] = read_ours(Path(path) if path is not None else None)
+    frame = offline_frame(frames)
+    header = [
+        "Dataset",
+        "Method",
+        "Pos. median",
+        "Pos. P90",
+        "Unit",
+        "Ang. median (deg)",
+        "Ang. P90 (deg)",
+        "Registered",
+        "Note",
+    ]
+    rows = []
+    for rec in frame.to_dict("records"):
+        rows.append(
+            [
+                rec["dataset"],
+                METHOD_LABELS[rec["method"]],
+                _fmt(rec["position_median"]),
+                _fmt(rec["position_p90"]),
+                rec["position_unit"] if isinstance(rec["position_unit"], str) else DASH,
+                _fmt(rec["angle_median_deg"]),
+                _fmt(rec["angle_p90_deg"]),
+                _fmt_count(_na(rec["registered"]), _na(rec["queries"])),
+                "" if rec["status"] == "ok" else rec["status"],
+            ]
+        )
+    caption = [
+        "Offline datasets (synthetic, herzjesu25, templering): our results only; "
+        "the paper has no numbers for these datasets, so there is no paper row or difference.",
+    ]
+    not_run = [d for d in OFFLINE_DATASETS if frames[d] is None]
+    if not_run:
+        caption.append(f"{NOT_RUN.capitalize()}: {', '.join(not_run)}.")
+    return _write_all(
+        out_dir,
+        "offline",
+        frame,
+        caption,
+        header,
+        rows,
+        align="ll" + "rrlrrl" + "l",
+        rule_after=tuple(range(len(METHODS) - 1, len(rows), len(METHODS))),
+    )

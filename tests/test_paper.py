@@ -1,0 +1,310 @@
+"""The paper's transcribed tables (descloc.paper) and the comparison tables written beside ours."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from descloc.paper import (
+    OFFLINE_DATASETS,
+    PAPER_DATASETS,
+    PAPER_FILE,
+    PAPER_TABLE8,
+    PAPER_TABLES,
+    STAT_COLUMNS,
+    render_latex,
+    write_offline_tables,
+    write_paper_tables,
+)
+
+SPEC_FILE = Path("/work/shared/SPEC.md")
+
+# SPEC.md section 4, "paper median (m / deg)".
+SPEC_MEDIANS = {
+    "southbuilding": (0.12, 0.61),
+    "notredame": (4.04, 4.10),
+    "shopfacade": (0.23, 1.60),
+    "oldhospital": (0.65, 1.14),
+    "heads": (0.01, 1.82),
+    "fire": (0.02, 1.56),
+    "pumpkin": (0.01, 0.66),
+}
+SPEC_NAMES = {
+    "South Building": "southbuilding",
+    "Notre Dame": "notredame",
+    "Shop Facade": "shopfacade",
+    "Old Hospital": "oldhospital",
+    "Heads": "heads",
+    "Fire": "fire",
+    "Pumpkin": "pumpkin",
+}
+
+
+# ---------------------------------------------------------------- transcription
+
+
+def test_transcribed_medians_match_spec() -> None:
+    assert list(PAPER_TABLES) == list(PAPER_DATASETS) == list(SPEC_MEDIANS)
+    for i, (dataset, (pos, ang)) in enumerate(SPEC_MEDIANS.items(), start=1):
+        t = PAPER_TABLES[dataset]
+        assert t["table"] == i
+        assert t["position"]["median"] == pos, dataset
+        assert t["angle"]["median"] == ang, dataset
+        for error in ("position", "angle"):
+            row = t[error]
+            assert list(row) == list(STAT_COLUMNS)
+            assert row["median"] == row["p50"], (dataset, error)  # the paper prints both
+            vals = [row[c] for c in STAT_COLUMNS[1:]]
+            assert vals == sorted(vals), (dataset, error)  # percentiles never decrease
+    assert (PAPER_TABLES["notredame"]["registered"], PAPER_TABLES["notredame"]["queries"]) == (
+        57,
+        72,
+    )
+    # Table 8's own row repeats the medians of tables 3-7.
+    for dataset, (pos, ang) in PAPER_TABLE8["paper"]["medians"].items():
+        assert (pos, ang) == SPEC_MEDIANS[dataset]
+    assert tuple(PAPER_TABLE8["datasets"]) == (
+        "shopfacade",
+        "oldhospital",
+        "heads",
+        "fire",
+        "pumpkin",
+    )
+    for m in PAPER_TABLE8["methods"].values():
+        assert set(m["medians"]) == set(PAPER_TABLE8["datasets"])
+
+
+def test_transcribed_medians_match_spec_file() -> None:
+    """The same medians read from SPEC.md's section 4 table itself (where it is present)."""
+    if not SPEC_FILE.is_file():
+        pytest.skip(f"{SPEC_FILE} not found")
+    found = {}
+    for line in SPEC_FILE.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 3:
+            continue
+        name = next((k for k in SPEC_NAMES if cells[0].startswith(k)), None)
+        m = re.match(r"([\d.]+) / ([\d.]+)", cells[2])
+        if name and m:
+            found[SPEC_NAMES[name]] = (float(m.group(1)), float(m.group(2)))
+    assert len(found) == 7
+    for dataset, (pos, ang) in found.items():
+        assert PAPER_TABLES[dataset]["position"]["median"] == pos
+        assert PAPER_TABLES[dataset]["angle"]["median"] == ang
+
+
+def _numbers(line: str) -> list[float]:
+    """Numbers after the row label of a LaTeX table row ('0 .008' is the paper's typo)."""
+    body = line.split("&", 1)[1]
+    return [float(s.replace(" ", "")) for s in re.findall(r"\d+ ?\.\d+|\d+", body)]
+
+
+def test_transcription_matches_paper_source_lines() -> None:
+    """Every transcribed row equals the numbers on the paper line its comment names."""
+    paper = Path(PAPER_FILE)
+    if not paper.is_file():
+        pytest.skip(f"{paper} not found")
+    lines = paper.read_text().splitlines()
+    for dataset, t in PAPER_TABLES.items():
+        lo, hi = t["lines"]["table"]
+        assert lines[lo - 1].startswith(r"\begin{table")
+        assert lines[hi - 1].startswith(r"\end{table")
+        for error in ("position", "angle"):
+            line = lines[t["lines"][error] - 1]
+            assert ("Position" if error == "position" else "Angle") in line
+            assert _numbers(line) == [t[error][c] for c in STAT_COLUMNS], (dataset, error)
+        caption = next(x for x in lines[lo - 1 : hi] if r"\caption" in x)
+        assert t["name"] in caption
+        assert re.sub(r"\s*\\cite\{[^}]*\}", "", caption).count(t["caption"]) == 1
+        text = lines[t["lines"]["registration"] - 1]
+        assert f"Table {t['table']}" in text
+        if t["queries"] is not None:
+            assert str(t["queries"]) in text
+    assert r"\label{tab:comparison}" in lines[PAPER_TABLE8["lines"]["table"][1] - 2]
+    published = list(PAPER_TABLE8["methods"].values())
+    for dataset in PAPER_TABLE8["datasets"]:
+        line = lines[PAPER_TABLE8["lines"][dataset] - 1]
+        assert PAPER_TABLES[dataset]["name"] in line
+        expected = [v for m in published for v in m["medians"][dataset]]
+        expected += list(PAPER_TABLE8["paper"]["medians"][dataset])
+        assert _numbers(line) == expected, dataset
+
+
+# ---------------------------------------------------------------- writing the tables
+
+OURS_ROWS = [
+    # method, error, median, p25, p50, p75, p90, p95, registered, queries, unit
+    ("descriptor_matcher", "position", 0.5, 0.2, 0.5, 1.0, 2.0, 3.0, 90, 103, "m"),
+    ("descriptor_matcher", "angle", 2.5, 1.0, 2.5, 5.0, 10.0, 20.0, 90, 103, "deg"),
+    ("sfm_baseline", "position", 0.125, 0.05, 0.125, 0.2, 0.3, 0.4, 100, 103, "m"),
+    ("sfm_baseline", "angle", 0.375, 0.1, 0.375, 0.5, 0.8, 1.0, 100, 103, "deg"),
+]
+COLS = ["method", "error", *STAT_COLUMNS, "registered", "queries", "unit"]
+
+
+def _fake_table_all(path: Path, *, position_unit: str = "m") -> Path:
+    rows = [r[:-1] + ((position_unit,) if r[1] == "position" else ("deg",)) for r in OURS_ROWS]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows, columns=COLS).to_csv(path, index=False)
+    return path
+
+
+def _pick(frame: pd.DataFrame, source: str, error: str, method: str = "descriptor_matcher"):
+    r = frame[(frame.source == source) & (frame.error == error) & (frame.method == method)]
+    assert len(r) == 1
+    return r.iloc[0]
+
+
+def test_write_paper_tables(tmp_path: Path) -> None:
+    shop = _fake_table_all(tmp_path / "results" / "shopfacade" / "table_all.csv")
+    ours = {"shopfacade": shop, "heads": tmp_path / "results" / "heads" / "table_all.csv"}
+    out = tmp_path / "tables"
+    written = write_paper_tables(ours, out)
+    stems = [f"table{i}" for i in range(1, 9)]
+    assert sorted(written) == sorted(out / f"{s}.{e}" for s in stems for e in ("csv", "md", "tex"))
+    assert all(p.is_file() for p in written)
+
+    t3 = pd.read_csv(out / "table3.csv")
+    assert len(t3) == 8
+    for error, row in (("position", OURS_ROWS[0]), ("angle", OURS_ROWS[1])):
+        mine, paper = _pick(t3, "ours", error), _pick(t3, "paper", error)
+        diff = _pick(t3, "difference", error)
+        base = _pick(t3, "ours", error, "sfm_baseline")
+        for i, c in enumerate(STAT_COLUMNS):
+            assert mine[c] == pytest.approx(row[2 + i])
+            assert paper[c] == PAPER_TABLES["shopfacade"][error][c]
+            assert diff[c] == pytest.approx(row[2 + i] - PAPER_TABLES["shopfacade"][error][c])
+            assert base[c] == pytest.approx(OURS_ROWS[2 if error == "position" else 3][2 + i])
+        assert (mine.registered, mine.queries, mine.status) == (90, 103, "ok")
+        assert (paper.registered, paper.queries) == (103, 103)
+    assert _pick(t3, "difference", "position")["median"] == pytest.approx(0.27)
+
+    md3, tex3 = (out / "table3.md").read_text(), (out / "table3.tex").read_text()
+    for text in (md3, tex3):
+        # ours, the paper's (as printed), the difference, the baseline, the counts
+        for s in ("0.50", "2.50", "17.31", "127.28", "+0.27", "-9.07", "0.12", "90/103"):
+            assert s in text, s
+        assert "not run" not in text
+        assert "Table 3" in text and "Shop Facade" in text
+
+    for n, dataset in enumerate(PAPER_DATASETS, start=1):
+        if dataset == "shopfacade":
+            continue
+        t = pd.read_csv(out / f"table{n}.csv")
+        mine = t[t.source != "paper"]
+        assert (mine.status == "not run").all(), dataset
+        assert mine[list(STAT_COLUMNS)].isna().all().all(), dataset
+        paper = t[t.source == "paper"]
+        assert paper["median"].tolist() == [
+            PAPER_TABLES[dataset]["position"]["median"],
+            PAPER_TABLES[dataset]["angle"]["median"],
+        ]
+        for ext in ("md", "tex"):
+            text = (out / f"table{n}.{ext}").read_text()
+            assert "not run" in text
+            assert f"{PAPER_TABLES[dataset]['position']['p95']:g}" in text
+    assert "57/72" in (out / "table2.md").read_text()
+
+    t8 = pd.read_csv(out / "table8.csv")
+    assert len(t8) == len(PAPER_TABLE8["methods"]) + 3
+    posenet = t8[t8.method.str.startswith("PoseNet")].iloc[0]
+    assert (posenet.shopfacade_pos_m, posenet.heads_ang_deg) == (1.46, 6.0)
+    paper8 = t8[t8.source == "paper"].iloc[0]
+    assert (paper8.oldhospital_pos_m, paper8.pumpkin_ang_deg) == (0.65, 0.66)
+    dm = t8[t8.method == "Descriptor-Matcher (ours)"].iloc[0]
+    assert (dm.shopfacade_pos_m, dm.shopfacade_ang_deg) == (0.5, 2.5)
+    assert math.isnan(dm.heads_pos_m) and "not run" in dm.status and "heads" in dm.status
+    sfm = t8[t8.method == "SfM baseline (ours)"].iloc[0]
+    assert (sfm.shopfacade_pos_m, sfm.shopfacade_ang_deg) == (0.125, 0.375)
+    md8 = (out / "table8.md").read_text()
+    for s in ("3.529", "2.411", "Active Search", "0.50", "2.50", "0.12", "0.38", "not run"):
+        assert s in md8, s
+
+
+def test_position_difference_needs_metres(tmp_path: Path) -> None:
+    """South Building is in COLMAP's model units: no position difference against the paper's
+    metres, but the angle difference is still given."""
+    path = _fake_table_all(tmp_path / "sb.csv", position_unit="model units")
+    write_paper_tables({"southbuilding": path}, tmp_path)
+    t1 = pd.read_csv(tmp_path / "table1.csv")
+    dpos, dang = _pick(t1, "difference", "position"), _pick(t1, "difference", "angle")
+    assert math.isnan(dpos["median"]) and "not comparable" in dpos.status
+    assert dang["median"] == pytest.approx(2.5 - 0.61)
+    assert _pick(t1, "ours", "position").unit == "model units"
+
+
+def test_malformed_table_all_is_an_error(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("method,error,median\ndescriptor_matcher,position,1\n")
+    with pytest.raises(ValueError, match="lacks columns"):
+        write_paper_tables({"heads": bad}, tmp_path / "out")
+
+
+def test_write_offline_tables(tmp_path: Path) -> None:
+    path = _fake_table_all(tmp_path / "templering" / "table_all.csv")
+    written = write_offline_tables({"templering": path, "synthetic": None}, tmp_path / "out")
+    assert sorted(p.name for p in written) == ["offline.csv", "offline.md", "offline.tex"]
+    t = pd.read_csv(tmp_path / "out" / "offline.csv")
+    assert len(t) == 2 * len(OFFLINE_DATASETS)
+    r = t[(t.dataset == "templering") & (t.method == "descriptor_matcher")].iloc[0]
+    assert (r.position_median, r.position_p90, r.angle_median_deg, r.angle_p90_deg) == (
+        0.5,
+        2.0,
+        2.5,
+        10.0,
+    )
+    assert (r.registered, r.queries, r.position_unit, r.status) == (90, 103, "m", "ok")
+    b = t[(t.dataset == "templering") & (t.method == "sfm_baseline")].iloc[0]
+    assert (b.position_median, b.angle_p90_deg, b.registered) == (0.125, 0.8, 100)
+    rest = t[t.dataset != "templering"]
+    assert (rest.status == "not run").all() and rest.position_median.isna().all()
+    for ext in ("md", "tex"):
+        text = (tmp_path / "out" / f"offline.{ext}").read_text()
+        assert "paper has no numbers" in text
+        assert "not run" in text and "herzjesu25" in text
+        for s in ("0.50", "2.00", "10.00", "90/103", "100/103"):
+            assert s in text, s
+
+
+def _unescaped_amps(line: str) -> int:
+    return len(re.findall(r"(?<!\\)&", line))
+
+
+def test_latex_and_markdown_are_well_formed(tmp_path: Path) -> None:
+    shop = _fake_table_all(tmp_path / "shop.csv")
+    written = write_paper_tables({"shopfacade": shop}, tmp_path)
+    written += write_offline_tables({"synthetic": shop}, tmp_path)
+    texs = [p for p in written if p.suffix == ".tex"]
+    assert len(texs) == 9
+    for tex in texs:
+        lines = tex.read_text().splitlines()
+        body = [x for x in lines if not x.startswith("%")]
+        assert sum(x.startswith(r"\begin{tabular}") for x in body) == 1, tex
+        assert sum(x == r"\end{tabular}" for x in body) == 1, tex
+        begin = next(i for i, x in enumerate(body) if x.startswith(r"\begin{tabular}"))
+        end = body.index(r"\end{tabular}")
+        assert begin < end
+        assert body[begin + 1] == r"\toprule" and body[end - 1] == r"\bottomrule"
+        ncols = len(re.match(r"\\begin\{tabular\}\{([lcr]+)\}", body[begin]).group(1))
+        rows = [x for x in body[begin + 1 : end] if not x.endswith("rule")]
+        assert len(rows) >= 3
+        for row in rows:
+            assert row.endswith(r" \\"), (tex, row)
+            assert _unescaped_amps(row) == ncols - 1, (tex, row)
+        assert body[end + 1 :] == []
+    for md in (p for p in written if p.suffix == ".md"):
+        rows = [x for x in md.read_text().splitlines() if x.startswith("|")]
+        n = rows[0].count("|")
+        assert set(rows[1].strip("|").split("|")) == {"---"}
+        assert all(r.count("|") == n for r in rows), md
+
+
+def test_latex_escapes_special_characters() -> None:
+    tex = render_latex(["50% of a_b"], ["A & B", "C"], [["x_1 & y", "10%"]], align="lr")
+    rows = [x for x in tex.splitlines() if x.endswith(r" \\")]
+    assert [_unescaped_amps(r) for r in rows] == [1, 1]
+    assert r"x\_1 \& y & 10\%" in tex and tex.startswith("% 50% of a_b\n")

@@ -1,0 +1,18 @@
+"""Adapter: rule plots -> descloc.plots.run_plots."""
+
+from pathlib import Path
+
+from descloc.logutil import step_logging
+from descloc.plots import run_plots
+
+snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+
+with step_logging(snakemake.log[0], step="plots", dataset=snakemake.wildcards.dataset):
+    run_plots(
+        dataset_dir=Path(snakemake.input.split).parent,
+        errors_csv=Path(snakemake.input.errors),
+        map_path=Path(snakemake.input.map),
+        poses=dict(zip(snakemake.params.methods, map(Path, snakemake.input.poses), strict=True)),
+        cumulative_out=Path(snakemake.output.cumulative),
+        top_view_out=Path(snakemake.output.top_view),
+    )
