@@ -6,4 +6,8 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/tools/setup.sh"
 cd "$ROOT"
 snakemake --cores "${CORES:-2}" --rerun-incomplete --printshellcmds "$@"
+case " $* " in
+  *" -n "* | *" --dry-run "* | *" --dryrun "*) ;;
+  *) snakemake --report results/report.html "$@" ;;  # self-contained: tables and figures
+esac
 "$ROOT/.venv/bin/python" -m descloc.cli summary

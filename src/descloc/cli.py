@@ -12,11 +12,11 @@ import yaml
 from descloc.config import load_config
 
 
-def summary(root: Path) -> int:
-    """Print, per target dataset, where the results the workflow has written are."""
+def summary(root: Path, names: list[str] | None = None) -> int:
+    """Print, per target dataset (or ``names``), where the results the workflow wrote are."""
     with open(root / "config" / "datasets.yaml") as f:
         cfg = load_config(yaml.safe_load(f), base_dir=root)
-    for name in cfg.raw["targets"]:
+    for name in names or cfg.raw["targets"]:
         base = root / "results" / name
         meta = base / "dataset" / "dataset.json"
         if not meta.is_file():
@@ -39,6 +39,18 @@ def summary(root: Path) -> int:
         if map_json.is_file():
             m = json.loads(map_json.read_text())
             print(f"{name}: map at {base / 'dense' / 'map.ply'} ({m['points']} points)")
+        table = base / "table.csv"
+        if table.is_file():
+            import pandas as pd
+
+            print(f"{name}: the paper's table at {table} (all methods: {base / 'table_all.csv'})")
+            print(pd.read_csv(table).to_string(index=False))
+        plots = base / "plots"
+        if plots.is_dir():
+            print(f"{name}: figures in {plots}")
+    report = root / "results" / "report.html"
+    if report.is_file():
+        print(f"report: {report}")
     return 0
 
 
@@ -47,9 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("summary", help="print where the default target's results are")
     p.add_argument("--root", type=Path, default=Path.cwd(), help="repository root")
+    p.add_argument("datasets", nargs="*", help="datasets (default: the config's targets)")
     args = parser.parse_args(argv)
     if args.command == "summary":
-        return summary(args.root)
+        return summary(args.root, args.datasets)
     return 2
 
 

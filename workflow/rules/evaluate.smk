@@ -5,8 +5,16 @@ rule evaluate:
         meta="results/{dataset}/dataset/dataset.json",
     output:
         errors="results/{dataset}/errors.csv",
-        table="results/{dataset}/table.csv",
-        table_all="results/{dataset}/table_all.csv",
+        table=report(
+            "results/{dataset}/table.csv",
+            caption="../report/table.rst",
+            category="{dataset}",
+        ),
+        table_all=report(
+            "results/{dataset}/table_all.csv",
+            caption="../report/table_all.rst",
+            category="{dataset}",
+        ),
     log:
         "logs/evaluate/{dataset}.log",
     params:
