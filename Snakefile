@@ -26,12 +26,14 @@ rule all:
     input:
         expand("results/{dataset}/table.csv", dataset=TARGETS),
         expand("results/{dataset}/plots/top_view.png", dataset=TARGETS),
+        expand("results/{dataset}/plots/localization.png", dataset=TARGETS),
 
 
 rule all_datasets:
     input:
         expand("results/{dataset}/table.csv", dataset=DATASETS),
         expand("results/{dataset}/plots/top_view.png", dataset=DATASETS),
+        expand("results/{dataset}/plots/localization.png", dataset=DATASETS),
 
 
 rule all_tables:

@@ -65,6 +65,8 @@ class QueryResult:
     seconds: float = 0.0
     timing: dict[str, float] = field(default_factory=dict)
     reason: str = ""
+    inlier_points2D: np.ndarray | None = None  # (I, 2) COLMAP pixels (as extracted)
+    inlier_points3D: np.ndarray | None = None  # (I, 3) the 3D keypoints they matched
 
     def row(self) -> dict[str, Any]:
         q = quat_from_rotmat(self.R) if self.registered else [np.nan] * 4
@@ -161,6 +163,7 @@ class DescriptorMatcherLocalizer:
             scores=s[keep], options=pose_opts,
         )  # fmt: skip
         timing["pose"] = time.perf_counter() - t2
+        mask = np.asarray(res.inliers, dtype=bool) if res.registered else np.zeros(0, bool)
         return QueryResult(
             image=name,
             registered=res.registered,
@@ -170,6 +173,8 @@ class DescriptorMatcherLocalizer:
             matches=int(keep.size),
             timing=timing,
             reason=res.reason,
+            inlier_points2D=features.points2D[idx[keep]][mask] if mask.size else None,
+            inlier_points3D=self.points3D[kp[keep]][mask] if mask.size else None,
         )
 
 
@@ -244,6 +249,32 @@ def write_results(path: Path, results: list[QueryResult]) -> Path:
     return write_csv(Path(path), pd.DataFrame(rows))
 
 
+def write_inliers(path: Path, results: list[QueryResult]) -> Path:
+    """The registered queries' inlier 2D-3D matches (for the localization figure): arrays
+    ``names`` and, per query k, ``points2D_k`` (I, 2) and ``points3D_k`` (I, 3)."""
+    from descloc.io import write_npz
+
+    arrays: dict[str, np.ndarray] = {}
+    names = []
+    for r in results:
+        if r.registered and r.inlier_points2D is not None:
+            k = len(names)
+            names.append(r.image)
+            arrays[f"points2D_{k}"] = np.asarray(r.inlier_points2D, dtype=np.float32)
+            arrays[f"points3D_{k}"] = np.asarray(r.inlier_points3D, dtype=np.float64)
+    return write_npz(Path(path), names=np.array(names, dtype=str), **arrays)
+
+
+def read_inliers(paths: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """image -> (points2D, points3D) from the files :func:`write_inliers` wrote."""
+    out = {}
+    for p in paths:
+        with np.load(p, allow_pickle=False) as z:
+            for k, name in enumerate(z["names"].tolist()):
+                out[name] = (z[f"points2D_{k}"], z[f"points3D_{k}"])
+    return out
+
+
 def chunk_queries(split_dir: Path, chunk: int, chunks: int) -> list[str]:
     """Queries of chunk ``chunk`` of ``chunks`` (every chunks-th query, in split order)."""
     if not 0 <= chunk < chunks:
@@ -265,6 +296,7 @@ def run_localize_chunk(
     index_path: Path | None = None,
     model_dir: Path | None = None,
     baseline_options: Any | None = None,
+    inliers_out: Path | None = None,
 ) -> list[QueryResult]:
     """The stage for one chunk of queries and one method."""
     dataset_dir = Path(dataset_dir)
@@ -290,6 +322,8 @@ def run_localize_chunk(
         options=options,
     )  # fmt: skip
     write_results(Path(out), results)
+    if inliers_out is not None:
+        write_inliers(Path(inliers_out), results)
     return results
 
 

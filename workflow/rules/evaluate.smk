@@ -72,3 +72,25 @@ rule offline_tables:
         datasets=OFFLINE_DATASETS,
     script:
         "../scripts/paper_tables.py"
+
+
+rule localization_figure:
+    input:
+        map="results/{dataset}/dense/map.ply",
+        poses="results/{dataset}/localize/descriptor_matcher/poses.csv",
+        inliers=lambda wc: [
+            f"results/{wc.dataset}/localize/descriptor_matcher/chunks/{k}.inliers.npz"
+            for k in range(CFG.params(wc.dataset)["localize"]["chunks"])
+        ],
+        errors="results/{dataset}/errors.csv",
+        split="results/{dataset}/dataset/split.csv",
+    output:
+        figure=report(
+            "results/{dataset}/plots/localization.png",
+            caption="../report/localization.rst",
+            category="{dataset}",
+        ),
+    log:
+        "logs/localization_figure/{dataset}.log",
+    script:
+        "../scripts/localization_figure.py"

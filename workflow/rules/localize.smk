@@ -19,6 +19,7 @@ rule localize_chunk:
         unpack(localize_input),
     output:
         chunk="results/{dataset}/localize/{method}/chunks/{chunk}.csv",
+        inliers="results/{dataset}/localize/{method}/chunks/{chunk}.inliers.npz",
     log:
         "logs/localize/{dataset}_{method}_{chunk}.log",
     benchmark:

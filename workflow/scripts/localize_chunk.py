@@ -16,6 +16,7 @@ with step_logging(snakemake.log[0], step=f"localize {wc.method} {wc.chunk}", dat
         chunk=int(wc.chunk),
         chunks=int(snakemake.params.chunks),
         out=Path(snakemake.output.chunk),
+        inliers_out=Path(snakemake.output.inliers),
         options=localize_options(params, threads=snakemake.threads, seed=snakemake.params.seed),
         matcher_path=Path(inp.matcher) if "matcher" in inp.keys() else None,
         features_path=Path(inp.features) if "features" in inp.keys() else None,
