@@ -96,12 +96,8 @@ def main() -> None:
     ex_query = ex_pair * len(feats) * len(f)
     print(f"  exhaustive scoring: {1e6 * ex_pair:.2f} us/pair -> {ex_query:.0f} s for one query "
           f"({len(feats)} features x {len(f)} keypoints, extrapolated from {len(d2)} features); "
-          f"shortlist forest {med_forest(per_pair, pairs):.2f} s, ratio shortlist/exhaustive "
+          f"shortlist forest {per_pair * pairs:.2f} s, ratio shortlist/exhaustive "
           f"{per_pair * pairs / ex_query:.4f}")  # fmt: skip
-
-
-def med_forest(per_pair: float, pairs: float) -> float:
-    return per_pair * pairs
 
 
 if __name__ == "__main__":

@@ -110,14 +110,13 @@ def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path
 
 
 def test_harris_detector_runs_through_the_stage(corner: PointCloud) -> None:
-    pytest.importorskip("descloc.harris3d", reason="Harris 3D module not present")
     f = compute_features3d(corner, Features3DOptions(detector="harris3d"))
     assert f.meta["options"]["detector"] == "harris3d"
     assert f.descriptors.shape == (len(f), 32)
     # the corner's edges are where normals vary: keypoints lie near x=0, y=0 or z=0 edges
-    if len(f):
-        near_edge = (np.sort(np.abs(f.points3D), axis=1)[:, 1] < 0.2).mean()
-        assert near_edge > 0.8
+    assert len(f) > 0  # measured: 64 on this corner
+    near_edge = (np.sort(np.abs(f.points3D), axis=1)[:, 1] < 0.2).mean()
+    assert near_edge > 0.8
 
 
 def test_bad_options_and_inputs_are_named() -> None:

@@ -132,3 +132,27 @@ def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
     assert r.inliers >= 0.9 * ids.size and r.matches == ids.size
     assert np.linalg.norm(-r.R.T @ r.t) < 0.02  # the camera sits at the origin
     assert rotation_error_deg(np.eye(3), r.R) < 0.1
+
+
+def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
+    """Each 3D point seen by two 2D features: one survives with max_per_keypoint 1, both
+    with 2 (the selection keeps the best-scored first)."""
+    rng = np.random.default_rng(1)
+    k = 120
+    pts3d = np.c_[rng.uniform(-3, 3, (k, 2)), rng.uniform(6, 10, k)]
+    cam = pycolmap.Camera(model="PINHOLE", width=640, height=480, params=[525, 525, 320, 240])
+    uv = cam.img_from_cam(pts3d)
+    ids = np.flatnonzero((uv[:, 0] > 1) & (uv[:, 0] < 639) & (uv[:, 1] > 1) & (uv[:, 1] < 479))
+    twice = np.r_[ids, ids]
+    desc3d = np.zeros((k, 32), np.float32)
+    desc3d[:, 0] = np.arange(k)
+    d2 = np.zeros((twice.size, 128), np.uint8)
+    d2[:, 0] = twice
+    pts2d = (uv[twice] + rng.normal(0, 0.3, (twice.size, 2))).astype(np.float32)
+    feats = Features2D(pts2d, np.ones(twice.size, np.float32), d2)
+    for limit, expected in ((1, ids.size), (2, twice.size)):
+        opts = LocalizeOptions(max_per_keypoint=limit)
+        r = DescriptorMatcherLocalizer(_OracleMatcher(ids, k), pts3d, desc3d, opts).localize(
+            "q", feats, cam
+        )
+        assert r.matches == expected and r.registered, (limit, r.reason)

@@ -150,7 +150,9 @@ def test_chain_localizes_queries_of_the_reduced_scene(
 ) -> None:
     """pairs -> matcher -> Descriptor-Matcher localization of the reduced scene's 4 queries,
     and the SfM baseline on the same queries (the scene's scanner cloud is the map)."""
-    from descloc.baseline import BaselineIndex, BaselineOptions, localize_baseline
+    import pandas as pd
+
+    from descloc.baseline import BaselineIndex, BaselineOptions
     from descloc.evaluate import localization_errors
     from descloc.localize import (
         BaselineLocalizer,
@@ -161,7 +163,6 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     from descloc.matcher import MatcherOptions, run_train_matcher
     from descloc.sparse import SparseOptions
 
-    assert localize_baseline  # the baseline localizer the wrapper calls
     run_pairs(
         features_path=scene_features,
         model_dir=small_sparse / "model",
@@ -202,8 +203,6 @@ def test_chain_localizes_queries_of_the_reduced_scene(
             model=None, options=options,
         )  # fmt: skip
         rows = [r.row() for r in results]
-        import pandas as pd
-
         err = localization_errors(pd.DataFrame(rows), gt, method=name, queries=queries)
         print(name, err.to_string())
         reg = err[err.registered]

@@ -15,6 +15,7 @@ import pandas as pd
 from descloc.datasets.base import read_gt_poses, read_split
 from descloc.geometry import Pose, rotation_error_deg
 from descloc.io import write_csv
+from descloc.localize import is_registered
 
 ERROR_COLUMNS = ["method", "image", "registered", "position_error", "rotation_error_deg"]
 PERCENTILES = (25, 50, 75, 90, 95)
@@ -41,7 +42,7 @@ def localization_errors(
     rows = []
     for name in queries:
         r = by_image.get(name)
-        registered = bool(r is not None and str(r.registered).lower() in ("true", "1"))
+        registered = r is not None and is_registered(r.registered)
         pe = re = math.nan
         if registered:
             if name not in gt:

@@ -132,7 +132,7 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
     near = tree.query_ball_point(pos.astype(np.float64), lengths["rift_radius"])
     support = np.unique(np.concatenate([np.asarray(n, dtype=np.int64) for n in near] or [[]]))
     grads = intensity_gradient(
-        cloud.points, None, intensity, radius=lengths["gradient_radius"], at=support
+        cloud.points, None, intensity, radius=lengths["gradient_radius"], at=support, tree=tree
     )
     grads = np.where(np.isfinite(grads), grads, 0.0)  # PCL: NaN gradients add nothing
     t2 = time.perf_counter()
@@ -143,6 +143,7 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
         radius=lengths["rift_radius"],
         n_distance_bins=options.rift_distance_bins,
         n_gradient_bins=options.rift_gradient_bins,
+        tree=tree,
     ).astype(np.float32)
     t3 = time.perf_counter()
     meta = {

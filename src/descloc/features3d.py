@@ -203,16 +203,18 @@ def intensity_gradient(
     *,
     radius: float,
     at: np.ndarray | None = None,
+    tree: cKDTree | None = None,
 ) -> np.ndarray:
     """pcl::IntensityGradientEstimation: (N,3) tangential gradients, NaN with < 3 neighbours.
 
     With ``at`` (indices), only those points' gradients are computed (the others stay NaN);
-    their neighbourhoods still use the whole cloud."""
+    their neighbourhoods still use the whole cloud. ``tree``: a KD-tree of ``points`` already
+    built by the caller."""
     pts = np.asarray(points, dtype=np.float64)
     inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
     if radius <= 0:
         raise ValueError(f"intensity_gradient: radius must be positive, got {radius}")
-    tree = cKDTree(pts)
+    tree = cKDTree(pts) if tree is None else tree
     where = np.arange(pts.shape[0]) if at is None else np.asarray(at, dtype=np.int64)
     qpts = pts[where]
     counts = np.asarray(tree.query_ball_point(qpts, radius, return_length=True))
@@ -254,6 +256,7 @@ def rift_descriptors(
     radius: float,
     n_distance_bins: int = 4,
     n_gradient_bins: int = 8,
+    tree: cKDTree | None = None,
 ) -> np.ndarray:
     """pcl::RIFTEstimation: (K, Nd*Ng) unit-L2 descriptors, bin index g*Nd + d."""
     pts = np.asarray(points, dtype=np.float64)
@@ -261,7 +264,7 @@ def rift_descriptors(
     kp = np.asarray(keypoints_idx_or_positions)
     centres = pts[kp.astype(np.int64)] if kp.ndim == 1 else kp.astype(np.float64)
     nd, ng = n_distance_bins, n_gradient_bins
-    tree = cKDTree(pts)
+    tree = cKDTree(pts) if tree is None else tree  # a KD-tree of points, or built here
     counts = np.asarray(tree.query_ball_point(centres, radius, return_length=True))
     out = np.zeros((centres.shape[0], nd * ng))
     eps = float(np.finfo(np.float32).eps)

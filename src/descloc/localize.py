@@ -52,6 +52,11 @@ class LocalizeOptions:
         return max(self.inlier_threshold_min_px, self.inlier_threshold_rel * max(width, height))
 
 
+def is_registered(value: Any) -> bool:
+    """A poses.csv ``registered`` cell (bool, or its text after a CSV round trip)."""
+    return str(value).strip().lower() in ("true", "1")
+
+
 @dataclass
 class QueryResult:
     """One query's outcome (a row of poses.csv plus diagnostics)."""
@@ -135,27 +140,31 @@ class DescriptorMatcherLocalizer:
             length = max(1, min(o.pair_budget // max(len(d2), 1), len(self.desc3d)))
         cand = self.matcher.shortlist.candidates(d2, length)
         n, ell = cand.shape
-        rows, cols = np.nonzero(np.ones((n, ell), dtype=bool))
         t1 = time.perf_counter()
         timing["shortlist"] = t1 - t0
-        scores = np.full((n, ell), -1.0, dtype=np.float32)
-        for a in range(0, rows.size, SCORE_CHUNK_PAIRS):
-            r, c = rows[a : a + SCORE_CHUNK_PAIRS], cols[a : a + SCORE_CHUNK_PAIRS]
-            scores[r, c] = self.matcher.score(self.desc3d[cand[r, c]], d2[r])
+        flat = cand.reshape(-1)
+        scores = np.empty(flat.size, dtype=np.float32)
+        for a in range(0, flat.size, SCORE_CHUNK_PAIRS):  # bounded memory
+            i = np.arange(a, min(a + SCORE_CHUNK_PAIRS, flat.size))
+            scores[i] = self.matcher.score(self.desc3d[flat[i]], d2[i // ell])
+        scores = scores.reshape(n, ell)
         t2 = time.perf_counter()
         timing["forest"] = t2 - t1
-        timing["pairs"] = float(rows.size)
+        timing["pairs"] = float(flat.size)
         # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
         best = np.argmax(scores, axis=1)
         s = scores[np.arange(n), best]
         kp = cand[np.arange(n), best]
         keep = np.flatnonzero(s >= o.min_score)
         keep = keep[np.argsort(-s[keep], kind="stable")]
-        # ... and each 3D keypoint with at most max_per_keypoint 2D features (best first)
-        _, first = np.unique(kp[keep], return_index=True)
-        if o.max_per_keypoint == 1:
-            keep = keep[np.sort(first)]
-        keep = keep[: o.max_matches]
+        # ... and each 3D keypoint with at most max_per_keypoint 2D features (best first):
+        # a stable sort by keypoint keeps the score order inside each keypoint's group
+        by_kp = np.argsort(kp[keep], kind="stable")
+        sk = kp[keep][by_kp]
+        start = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+        rank = np.empty(keep.size, dtype=np.int64)
+        rank[by_kp] = np.arange(sk.size) - np.repeat(start, np.diff(np.r_[start, sk.size]))
+        keep = keep[rank < o.max_per_keypoint][: o.max_matches]
         pts2d, K = pinhole_view(camera, features.points2D[idx[keep]])
         pose_opts = replace(o.pose, inlier_threshold_px=o.threshold_px(camera.width, camera.height))
         res = estimate_pose(
@@ -365,6 +374,7 @@ __all__ = [
     "METHODS",
     "POSE_COLUMNS",
     "baseline_options",
+    "is_registered",
     "BaselineLocalizer",
     "DescriptorMatcherLocalizer",
     "LocalizeOptions",

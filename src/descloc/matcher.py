@@ -121,31 +121,21 @@ class Shortlist:
         return (z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
     def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
-        """(N, L) indices of the L best 3D keypoints per 2D descriptor (all K if exhaustive)."""
-        return self.candidates_with_similarity(desc2d, length)[0]
-
-    def candidates_with_similarity(
-        self, desc2d: np.ndarray, length: int | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(N, L) candidate indices, best first, and their (N, L) cosine similarities (ones
-        when exhaustive)."""
+        """(N, L) indices of the L best 3D keypoints per 2D descriptor, best first (all K if
+        exhaustive)."""
         n = desc2d.shape[0]
         if self.z3 is None:
-            idx = np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
-            return idx, np.ones(idx.shape, dtype=np.float32)
+            return np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
         ell = min(int(length or self.length), self.num_keypoints)
         z2 = self.embed2d(desc2d)
         out = np.empty((n, ell), dtype=np.int64)
-        sim = np.empty((n, ell), dtype=np.float32)
         step = max(1, 4_000_000 // max(self.num_keypoints, 1))
         for a in range(0, n, step):
             s = z2[a : a + step] @ self.z3.T
             part = np.argpartition(-s, ell - 1, axis=1)[:, :ell]
-            ps = np.take_along_axis(s, part, axis=1)
-            order = np.argsort(-ps, axis=1, kind="stable")
+            order = np.argsort(-np.take_along_axis(s, part, axis=1), axis=1, kind="stable")
             out[a : a + step] = np.take_along_axis(part, order, axis=1)
-            sim[a : a + step] = np.take_along_axis(ps, order, axis=1)
-        return out, sim
+        return out
 
     def ranks(self, desc2d: np.ndarray, true_kp: np.ndarray) -> np.ndarray:
         """Rank (0 = first) of each 2D descriptor's true 3D keypoint among all keypoints."""

@@ -11,6 +11,7 @@ import pandas as pd
 
 from descloc.geometry import Pose
 from descloc.io import atomic_path
+from descloc.localize import is_registered
 
 COLOURS = {"descriptor_matcher": "tab:red", "sfm_baseline": "tab:blue"}
 
@@ -121,7 +122,7 @@ def registered_poses(poses_csv: Path) -> dict[str, Pose]:
     df = pd.read_csv(poses_csv)
     out = {}
     for r in df.itertuples(index=False):
-        if str(r.registered).lower() in ("true", "1"):
+        if is_registered(r.registered):
             out[r.image] = Pose.from_quat_t([r.qw, r.qx, r.qy, r.qz], [r.tx, r.ty, r.tz])
     return out
 
