@@ -3,9 +3,11 @@ scoring and pose estimation, for the Descriptor-Matcher and the SfM baseline, on
 of a dataset whose workflow outputs exist (matcher.joblib, features3d, baseline_index.npz).
 
 Each query is localized --repeats times per method; the medians over repeats and queries are
-printed. The baseline in the same run is exhaustive scoring: the forest scores every
-(2D, 3D) pair of --exhaustive-features query features (all 3D keypoints each), and the per-pair
-time gives the exhaustive cost of a whole query at equal forest settings; the ratio
+printed (a query's time starts after its image is read; the read is shown apart). Baselines in
+the same run: scikit-learn's predict_proba on one query's shortlist pairs against the compiled
+forest the localizer uses (ratio printed), and exhaustive scoring: the compiled forest scores
+every (2D, 3D) pair of --exhaustive-features query features (all 3D keypoints each), and the
+per-pair time gives the exhaustive cost of a whole query at equal forest settings; the ratio
 shortlist / exhaustive is printed. Not a test: these machines are shared and noisy.
 
     .venv/bin/python bench/bench_localize.py --dataset herzjesu25 --repeats 3
@@ -42,7 +44,7 @@ def main() -> None:
     ap.add_argument("--dataset", default="herzjesu25")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--exhaustive-features", type=int, default=100)
+    ap.add_argument("--exhaustive-features", type=int, default=300)
     args = ap.parse_args()
     with open(REPO / "config" / "datasets.yaml") as fh:
         cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
@@ -56,7 +58,7 @@ def main() -> None:
     f3d = params["features3d"]
     f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
     matcher = load_matcher(res / "model" / "matcher.joblib", f.descriptors)
-    matcher.forest.n_jobs = args.threads
+    matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
     localizers = {
         "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),
         "sfm_baseline": BaselineLocalizer(
@@ -81,20 +83,40 @@ def main() -> None:
         if method == "descriptor_matcher":
             pairs = statistics.median(r["pairs"] for r in rows)
             per_pair = med["forest"] / max(pairs, 1)
-    # exhaustive scoring at equal forest settings, on a subset of features
+    # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
     from descloc.features2d import extract_sift
+    from descloc.matcher import pair_features
 
     feats = extract_sift(ds / "images", queries[:1], options=opts.sift)[queries[0]]
+    length = max(1, min(opts.pair_budget // len(feats), len(f)))
+    cand = matcher.shortlist.candidates(feats.descriptors, length)
+    t_cf, t_sk = [], []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        got = matcher.score_candidates(f.descriptors, feats.descriptors, cand, threads=args.threads)
+        t_cf.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        want = np.empty(cand.size, np.float32)
+        flat = cand.reshape(-1)
+        for a in range(0, flat.size, 65_536):  # row chunks, as the scoring did before
+            i = np.arange(a, min(a + 65_536, flat.size))
+            want[i] = matcher.score(f.descriptors[flat[i]], feats.descriptors[i // length])
+        t_sk.append(time.perf_counter() - t0)
+    cf, sk = statistics.median(t_cf), statistics.median(t_sk)
+    print(f"  forest on {cand.size} pairs ({queries[0]}): compiled {cf:.2f} s, scikit-learn "
+          f"{sk:.2f} s, ratio {cf / sk:.3f}; max |difference| "
+          f"{np.abs(got.reshape(-1) - want).max():.1e}")  # fmt: skip
+    # exhaustive scoring at equal forest settings (the compiled forest), on a subset of features
     d2 = feats.descriptors[: args.exhaustive_features]
+    every = np.broadcast_to(np.arange(len(f)), (len(d2), len(f)))
     times = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        for row in d2:
-            matcher.score(f.descriptors, np.repeat(row[None], len(f), axis=0))
+        matcher.score_candidates(f.descriptors, d2, every, threads=args.threads)
         times.append(time.perf_counter() - t0)
     ex_pair = statistics.median(times) / (len(d2) * len(f))
     ex_query = ex_pair * len(feats) * len(f)
-    print(f"  exhaustive scoring: {1e6 * ex_pair:.2f} us/pair -> {ex_query:.0f} s for one query "
+    print(f"  exhaustive scoring: {1e6 * ex_pair:.3f} us/pair -> {ex_query:.0f} s for one query "
           f"({len(feats)} features x {len(f)} keypoints, extrapolated from {len(d2)} features); "
           f"shortlist forest {per_pair * pairs:.2f} s, ratio shortlist/exhaustive "
           f"{per_pair * pairs / ex_query:.4f}")  # fmt: skip

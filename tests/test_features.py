@@ -170,3 +170,40 @@ def test_query_sift_equals_the_sparse_stage_features(
         small_synthetic / "images", names[:1], options=SparseOptions(max_num_features=1024)
     )
     assert len(other[names[0]]) < len(stored[names[0]])  # the setting matters: same one needed
+
+
+def test_query_sift_equals_colmaps_extraction_when_downscaled(
+    small_synthetic: Path, tmp_path: Path
+) -> None:
+    """The in-process extractor against COLMAP's own controller (image reader, downscaling,
+    SIFT, keypoints scaled back, database) with a max_image_size below the image size."""
+    import pycolmap
+
+    from descloc.datasets.base import read_split
+    from descloc.features2d import SiftExtractor, read_database_features
+    from descloc.sparse import SparseOptions, sift_extraction_options
+
+    split = read_split(small_synthetic)
+    names = split.image.iloc[:2].tolist()
+    opts = SparseOptions(max_image_size=400, max_num_features=2048)
+    pycolmap.extract_features(
+        tmp_path / "db.db",
+        small_synthetic / "images",
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        extraction_options=sift_extraction_options(opts),
+        device=pycolmap.Device.cpu,
+    )
+    stored = read_database_features(tmp_path / "db.db", names)
+    extractor = SiftExtractor(opts)
+    for name in names:
+        bitmap = extractor.read(small_synthetic / "images" / name)
+        assert max(bitmap.width, bitmap.height) > 400  # the downscaling path is exercised
+        fresh = extractor.extract(bitmap)
+        assert len(fresh) == len(stored[name]) > 100
+        np.testing.assert_array_equal(fresh.points2D, stored[name].points2D)
+        np.testing.assert_array_equal(fresh.scales, stored[name].scales)
+        np.testing.assert_array_equal(fresh.descriptors, stored[name].descriptors)
+        assert fresh.points2D[:, 0].max() > 400  # in original pixels, not the thumbnail's
+    with pytest.raises(FileNotFoundError, match="missing.jpg"):
+        extractor.read(small_synthetic / "images" / "missing.jpg")

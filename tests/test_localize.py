@@ -112,6 +112,11 @@ class _OracleMatcher:
             np.float32
         )
 
+    def score_candidates(self, desc3d, desc2d, cand, threads=2):
+        flat = np.asarray(cand).reshape(-1)
+        rows = np.repeat(np.asarray(desc2d), cand.shape[1], axis=0)
+        return self.score(desc3d[flat], rows).reshape(cand.shape)
+
 
 def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
     rng = np.random.default_rng(0)

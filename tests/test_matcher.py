@@ -79,6 +79,9 @@ def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
     cand = back.shortlist.candidates(sift(rows), 25)
     assert cand.shape == (rows.size, 25)
     assert np.mean([r in c for r, c in zip(rows, cand, strict=True)]) > 25 / 600 * 5
+    # query-time scoring (compiled forest) equals scikit-learn's on the same pairs
+    by_pair = back.score(d3[cand.reshape(-1)], np.repeat(fresh, 25, axis=0)).reshape(cand.shape)
+    np.testing.assert_allclose(back.score_candidates(d3, fresh, cand), by_pair, atol=1e-6)
     with pytest.raises(ValueError, match="3D descriptors"):
         load_matcher(path, np.zeros((10, 16), np.float32))
 
@@ -118,3 +121,21 @@ def test_bad_options_and_pairs() -> None:
     pairs["label"][:] = 1
     with pytest.raises(ValueError, match="positives and negatives"):
         train_matcher(desc3d=d3, pairs=pairs, options=MatcherOptions(grid=SMALL_GRID))
+
+
+def test_shortlist_candidates_are_the_exact_top_l() -> None:
+    """The faiss index returns the L most similar keypoints in the CCA space, best first."""
+    d3, pairs, sift = _toy_pairs(k=300)
+    opts = MatcherOptions(grid={"n_estimators": [4], "max_depth": [4]}, shortlist_fit_pairs=500)
+    matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
+    sl = matcher.shortlist
+    d2 = sift(np.arange(0, 300, 3))
+    sim = sl.embed2d(d2) @ sl.z3.T
+    cand = sl.candidates(d2, 20)
+    got = np.take_along_axis(sim, cand, axis=1)
+    want = -np.sort(-sim, axis=1)[:, :20]
+    np.testing.assert_allclose(got, want, atol=1e-5)  # same similarities, in the same order
+    assert all(len(set(c)) == 20 for c in cand)
+    full = sl.candidates(d2, 10_000)  # longer than the map: every keypoint, best first
+    assert full.shape == (d2.shape[0], 300)
+    np.testing.assert_array_equal(full[:, 0], np.argmax(sim, axis=1))

@@ -1,15 +1,16 @@
 """2D features: COLMAP's SIFT, from the one extractor configuration the sparse stage uses.
 
 The train images' keypoints are the ones in the sparse stage's ``database.db`` (the model's
-tracks index them); a query is extracted later with :func:`extract_sift` and the same
-:class:`~descloc.sparse.SparseOptions`, which runs the same COLMAP code path (image reader,
-downscaling, SIFT) into a scratch database, so a query's features are exactly what SfM would
-have extracted from it (tested)."""
+tracks index them); a query is extracted later by :class:`SiftExtractor` with the same
+:class:`~descloc.sparse.SparseOptions`: the steps of COLMAP's feature extraction controller
+(grey-scale read, ``Bitmap.thumbnail`` to ``max_image_size``, COLMAP's SIFT extractor, keypoints
+scaled back to the original image), in process, so a query's features are exactly what SfM
+would have extracted from it (tested against the database) without a scratch database and a
+new extractor per image."""
 
 from __future__ import annotations
 
 import sqlite3
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,6 +79,43 @@ def read_database_features(database: Path, names: Iterable[str]) -> dict[str, Fe
         con.close()
 
 
+class SiftExtractor:
+    """COLMAP's CPU SIFT with the project's one configuration, created once and reused."""
+
+    def __init__(self, options: SparseOptions) -> None:
+        self.options = options
+        self._extractor = pycolmap.FeatureExtractor.create(
+            sift_extraction_options(options), pycolmap.Device.cpu
+        )
+
+    @staticmethod
+    def read(path: Path) -> pycolmap.Bitmap:
+        """The image as COLMAP's image reader loads it for SIFT (grey scale)."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"No image at {path}")
+        bitmap = pycolmap.Bitmap.read(str(path), False)
+        if bitmap.is_empty or bitmap.width == 0:
+            raise ValueError(f"{path}: not an image COLMAP can read")
+        return bitmap
+
+    def extract(self, bitmap: pycolmap.Bitmap) -> Features2D:
+        """SIFT of a read image (which is downscaled in place), keypoints in its own pixels."""
+        width, height = bitmap.width, bitmap.height
+        bitmap.thumbnail(self.options.max_image_size)
+        keypoints, descriptors = self._extractor.extract(bitmap)
+        # COLMAP's ScaleKeypoints: float factors original / extracted size, applied per keypoint
+        sx = float(np.float32(width) / np.float32(bitmap.width))
+        sy = float(np.float32(height) / np.float32(bitmap.height))
+        rows = np.empty((len(keypoints), 6), dtype=np.float32)
+        for i, kp in enumerate(keypoints):
+            if sx != 1.0 or sy != 1.0:
+                kp.rescale(sx, sy)
+            rows[i] = (kp.x, kp.y, kp.a11, kp.a12, kp.a21, kp.a22)
+        desc = np.asarray(descriptors.data, dtype=np.uint8).reshape(-1, 128)
+        return _from_rows(rows.tobytes(), 6, desc.tobytes())
+
+
 def extract_sift(
     image_dir: Path, names: list[str], *, options: SparseOptions
 ) -> dict[str, Features2D]:
@@ -86,17 +124,8 @@ def extract_sift(
     for name in names:
         if not (image_dir / name).is_file():
             raise FileNotFoundError(f"No image at {image_dir / name}")
-    with tempfile.TemporaryDirectory(prefix="descloc-sift-") as tmp:
-        database = Path(tmp) / "features.db"
-        pycolmap.extract_features(
-            database,
-            image_dir,
-            image_names=names,
-            camera_mode=pycolmap.CameraMode.PER_IMAGE,
-            extraction_options=sift_extraction_options(options),
-            device=pycolmap.Device.cpu,
-        )
-        return read_database_features(database, names)
+    extractor = SiftExtractor(options)
+    return {name: extractor.extract(extractor.read(image_dir / name)) for name in names}
 
 
-__all__ = ["Features2D", "extract_sift", "read_database_features"]
+__all__ = ["Features2D", "SiftExtractor", "extract_sift", "read_database_features"]

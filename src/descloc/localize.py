@@ -17,7 +17,7 @@ import pandas as pd
 import pycolmap
 
 from descloc.datasets.base import Camera, read_cameras, read_split
-from descloc.features2d import Features2D, extract_sift
+from descloc.features2d import Features2D, SiftExtractor
 from descloc.geometry import quat_from_rotmat
 from descloc.io import write_csv
 from descloc.pose import PoseOptions, estimate_pose
@@ -25,7 +25,6 @@ from descloc.sparse import SparseOptions
 
 logger = logging.getLogger(__name__)
 
-SCORE_CHUNK_PAIRS = 65_536  # pairs the forest scores at once
 Method = Literal["descriptor_matcher", "sfm_baseline"]
 METHODS: tuple[str, ...] = ("descriptor_matcher", "sfm_baseline")
 POSE_COLUMNS = ["image", "registered", "qw", "qx", "qy", "qz", "tx", "ty", "tz", "inliers",
@@ -47,6 +46,7 @@ class LocalizeOptions:
     inlier_threshold_rel: float = 0.006  # inlier threshold as a share of the image's larger side
     inlier_threshold_min_px: float = 4.0  # ... but at least this many pixels
     pose: PoseOptions = field(default_factory=PoseOptions)  # DM: MLESAC and verification
+    num_threads: int = 2  # DM: threads of the forest scoring
 
     def threshold_px(self, width: int, height: int) -> float:
         return max(self.inlier_threshold_min_px, self.inlier_threshold_rel * max(width, height))
@@ -126,6 +126,11 @@ class DescriptorMatcherLocalizer:
         self.desc3d = np.asarray(desc3d, dtype=np.float32)
         self.options = options
 
+    def warm_up(self) -> None:
+        """Compile the forest kernel before the first timed query."""
+        if hasattr(self.matcher, "warm_up"):
+            self.matcher.warm_up()
+
     def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
         o = self.options
         timing: dict[str, float] = {}
@@ -142,15 +147,10 @@ class DescriptorMatcherLocalizer:
         n, ell = cand.shape
         t1 = time.perf_counter()
         timing["shortlist"] = t1 - t0
-        flat = cand.reshape(-1)
-        scores = np.empty(flat.size, dtype=np.float32)
-        for a in range(0, flat.size, SCORE_CHUNK_PAIRS):  # bounded memory
-            i = np.arange(a, min(a + SCORE_CHUNK_PAIRS, flat.size))
-            scores[i] = self.matcher.score(self.desc3d[flat[i]], d2[i // ell])
-        scores = scores.reshape(n, ell)
+        scores = self.matcher.score_candidates(self.desc3d, d2, cand, threads=o.num_threads)
         t2 = time.perf_counter()
         timing["forest"] = t2 - t1
-        timing["pairs"] = float(flat.size)
+        timing["pairs"] = float(cand.size)
         # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
         best = np.argmax(scores, axis=1)
         s = scores[np.arange(n), best]
@@ -221,14 +221,19 @@ def localize_queries(
 ) -> list[QueryResult]:
     """Localize each query; an exception is recorded in that query's result, the rest go on."""
     out = []
+    sift = SiftExtractor(options.sift)
+    if hasattr(localizer, "warm_up"):
+        localizer.warm_up()  # one-time set-up (kernel compilation), not a query's time
     for name in names:
-        t0 = time.perf_counter()
+        t_read = t0 = time.perf_counter()
         try:
             camera = query_camera(name, cameras, model)
-            feats = extract_sift(image_dir, [name], options=options.sift)[name]
+            bitmap = sift.read(Path(image_dir) / name)
+            t0 = time.perf_counter()  # a query's time: everything after its image is read
+            feats = sift.extract(bitmap)
             t1 = time.perf_counter()
             r = localizer.localize(name, feats, camera)
-            r.timing = {"sift": t1 - t0, **r.timing}
+            r.timing = {"read": t0 - t_read, "sift": t1 - t0, **r.timing}
         except Exception as err:  # noqa: BLE001  (recorded in the row; the others go on)
             logger.error("%s: %s\n%s", name, err, traceback.format_exc())
             r = QueryResult(image=name, registered=False, reason=f"error: {err}")
@@ -359,6 +364,7 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
             seed=seed,
         ),
         pose=pose,
+        num_threads=threads,
         **lo,
     )
 

@@ -17,6 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from descloc.forest import CompiledForest
 from descloc.io import atomic_path, write_json
 
 logger = logging.getLogger(__name__)
@@ -98,15 +99,20 @@ class Shortlist:
         self.set_keypoints(keypoints)
 
     def set_keypoints(self, desc3d: np.ndarray) -> None:
-        """Embed the map's 3D descriptors once (K, D3)."""
+        """Embed the map's 3D descriptors once (K, D3), into an exact inner-product index."""
         self.num_keypoints = int(desc3d.shape[0])
+        self.index = None
         if self.cca is None:
             self.z3 = None
             return
         z = self._x_scores(_t3(desc3d))
-        self.z3 = (z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)).astype(
-            np.float32
+        self.z3 = np.ascontiguousarray(
+            z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12), dtype=np.float32
         )
+        import faiss
+
+        self.index = faiss.IndexFlatIP(self.z3.shape[1])  # brute force (BLAS), exact
+        self.index.add(self.z3)
 
     def _x_scores(self, x: np.ndarray) -> np.ndarray:
         c = self.cca
@@ -127,14 +133,14 @@ class Shortlist:
         if self.z3 is None:
             return np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
         ell = min(int(length or self.length), self.num_keypoints)
-        z2 = self.embed2d(desc2d)
+        z2 = np.ascontiguousarray(self.embed2d(desc2d), dtype=np.float32)
+        if ell < self.num_keypoints:
+            _, idx = self.index.search(z2, ell)  # best first
+            return idx.astype(np.int64)
         out = np.empty((n, ell), dtype=np.int64)
         step = max(1, 4_000_000 // max(self.num_keypoints, 1))
         for a in range(0, n, step):
-            s = z2[a : a + step] @ self.z3.T
-            part = np.argpartition(-s, ell - 1, axis=1)[:, :ell]
-            order = np.argsort(-np.take_along_axis(s, part, axis=1), axis=1, kind="stable")
-            out[a : a + step] = np.take_along_axis(part, order, axis=1)
+            out[a : a + step] = np.argsort(-(z2[a : a + step] @ self.z3.T), axis=1, kind="stable")
         return out
 
     def ranks(self, desc2d: np.ndarray, true_kp: np.ndarray) -> np.ndarray:
@@ -159,10 +165,27 @@ class Matcher:
     meta: dict[str, Any]
 
     def score(self, desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
-        """Forest probability that each (3D, 2D) pair is a match."""
+        """Forest probability that each (3D, 2D) pair is a match (scikit-learn, row by row)."""
         if desc3d.shape[0] == 0:
             return np.zeros(0, dtype=np.float32)
         return self.forest.predict_proba(pair_features(desc3d, desc2d))[:, 1].astype(np.float32)
+
+    @property
+    def compiled(self) -> CompiledForest:
+        """The forest flattened for query-time scoring (built on first use)."""
+        if getattr(self, "_compiled", None) is None:
+            self._compiled = CompiledForest(self.forest)
+        return self._compiled
+
+    def score_candidates(
+        self, desc3d: np.ndarray, desc2d: np.ndarray, cand: np.ndarray, *, threads: int = 2
+    ) -> np.ndarray:
+        """(N, L) probabilities of the pairs (desc2d[j], desc3d[cand[j, c]]), equal to
+        :meth:`score` of those pairs, without materialising them."""
+        return self.compiled.score_candidates(desc3d, desc2d, cand, threads=threads)
+
+    def warm_up(self) -> None:
+        self.compiled.warm_up()
 
 
 def _forest(settings: Mapping[str, Any], *, seed: int, threads: int) -> Any:

@@ -1,0 +1,69 @@
+"""The compiled forest scores candidate pairs exactly as scikit-learn's predict_proba."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.ensemble import RandomForestClassifier
+
+from descloc.forest import CompiledForest
+from descloc.matcher import pair_features
+
+
+def _data(rng: np.random.Generator, k: int = 80, n: int = 60, d3: int = 32):
+    desc3d = rng.random((k, d3), dtype=np.float32)
+    desc2d = rng.integers(0, 256, (n, 128)).astype(np.uint8)
+    return desc3d, desc2d
+
+
+@pytest.mark.parametrize("depth", [3, 12, None])
+def test_compiled_forest_equals_predict_proba(depth: int | None) -> None:
+    rng = np.random.default_rng(0)
+    desc3d, desc2d = _data(rng)
+    # labels that depend on both halves, so splits use 3D and 2D features
+    x = pair_features(desc3d[rng.integers(0, 80, 4000)], desc2d[rng.integers(0, 60, 4000)])
+    y = ((x[:, 3] > 0.5) ^ (x[:, 40] > 128) | (x[:, 100] < 30)).astype(int)
+    forest = RandomForestClassifier(n_estimators=9, max_depth=depth, min_samples_leaf=2,
+                                    random_state=0).fit(x, y)  # fmt: skip
+    cf = CompiledForest(forest)
+    assert cf.depth.max() >= min(depth or 4, 4)
+    cand = rng.integers(0, 80, (60, 45))  # 45 > one lockstep group of pairs
+    got = cf.score_candidates(desc3d, desc2d, cand, threads=2)
+    rows = pair_features(desc3d[cand.reshape(-1)], np.repeat(desc2d, 45, axis=0))
+    want = forest.predict_proba(rows)[:, 1].reshape(cand.shape)
+    assert got.shape == cand.shape and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+    assert np.ptp(want) > 0.5  # the forest is not constant: the comparison means something
+    # thread count does not change a score
+    np.testing.assert_array_equal(cf.score_candidates(desc3d, desc2d, cand, threads=1), got)
+
+
+def test_compiled_forest_thresholds_are_exact_at_ties() -> None:
+    """Values exactly at a split threshold go left, as in scikit-learn (x <= t)."""
+    rng = np.random.default_rng(1)
+    desc3d = np.repeat(np.arange(4, dtype=np.float32)[:, None], 32, axis=1)
+    desc2d = np.repeat((np.arange(4) * 50).astype(np.uint8)[:, None], 128, axis=1)
+    x = pair_features(desc3d[rng.integers(0, 4, 400)], desc2d[rng.integers(0, 4, 400)])
+    y = (x[:, 0] + x[:, 40] / 50 > 3).astype(int)
+    forest = RandomForestClassifier(n_estimators=5, random_state=0).fit(x, y)
+    cand = np.tile(np.arange(4), (4, 1))
+    got = CompiledForest(forest).score_candidates(desc3d, desc2d, cand)
+    rows = pair_features(desc3d[cand.reshape(-1)], np.repeat(desc2d, 4, axis=0))
+    np.testing.assert_allclose(got.reshape(-1), forest.predict_proba(rows)[:, 1], atol=1e-6)
+
+
+def test_compiled_forest_rejects_bad_input() -> None:
+    rng = np.random.default_rng(2)
+    desc3d, desc2d = _data(rng, k=10, n=5)
+    x = pair_features(desc3d[rng.integers(0, 10, 200)], desc2d[rng.integers(0, 5, 200)])
+    forest = RandomForestClassifier(n_estimators=2, random_state=0).fit(x, x[:, 0] > 0.5)
+    with pytest.raises(ValueError, match="no positive class 1"):
+        CompiledForest(RandomForestClassifier(n_estimators=2).fit(x, np.where(x[:, 0] > 0.5, 2, 3)))
+    cf = CompiledForest(forest)
+    with pytest.raises(IndexError, match="0..9"):
+        cf.score_candidates(desc3d, desc2d, np.full((5, 2), 10))
+    with pytest.raises(ValueError, match="candidates"):
+        cf.score_candidates(desc3d, desc2d, np.zeros((4, 2), np.int64))
+    with pytest.raises(ValueError, match="features"):
+        cf.score_candidates(desc3d[:, :16], desc2d, np.zeros((5, 2), np.int64))
+    assert cf.score_candidates(desc3d, desc2d, np.zeros((5, 0), np.int64)).shape == (5, 0)
