@@ -85,7 +85,6 @@ def main() -> None:
             per_pair = med["forest"] / max(pairs, 1)
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
     from descloc.features2d import extract_sift
-    from descloc.matcher import pair_features
 
     feats = extract_sift(ds / "images", queries[:1], options=opts.sift)[queries[0]]
     length = max(1, min(opts.pair_budget // len(feats), len(f)))

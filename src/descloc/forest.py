@@ -112,11 +112,9 @@ class CompiledForest:
         d3 = np.asarray(desc3d, dtype=np.float32)
         d2 = np.asarray(desc2d, dtype=np.float32)
         if d2.ndim != 2 or d2.shape[1] != 128 or d3.ndim != 2:
-            raise ValueError(f"expected (K, D3) and (N, 128) descriptors, got {d3.shape}, {d2.shape}")
+            raise ValueError(f"expected (K, D3) and (N, 128) descriptors: {d3.shape}, {d2.shape}")
         if d3.shape[1] + 128 != self.num_features:
-            raise ValueError(
-                f"forest takes {self.num_features} features, got {d3.shape[1]} + 128"
-            )
+            raise ValueError(f"forest takes {self.num_features} features, got {d3.shape[1]} + 128")
         cand = np.ascontiguousarray(cand, dtype=np.int64)
         if cand.ndim != 2 or cand.shape[0] != d2.shape[0]:
             raise ValueError(f"candidates {cand.shape} for {d2.shape[0]} 2D features")
