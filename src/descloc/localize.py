@@ -38,7 +38,7 @@ class LocalizeOptions:
     sift: SparseOptions = field(default_factory=SparseOptions)  # the sparse stage's SIFT
     max_query_features: int | None = None  # DM: use at most this many (largest-scale) features
     shortlist_length: int | None = None  # DM: candidates per 2D feature; None: from pair_budget
-    pair_budget: int | None = 800_000  # DM: pairs the forest scores per query (spread evenly;
+    pair_budget: int | None = 500_000  # DM: pairs the forest scores per query (spread evenly;
     # None with no shortlist_length: the matcher's validated length)
     min_score: float = 0.0  # DM: a selected match needs at least this forest probability
     max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator

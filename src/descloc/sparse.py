@@ -24,7 +24,8 @@ logger = logging.getLogger(__name__)
 class SparseOptions:
     """Options of :func:`reconstruct_sparse`."""
 
-    max_image_size: int = 1600  # SIFT runs on images downscaled to at most this size
+    max_image_size: int = 1200  # SIFT runs on images downscaled to at most this size (the
+    # dense stage's undistorted images are as large: 2D and 3D features see one resolution)
     max_num_features: int = 8192  # SIFT features per image
     matcher: Literal["auto", "exhaustive", "sequential"] = "auto"  # auto: exhaustive up to
     exhaustive_max_images: int = 300  # ... this many images, sequential beyond

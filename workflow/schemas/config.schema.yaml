@@ -51,7 +51,7 @@ $defs:
         additionalProperties: false
         description: COLMAP structure from motion over train and query images.
         properties:
-          max_image_size: {type: integer, minimum: 64, default: 1600, description: SIFT extraction downscales images to at most this size (pixels).}
+          max_image_size: {type: integer, minimum: 64, default: 1200, description: "SIFT extraction (SfM, training pairs and queries) downscales images to at most this size (pixels); the dense stage's default is the same."}
           max_num_features: {type: integer, minimum: 100, default: 8192, description: SIFT features per image.}
           matcher:
             enum: [auto, exhaustive, sequential]
@@ -189,7 +189,7 @@ $defs:
           chunks: {type: integer, minimum: 1, default: 2, description: Independent jobs the query list is split into.}
           max_query_features: {type: [integer, "null"], minimum: 1, default: null, description: Descriptor-Matcher uses at most this many (largest-scale) query features.}
           shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null derives it from pair_budget.}
-          pair_budget: {type: [integer, "null"], minimum: 1, default: 800000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
+          pair_budget: {type: [integer, "null"], minimum: 1, default: 500000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
           min_score: {type: number, minimum: 0, maximum: 1, default: 0.0, description: A selected match needs at least this forest probability.}
           max_matches: {type: integer, minimum: 4, default: 1000, description: Best-scored one-to-one matches given to P3P + MLESAC.}
           max_per_keypoint: {type: integer, minimum: 1, default: 1, description: Query features one 3D keypoint may be matched with.}
