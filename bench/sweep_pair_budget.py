@@ -1,0 +1,73 @@
+"""Check: the Descriptor-Matcher's accuracy and time against ``localize.pair_budget`` (pairs
+the forest scores per query), on a dataset whose workflow outputs exist (matcher.joblib,
+features3d). Each budget localizes every query once with the dataset's other settings and
+prints registered / false registrations (more than 1 m or 10 deg off), median errors against
+the ground truth, the inlier counts and the median time split. Not a test: times are noisy.
+
+    .venv/bin/python bench/sweep_pair_budget.py --dataset herzjesu25 --budgets 800000 500000 300000
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from descloc.config import load_config
+from descloc.datasets.base import read_cameras, read_gt_poses, read_split
+from descloc.evaluate import localization_errors
+from descloc.features import read_features3d
+from descloc.localize import (
+    DescriptorMatcherLocalizer,
+    localize_options,
+    localize_queries,
+    write_results,
+)
+from descloc.matcher import load_matcher
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--dataset", default="herzjesu25")
+    ap.add_argument("--budgets", type=int, nargs="+", default=[800_000, 500_000, 300_000])
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    with open(REPO / "config" / "datasets.yaml") as fh:
+        cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
+    params = cfg.params(args.dataset)
+    res = REPO / "results" / args.dataset
+    ds = res / "dataset"
+    split = read_split(ds)
+    queries = split.loc[split.split == "query", "image"].tolist()
+    cams, gt = read_cameras(ds), read_gt_poses(ds)
+    opts = localize_options(params, threads=args.threads, seed=cfg.seed)
+    f3d = params["features3d"]
+    f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
+    matcher = load_matcher(res / "model" / "matcher.joblib", f.descriptors)
+    for budget in args.budgets:
+        o = replace(opts, pair_budget=budget)
+        loc = DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, o)
+        results = localize_queries(loc, image_dir=ds / "images", names=queries, cameras=cams,
+                                   model=None, options=o)  # fmt: skip
+        with tempfile.TemporaryDirectory() as tmp:
+            details = pd.read_csv(write_results(Path(tmp) / "details.csv", results))
+        err = localization_errors(details, gt, method="descriptor_matcher", queries=queries)
+        reg = err[err.registered]
+        false = int(((reg.position_error > 1) | (reg.rotation_error_deg > 10)).sum())
+        times = {c[8:]: details[c].median() for c in details.columns if c.startswith("seconds_")}
+        print(f"{args.dataset} pair_budget {budget}: {len(reg)}/{len(err)} registered, {false} "
+              f"false; median {reg.position_error.median():.4f} m / "
+              f"{reg.rotation_error_deg.median():.3f} deg; inliers {details.inliers.tolist()}; "
+              f"median {details.seconds.median():.2f} s ("
+              + ", ".join(f"{k} {v:.2f}" for k, v in times.items() if k != "pairs")
+              + ")", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
