@@ -18,6 +18,10 @@ from typing import Any
 import numba
 import numpy as np
 
+# OpenMP (as faiss and scikit-learn use), else Numba's own work queue, before TBB (an old TBB
+# only warns)
+numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+
 
 def _flatten_tree(tree: Any, positive: int) -> tuple[np.ndarray, ...]:
     """One sklearn tree, relabelled breadth-first so that right child = left child + 1.
