@@ -18,25 +18,17 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
-import yaml
+from _outputs import load_outputs
 
 from descloc.baseline import BaselineIndex
-from descloc.config import load_config
-from descloc.datasets.base import read_cameras, read_split
-from descloc.features import read_features3d
 from descloc.localize import (
     BaselineLocalizer,
     DescriptorMatcherLocalizer,
     baseline_options,
-    localize_options,
     localize_queries,
 )
-from descloc.matcher import load_matcher
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def main() -> None:
@@ -46,24 +38,16 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--exhaustive-features", type=int, default=300)
     args = ap.parse_args()
-    with open(REPO / "config" / "datasets.yaml") as fh:
-        cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
-    params = cfg.params(args.dataset)
-    res = REPO / "results" / args.dataset
-    ds = res / "dataset"
-    split = read_split(ds)
-    queries = split.loc[split.split == "query", "image"].tolist()
-    cams = read_cameras(ds)
-    opts = localize_options(params, threads=args.threads, seed=cfg.seed)
-    f3d = params["features3d"]
-    f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
-    matcher = load_matcher(res / "model" / "matcher.joblib", f.descriptors)
+    out = load_outputs(args.dataset, threads=args.threads)
+    res, queries, cams, opts, f, matcher = (
+        out.results, out.queries, out.cameras, out.options, out.features, out.matcher
+    )  # fmt: skip
     matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
     localizers = {
         "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),
         "sfm_baseline": BaselineLocalizer(
             BaselineIndex.load(res / "model" / "baseline_index.npz"),
-            baseline_options(params, threads=args.threads, seed=cfg.seed),
+            baseline_options(out.params, threads=args.threads, seed=out.seed),
         ),
     }
     print(f"{args.dataset}: {len(queries)} queries x {args.repeats} repeats, "
@@ -71,7 +55,7 @@ def main() -> None:
     for method, loc in localizers.items():
         rows = []
         for _ in range(args.repeats):
-            for r in localize_queries(loc, image_dir=ds / "images", names=queries, cameras=cams,
+            for r in localize_queries(loc, image_dir=out.images, names=queries, cameras=cams,
                                       model=None, options=opts):  # fmt: skip
                 rows.append({"total": r.seconds, **r.timing, "registered": r.registered})
         keys = [k for k in rows[0] if k not in ("registered", "pairs")]
@@ -86,7 +70,7 @@ def main() -> None:
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
     from descloc.features2d import extract_sift
 
-    feats = extract_sift(ds / "images", queries[:1], options=opts.sift)[queries[0]]
+    feats = extract_sift(out.images, queries[:1], options=opts.sift)[queries[0]]
     length = max(1, min(opts.pair_budget // len(feats), len(f)))
     cand = matcher.shortlist.candidates(feats.descriptors, length)
     t_cf, t_sk = [], []

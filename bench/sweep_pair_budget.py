@@ -15,21 +15,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
-import yaml
+from _outputs import load_outputs
 
-from descloc.config import load_config
-from descloc.datasets.base import read_cameras, read_gt_poses, read_split
+from descloc.datasets.base import read_gt_poses
 from descloc.evaluate import localization_errors
-from descloc.features import read_features3d
-from descloc.localize import (
-    DescriptorMatcherLocalizer,
-    localize_options,
-    localize_queries,
-    write_results,
-)
-from descloc.matcher import load_matcher
-
-REPO = Path(__file__).resolve().parents[1]
+from descloc.localize import DescriptorMatcherLocalizer, localize_queries, write_results
 
 
 def main() -> None:
@@ -38,22 +28,13 @@ def main() -> None:
     ap.add_argument("--budgets", type=int, nargs="+", default=[800_000, 500_000, 300_000])
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
-    with open(REPO / "config" / "datasets.yaml") as fh:
-        cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
-    params = cfg.params(args.dataset)
-    res = REPO / "results" / args.dataset
-    ds = res / "dataset"
-    split = read_split(ds)
-    queries = split.loc[split.split == "query", "image"].tolist()
-    cams, gt = read_cameras(ds), read_gt_poses(ds)
-    opts = localize_options(params, threads=args.threads, seed=cfg.seed)
-    f3d = params["features3d"]
-    f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
-    matcher = load_matcher(res / "model" / "matcher.joblib", f.descriptors)
+    out = load_outputs(args.dataset, threads=args.threads)
+    queries, f = out.queries, out.features
+    gt = read_gt_poses(out.results / "dataset")
     for budget in args.budgets:
-        o = replace(opts, pair_budget=budget)
-        loc = DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, o)
-        results = localize_queries(loc, image_dir=ds / "images", names=queries, cameras=cams,
+        o = replace(out.options, pair_budget=budget)
+        loc = DescriptorMatcherLocalizer(out.matcher, f.points3D, f.descriptors, o)
+        results = localize_queries(loc, image_dir=out.images, names=queries, cameras=out.cameras,
                                    model=None, options=o)  # fmt: skip
         with tempfile.TemporaryDirectory() as tmp:
             details = pd.read_csv(write_results(Path(tmp) / "details.csv", results))
