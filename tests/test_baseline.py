@@ -20,6 +20,7 @@ from descloc.baseline import (
 from descloc.datasets.base import Camera
 from descloc.features2d import Features2D
 from descloc.geometry import Pose, rotation_error_deg
+from descloc.mvs.testing import add_tracks
 
 REPO = Path(__file__).resolve().parents[1]
 WIDTH, HEIGHT, FOCAL = 640, 480, 525.0
@@ -108,15 +109,7 @@ def _write_scene(root: Path, seed: int = 0) -> Scene:
             pycolmap.FeatureDescriptors(pycolmap.FeatureExtractorType.SIFT, desc.astype(np.uint8)),
         )
     db.close()
-    for i, elements in enumerate(tracks):
-        if len(elements) < 2:
-            continue
-        track = pycolmap.Track()
-        for image_id, k in elements:
-            track.add_element(image_id, k)
-        pid = rec.add_point3D(X[i], track)
-        for image_id, k in elements:
-            rec.image(image_id).set_point3D_for_point2D(k, pid)
+    add_tracks(rec, X, tracks, min_track_length=2)
     model = root / "model"
     model.mkdir()
     rec.write_binary(str(model))

@@ -112,6 +112,9 @@ class _OracleMatcher:
             np.float32
         )
 
+    def warm_up(self):
+        pass  # nothing to compile
+
     def score_candidates(self, desc3d, desc2d, cand, threads=2):
         flat = np.asarray(cand).reshape(-1)
         rows = np.repeat(np.asarray(desc2d), cand.shape[1], axis=0)

@@ -128,8 +128,7 @@ class DescriptorMatcherLocalizer:
 
     def warm_up(self) -> None:
         """Compile the forest kernel before the first timed query."""
-        if hasattr(self.matcher, "warm_up"):
-            self.matcher.warm_up()
+        self.matcher.warm_up()
 
     def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
         o = self.options

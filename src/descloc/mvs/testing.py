@@ -68,6 +68,30 @@ def _observations(
     return idx[ok], np.stack([u[idx[ok]], v[idx[ok]]], axis=1)
 
 
+def add_tracks(
+    rec: pycolmap.Reconstruction,
+    X: np.ndarray,
+    tracks: list[list[tuple[int, int]]],
+    *,
+    min_track_length: int = 2,
+) -> int:
+    """Add point X[i] with track ``tracks[i]`` ((image_id, point2D_idx) pairs) to ``rec``,
+    linking each observation to it, for every track at least ``min_track_length`` long;
+    returns how many points were added."""
+    added = 0
+    for i, elements in enumerate(tracks):
+        if len(elements) < min_track_length:
+            continue
+        track = pycolmap.Track()
+        for image_id, k in elements:
+            track.add_element(image_id, k)
+        point_id = rec.add_point3D(X[i], track)
+        for image_id, k in elements:
+            rec.image(image_id).set_point3D_for_point2D(k, point_id)
+        added += 1
+    return added
+
+
 def ground_truth_model(
     scene_dir: Path,
     output_dir: Path | None = None,
@@ -117,17 +141,7 @@ def ground_truth_model(
         rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(rot, r.cam_from_world.t))
         for k, i in enumerate(idx):
             tracks[i].append((image_id, k))
-    n_added = 0
-    for i, elements in enumerate(tracks):
-        if len(elements) < min_track_length:
-            continue
-        track = pycolmap.Track()
-        for image_id, k in elements:
-            track.add_element(image_id, k)
-        point_id = rec.add_point3D(X[i], track)
-        for image_id, k in elements:
-            rec.image(image_id).set_point3D_for_point2D(k, point_id)
-        n_added += 1
+    n_added = add_tracks(rec, X, tracks, min_track_length=min_track_length)
     logger.info(
         "ground-truth model: %d images, %d of %d points with tracks", len(names), n_added, len(X)
     )
