@@ -38,7 +38,7 @@ def load_outputs(dataset: str, *, threads: int) -> Outputs:
         cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
     params = cfg.params(dataset)
     res = REPO / "results" / dataset
-    split = read_split(res / "dataset")
+    split = read_split(res / "dataset" / "split.csv")
     f3d = params["features3d"]
     f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
     return Outputs(
@@ -48,7 +48,7 @@ def load_outputs(dataset: str, *, threads: int) -> Outputs:
         results=res,
         images=res / "dataset" / "images",
         queries=split.loc[split.split == "query", "image"].tolist(),
-        cameras=read_cameras(res / "dataset"),
+        cameras=read_cameras(res / "dataset" / "cameras.csv"),
         options=localize_options(params, threads=threads, seed=cfg.seed),
         features=f,
         matcher=load_matcher(res / "model" / "matcher.joblib", f.descriptors),

@@ -90,7 +90,7 @@ def main() -> None:
                     flush=True,
                 )
                 continue
-            split = read_split(ds)
+            split = read_split(ds / "split.csv")
             train = set(split.loc[split.split == "train", "image"])
             times.setdefault("dense_mvs", []).append(
                 timed(

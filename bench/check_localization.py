@@ -25,9 +25,9 @@ def main() -> None:
     ap.add_argument("--max-rotation", type=float, default=10.0)
     args = ap.parse_args()
     res = REPO / "results" / args.dataset
-    split = read_split(res / "dataset")
+    split = read_split(res / "dataset" / "split.csv")
     queries = split.loc[split.split == "query", "image"].tolist()
-    gt = read_gt_poses(res / "dataset")
+    gt = read_gt_poses(res / "dataset" / "gt_poses.csv")
     for method in ("descriptor_matcher", "sfm_baseline"):
         path = res / "localize" / method / "details.csv"
         if not path.is_file():

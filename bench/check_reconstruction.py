@@ -70,7 +70,7 @@ def map_report(base: Path) -> None:
         )
     scene = base / "scene"
     if (scene / "scanner.ply").is_file():
-        split = read_split(base / "dataset")
+        split = read_split(base / "dataset" / "split.csv")
         train = split.loc[split.split == "train", "image"].tolist()
         ref = read_point_cloud(scene / "scanner.ply").points
         dense = read_point_cloud(base / "dense" / "map.ply").points

@@ -10,3 +10,4 @@ datasets:
     overrides:
       synthetic: {n_train: 24, n_query: 6, scanner_points: 200000}
       sparse: {max_num_features: 4096}
+      deterministic: true  # repeatable: two runs give the same errors.csv (.ci/run checks it)

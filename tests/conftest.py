@@ -34,13 +34,23 @@ def data_root() -> Path:
 
 
 class _Handler(SimpleHTTPRequestHandler):
-    """Static file handler that is quiet and can simulate a truncated response."""
+    """Static file handler that is quiet and can simulate truncated responses."""
 
     def log_message(self, format: str, *args: object) -> None:  # noqa: A002
         """Silence per-request logging."""
 
     def do_GET(self) -> None:  # noqa: N802
-        """Serve files; '/truncated' promises 1000 bytes but sends 10 and closes."""
+        """Serve files; '/truncated' promises 1000 bytes but sends 10 and closes;
+        '/cut/NAME' sends the first half of file NAME with no Content-Length and closes."""
+        if self.path.startswith("/cut/"):
+            data = (Path(self.directory) / self.path[len("/cut/") :]).read_bytes()
+            self.send_response(200)
+            self.send_header("Content-Type", "application/octet-stream")
+            self.end_headers()
+            self.wfile.write(data[: len(data) // 2])
+            self.wfile.flush()
+            self.close_connection = True
+            return
         if self.path == "/truncated":
             self.send_response(200)
             self.send_header("Content-Length", "1000")
@@ -111,5 +121,14 @@ def small_sparse(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory
 
     out = tmp_path_factory.mktemp("small_sparse") / "sparse"
     options = SparseStageOptions(sfm=SparseOptions(max_num_features=4096), align=AlignOptions())
-    run_sparse(dataset="small", dataset_dir=small_synthetic, out_dir=out, options=options)
+    run_sparse(
+        dataset="small",
+        split=small_synthetic / "split.csv",
+        cameras=small_synthetic / "cameras.csv",
+        gt_poses=small_synthetic / "gt_poses.csv",
+        meta=small_synthetic / "dataset.json",
+        images=small_synthetic / "images",
+        out_dir=out,
+        options=options,
+    )
     return out

@@ -86,14 +86,17 @@ def test_queries_do_not_enter_the_estimate(ground_truth):
     rng = np.random.default_rng(1)
     names = sorted(ground_truth)
     train = set(names[:10])
-    # every query is shifted by 1 m in the model: if queries entered the fit, train errors grow
+    # every query is shifted by 1 model unit (0.4 m) in the model: if queries entered the fit,
+    # train errors would grow
     shift = {n: np.array([0.0, 0.0, 1.0]) for n in names[10:]}
+    R = Rotation.from_euler("zyx", [-70, 15, 40], degrees=True).as_matrix()
     rec = model_in_other_frame(
-        ground_truth, 1.0, np.eye(3), np.zeros(3), noise=0.0, rng=rng, corrupt=shift
+        ground_truth, 0.4, R, np.array([3.0, 1.0, -2.0]), noise=0.0, rng=rng, corrupt=shift
     )
     report = align_to_ground_truth(rec, ground_truth, train=train, options=AlignOptions())
+    assert report["scale"] == pytest.approx(0.4, rel=1e-9)
     assert report["train"]["position_max"] < 1e-6
-    assert report["query"]["position_median"] == pytest.approx(1.0, abs=1e-6)
+    assert report["query"]["position_median"] == pytest.approx(0.4, abs=1e-6)
 
 
 def test_too_few_train_images_is_a_clear_error(ground_truth):

@@ -319,11 +319,11 @@ def test_herzjesu25_queries() -> None:
     from descloc.features2d import read_database_features
 
     dataset = HERZJESU / "dataset"
-    split = read_split(dataset)
+    split = read_split(dataset / "split.csv")
     train = set(split.loc[split.split == "train", "image"])
     queries = sorted(split.loc[split.split == "query", "image"])
     assert len(queries) == 5
-    cameras, gt = read_cameras(dataset), read_gt_poses(dataset)
+    cameras, gt = read_cameras(dataset / "cameras.csv"), read_gt_poses(dataset / "gt_poses.csv")
     options = BaselineOptions()
     database = HERZJESU / "sparse" / "database.db"
     index = BaselineIndex.build(HERZJESU / "sparse" / "model", database, train, options)

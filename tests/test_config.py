@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import re
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -103,3 +105,86 @@ def test_data_root_relative_to_base(shipped, tmp_path):
     shipped["datasets"]["templering"]["source"]["path"] = str(tmp_path / "abs")
     cfg = load_config(shipped, base_dir=tmp_path)
     assert cfg.source_path("templering") == tmp_path / "abs"
+
+
+def _web(shipped: dict, downloads: list[dict]) -> dict:
+    """The shipped configuration plus a download dataset ``web`` with ``downloads``."""
+    cfg = copy.deepcopy(shipped)
+    cfg["datasets"]["web"] = {"format": "folder", "source": {"download": downloads}}
+    return cfg
+
+
+def test_urls_with_the_same_file_name_get_unique_filenames(shipped, server, tmp_path):
+    from descloc.download import download
+
+    root, base = server
+    for sub in ("a", "b"):
+        (root / sub).mkdir()
+        with zipfile.ZipFile(root / sub / "data.zip", "w") as zf:
+            zf.writestr(f"{sub}/x.txt", sub)
+    urls = [f"{base}/a/data.zip", f"{base}/b/data.zip?download=1", f"{base}/data.tar.gz"]
+    cfg = load_config(_web(shipped, [{"url": u} for u in urls]), base_dir=REPO)
+
+    names = [d["filename"] for d in cfg.downloads("web")]
+    assert len(set(names)) == 3
+    assert names[0] == "data.zip" and names[2] == "data.tar.gz"
+    assert re.fullmatch(r"data-[0-9a-f]{8}\.zip", names[1])  # the archive suffix is kept
+    assert [d["filename"] for d in cfg.downloads("web")] == names  # deterministic
+    assert [d["url"] for d in cfg.downloads("web")] == urls
+
+    for item in cfg.downloads("web")[:2]:  # both archives are fetched, neither overwritten
+        download(item["url"], tmp_path / item["filename"], progress=False)
+    for sub, name in zip(("a", "b"), names[:2], strict=True):
+        with zipfile.ZipFile(tmp_path / name) as zf:
+            assert zf.namelist() == [f"{sub}/x.txt"]
+
+
+def test_derived_name_never_takes_an_explicit_filename(shipped):
+    downloads = [
+        {"url": "https://example.org/one/a.zip"},
+        {"url": "https://x/b", "filename": "a.zip"},
+    ]
+    cfg = load_config(_web(shipped, downloads), base_dir=REPO)
+    first, second = (d["filename"] for d in cfg.downloads("web"))
+    assert second == "a.zip"
+    assert first != "a.zip" and first.startswith("a-") and first.endswith(".zip")
+
+
+def test_explicit_duplicate_filenames_are_refused(shipped):
+    downloads = [
+        {"url": "https://example.org/1", "filename": "data.zip"},
+        {"url": "https://example.org/2", "filename": "data.zip"},
+    ]
+    with pytest.raises(ConfigError) as err:
+        load_config(_web(shipped, downloads), base_dir=REPO)
+    msg = str(err.value)
+    assert "datasets.web.source.download.1.filename" in msg and "data.zip" in msg
+
+
+@pytest.mark.parametrize("filename", ["..", ".", "", ".hidden.zip", "a/b.zip", "a\\b.zip", "a\0"])
+def test_bad_explicit_filename_is_refused(shipped, filename):
+    downloads = [{"url": "https://example.org/data.zip", "filename": filename}]
+    with pytest.raises(ConfigError) as err:
+        load_config(_web(shipped, downloads), base_dir=REPO)
+    assert "datasets.web.source.download.0.filename" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "url",
+    [
+        "https://example.org/files/..",
+        "https://example.org/files/../",
+        "https://example.org/.",
+        "https://example.org",
+        "https://example.org/",
+        "https://example.org/?file=data.zip",
+        "https://example.org/.data.zip",
+        "https://example.org/a\\b.zip",
+    ],
+)
+def test_url_without_a_usable_file_name_is_refused(shipped, url):
+    downloads = [{"url": "https://example.org/ok.zip"}, {"url": url}]
+    with pytest.raises(ConfigError) as err:
+        load_config(_web(shipped, downloads), base_dir=REPO)
+    msg = str(err.value)
+    assert "datasets.web.source.download.1" in msg and "filename" in msg

@@ -5,6 +5,8 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import random
+import re
 import socket
 import tarfile
 import zipfile
@@ -167,6 +169,104 @@ def test_truncated_response_raises(server: tuple[Path, str], tmp_path: Path) -> 
     assert list(tmp_path.glob("*t.bin*")) == []
 
 
+def _payload(n: int = 60_000) -> bytes:
+    """Incompressible, reproducible bytes (so half of a compressed archive is truly cut)."""
+    return random.Random(0).randbytes(n)
+
+
+def _assert_nothing_saved(dest: Path) -> None:
+    """Neither the final file nor a temporary sibling of it is left behind."""
+    assert not dest.exists()
+    assert list(dest.parent.iterdir()) == []
+
+
+def test_body_cut_short_without_content_length_is_not_saved(
+    server: tuple[Path, str], tmp_path: Path
+) -> None:
+    root, base = server
+    _zip(root / "data.zip", {"data/a.bin": _payload(), "data/b.bin": _payload(1000)})
+    dest = tmp_path / "dl" / "data.zip"
+    dest.parent.mkdir()
+
+    with pytest.raises(DownloadError) as exc:
+        download(f"{base}/cut/data.zip", dest, progress=False)
+
+    msg = str(exc.value)
+    assert f"{base}/cut/data.zip" in msg and str(dest) in msg
+    assert "zip" in msg and re.search(r"(?i)truncated|corrupt", msg)
+    assert "nothing was saved" in msg and "by hand" in msg
+    _assert_nothing_saved(dest)
+
+
+@pytest.mark.parametrize(
+    "mode,name", [("w", "a.tar"), ("w:gz", "a.tar.gz"), ("w:bz2", "a.tbz2"), ("w:xz", "a.txz")]
+)
+def test_truncated_tar_is_not_saved(
+    server: tuple[Path, str], tmp_path: Path, mode: str, name: str
+) -> None:
+    root, base = server
+    _tar(root / name, [("top/a.bin", _payload()), ("top/b.bin", _payload(3000))], mode)
+    dest = tmp_path / "dl" / name
+    dest.parent.mkdir()
+
+    with pytest.raises(DownloadError) as exc:
+        download(f"{base}/cut/{name}", dest, progress=False)
+
+    msg = str(exc.value)
+    assert "tar" in msg and re.search(r"(?i)truncated|corrupt", msg)
+    assert "nothing was saved" in msg and str(dest) in msg
+    _assert_nothing_saved(dest)
+
+
+def test_html_error_page_with_status_200_is_not_saved(
+    server: tuple[Path, str], tmp_path: Path
+) -> None:
+    root, base = server
+    (root / "heads.zip").write_text(
+        "<!DOCTYPE html>\n<html><head><title>Sign in</title></head>"
+        "<body>Please log in to download this file.</body></html>\n"
+    )
+    dest = tmp_path / "dl" / "heads.zip"
+    dest.parent.mkdir()
+
+    with pytest.raises(DownloadError) as exc:
+        download(f"{base}/heads.zip", dest, progress=False)
+
+    msg = str(exc.value)
+    assert "HTML" in msg and f"{base}/heads.zip" in msg and str(dest) in msg
+    assert "nothing was saved" in msg and "by hand" in msg
+    _assert_nothing_saved(dest)
+
+
+@pytest.mark.parametrize("kind", ["zip", "empty-zip", "tar", "tar.gz", "tar.bz2", "tar.xz"])
+def test_good_archive_without_sha256_downloads(
+    server: tuple[Path, str], tmp_path: Path, kind: str
+) -> None:
+    root, base = server
+    src = root / f"a.{kind}"
+    if kind == "zip":
+        _zip(src, {"top/a.bin": _payload(), "top/b.txt": b"b"})
+    elif kind == "empty-zip":
+        _zip(src, {})
+    else:
+        mode = {"tar": "w", "tar.gz": "w:gz", "tar.bz2": "w:bz2", "tar.xz": "w:xz"}[kind]
+        _tar(src, [("top/a.bin", _payload()), ("top/b.txt", b"b")], mode)
+    dest = tmp_path / "dl" / src.name
+    assert download(f"{base}/{src.name}", dest, progress=False) == dest
+    assert dest.read_bytes() == src.read_bytes()
+    assert [p.name for p in dest.parent.iterdir()] == [src.name]
+
+
+def test_file_url_without_sha256_must_be_an_archive(tmp_path: Path) -> None:
+    src = tmp_path / "page.zip"
+    src.write_bytes(b"<html><body>404 Not Found</body></html>")
+    dest = tmp_path / "dl" / "page.zip"
+    dest.parent.mkdir()
+    with pytest.raises(DownloadError, match="HTML"):
+        download(src.as_uri(), dest, progress=False)
+    _assert_nothing_saved(dest)
+
+
 def test_file_url_copies(tmp_path: Path) -> None:
     src = tmp_path / "mirror dir" / "data.zip"
     src.parent.mkdir()
@@ -224,6 +324,28 @@ def test_unknown_archive_type(tmp_path: Path) -> None:
     with pytest.raises(DownloadError, match="junk.zip"):
         extract(junk, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("kind", ["zip", "tar.gz", "html"])
+def test_corrupt_archive_on_disk_says_to_delete_it(tmp_path: Path, kind: str) -> None:
+    archive = tmp_path / "downloads" / f"data.{kind}"
+    archive.parent.mkdir()
+    if kind == "zip":
+        _zip(archive, {"top/a.bin": _payload()})
+    elif kind == "tar.gz":
+        _tar(archive, [("top/a.bin", _payload())], "w:gz")
+    else:
+        archive.write_text("<!doctype html><html><body>Error</body></html>")
+    archive.write_bytes(archive.read_bytes()[: archive.stat().st_size * 2 // 3])
+
+    with pytest.raises(DownloadError) as exc:
+        extract(archive, tmp_path / "out")
+
+    msg = str(exc.value)
+    assert str(archive) in msg
+    assert "delete" in msg.lower() and "re-run" in msg
+    assert not (tmp_path / "out").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
 def test_extract_replaces_existing_dest(tmp_path: Path) -> None:

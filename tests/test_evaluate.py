@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from dataset_files import dataset_inputs
 
 from descloc.evaluate import localization_errors, nearest_rank, percentile_table, run_evaluate
 from descloc.geometry import Pose
@@ -94,11 +95,11 @@ def test_run_evaluate_writes_three_files(tmp_path: Path) -> None:
             for n, p in gt.items()
         ]  # fmt: skip
     ).to_csv(ds / "gt_poses.csv", index=False)
-    (ds / "dataset.json").write_text(json.dumps({"units": "m"}))
+    (ds / "dataset.json").write_text(json.dumps({"units": "m", "files": {"gt_poses": True}}))
     poses.to_csv(tmp_path / "a.csv", index=False)
     poses.assign(registered=False).to_csv(tmp_path / "b.csv", index=False)
     run_evaluate(
-        dataset_dir=ds,
+        **dataset_inputs(ds, "split", "gt_poses", "meta"),
         poses={"descriptor_matcher": tmp_path / "a.csv", "sfm_baseline": tmp_path / "b.csv"},
         errors_out=tmp_path / "errors.csv",
         table_out=tmp_path / "table.csv",

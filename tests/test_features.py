@@ -98,7 +98,9 @@ def test_gradient_at_a_subset_equals_the_full_computation(corner: PointCloud) ->
 def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path: Path) -> None:
     map_path = write_ply(tmp_path / "map.ply", corner)
     out = tmp_path / "features3d" / "sift3d_rift.npz"
-    report = run_features3d(map_path=map_path, out=out, options=Features3DOptions())
+    report = run_features3d(
+        map_path=map_path, out=out, report_out=out.with_suffix(".json"), options=Features3DOptions()
+    )
     back = read_features3d(out)
     assert report["keypoints"] == len(back) > 0
     assert back.points3D.dtype == np.float32 and back.descriptors.shape == (len(back), 32)
@@ -148,7 +150,7 @@ def test_query_sift_equals_the_sparse_stage_features(
     from descloc.features2d import extract_sift, read_database_features
     from descloc.sparse import SparseOptions
 
-    split = read_split(small_synthetic)
+    split = read_split(small_synthetic / "split.csv")
     names = [
         split.image[split.split == "train"].iloc[3],
         split.image[split.split == "query"].iloc[0],
@@ -183,7 +185,7 @@ def test_query_sift_equals_colmaps_extraction_when_downscaled(
     from descloc.features2d import SiftExtractor, read_database_features
     from descloc.sparse import SparseOptions, sift_extraction_options
 
-    split = read_split(small_synthetic)
+    split = read_split(small_synthetic / "split.csv")
     names = split.image.iloc[:2].tolist()
     opts = SparseOptions(max_image_size=400, max_num_features=2048)
     pycolmap.extract_features(

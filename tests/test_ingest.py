@@ -37,7 +37,7 @@ def K(params: tuple[float, ...]) -> np.ndarray:
 
 def test_herzjesu_normalised(data_root, tmp_path):
     out = ingest_real(data_root, "strecha/Herz-Jesus-P25", "strecha", tmp_path / "hj")
-    split = read_split(out)
+    split = read_split(out / "split.csv")
     assert len(split) == 25
     assert split.loc[split.split == "query", "image"].tolist() == [
         "0000.jpg",
@@ -46,8 +46,8 @@ def test_herzjesu_normalised(data_root, tmp_path):
         "0015.jpg",
         "0020.jpg",
     ]
-    poses = read_gt_poses(out)
-    cams = read_cameras(out)
+    poses = read_gt_poses(out / "gt_poses.csv")
+    cams = read_cameras(out / "cameras.csv")
     meta = json.loads((out / "dataset.json").read_text())
     assert meta["units"] == "m" and meta["counts"]["with_ground_truth"] == 25
     # camera centres come out exactly as the .camera files write them (line 8)
@@ -72,7 +72,7 @@ def test_herzjesu_normalised(data_root, tmp_path):
 
 def test_templering_normalised_bbox_projects_inside_every_image(data_root, tmp_path):
     out = ingest_real(data_root, "middlebury/templeRing", "middlebury", tmp_path / "tr")
-    split = read_split(out)
+    split = read_split(out / "split.csv")
     assert len(split) == 47
     assert (split.split == "query").sum() == 10
     meta = json.loads((out / "dataset.json").read_text())
@@ -80,7 +80,7 @@ def test_templering_normalised_bbox_projects_inside_every_image(data_root, tmp_p
     corners = np.array(
         [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
     )
-    poses, cams = read_gt_poses(out), read_cameras(out)
+    poses, cams = read_gt_poses(out / "gt_poses.csv"), read_cameras(out / "cameras.csv")
     assert set(poses) == set(split.image)
     for name, pose in poses.items():
         cam = cams[name]

@@ -9,8 +9,10 @@ import numpy as np
 import pandas as pd
 import pycolmap
 import pytest
+from scipy.spatial.transform import Rotation
 
 from descloc.datasets.base import Camera
+from descloc.errors import InputError
 from descloc.features2d import Features2D
 from descloc.geometry import rotation_error_deg
 from descloc.localize import (
@@ -23,6 +25,8 @@ from descloc.localize import (
     merge_chunks,
     pinhole_view,
     query_camera,
+    read_inliers,
+    write_inliers,
     write_results,
 )
 
@@ -35,13 +39,33 @@ def _split(tmp_path: Path, n_query: int = 7) -> Path:
 
 
 def test_chunks_partition_the_queries(tmp_path: Path) -> None:
-    d = _split(tmp_path)
-    parts = [chunk_queries(d, k, 3) for k in range(3)]
+    split = _split(tmp_path) / "split.csv"
+    parts = [chunk_queries(split, k, 3) for k in range(3)]
     flat = sorted(sum(parts, []))
     assert flat == sorted(f"query/{i:03d}.jpg" for i in range(7))
     assert all(parts) and len(set(flat)) == 7
     with pytest.raises(ValueError, match="outside"):
-        chunk_queries(d, 3, 3)
+        chunk_queries(split, 3, 3)
+
+
+def test_more_chunks_than_queries_give_valid_empty_chunks(tmp_path: Path) -> None:
+    """A one-query dataset with the default 2 chunks: the second chunk is a table with the
+    poses.csv columns and no rows, and the merge gives the one query (before the fix: empty
+    files and 'No columns to parse from file' at the merge)."""
+    split = _split(tmp_path, n_query=1) / "split.csv"
+    assert chunk_queries(split, 1, 2) == []
+    ok = QueryResult("query/000.jpg", True, np.eye(3), np.array([1.0, 2, 3]), 40, 100, 1.5)
+    write_results(tmp_path / "0.csv", [ok])
+    write_results(tmp_path / "1.csv", [])
+    write_inliers(tmp_path / "1.inliers.npz", [])
+    assert list(pd.read_csv(tmp_path / "1.csv").columns) == [*POSE_COLUMNS, "reason"]
+    merge_chunks([tmp_path / "0.csv", tmp_path / "1.csv"], tmp_path / "p.csv", tmp_path / "d.csv")
+    poses = pd.read_csv(tmp_path / "p.csv")
+    assert list(poses.columns) == POSE_COLUMNS and poses.image.tolist() == ["query/000.jpg"]
+    assert read_inliers([tmp_path / "1.inliers.npz"]) == {}
+    # every chunk empty (no queries at all): still a valid, empty poses.csv
+    merge_chunks([tmp_path / "1.csv"], tmp_path / "p2.csv", tmp_path / "d2.csv")
+    assert list(pd.read_csv(tmp_path / "p2.csv").columns) == POSE_COLUMNS
 
 
 def test_failures_are_rows_and_poses_csv_has_the_issue_columns(tmp_path: Path) -> None:
@@ -88,7 +112,7 @@ def test_query_camera_prefers_cameras_csv_and_names_the_missing_one() -> None:
     cams = {"q.jpg": Camera(model="SIMPLE_PINHOLE", width=10, height=8, params=(9.0, 5.0, 4.0))}
     cam = query_camera("q.jpg", cams, None)
     assert cam.model.name == "SIMPLE_PINHOLE" and cam.width == 10
-    with pytest.raises(KeyError, match="other.jpg"):
+    with pytest.raises(InputError, match="other.jpg"):
         query_camera("other.jpg", cams, None)
 
 
@@ -121,12 +145,25 @@ class _OracleMatcher:
         return self.score(desc3d[flat], rows).reshape(cand.shape)
 
 
+# a camera away from the origin, turned about every axis (cam_from_world)
+R_TRUE = Rotation.from_euler("zyx", [35.0, -20.0, 12.0], degrees=True).as_matrix()
+C_TRUE = np.array([2.5, -1.0, 4.0])
+T_TRUE = -R_TRUE @ C_TRUE
+
+
+def _world(points_cam: np.ndarray) -> np.ndarray:
+    """Camera-frame points of the true camera in world coordinates."""
+    return (points_cam - T_TRUE) @ R_TRUE
+
+
 def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
+    """The estimate is cam_from_world: R and t of the true camera, whose centre is not the
+    origin and whose rotation is not the identity (world_from_cam would fail here)."""
     rng = np.random.default_rng(0)
     k = 200
-    pts3d = np.c_[rng.uniform(-4, 4, (k, 2)), rng.uniform(6, 12, k)]
+    pts_cam = np.c_[rng.uniform(-4, 4, (k, 2)), rng.uniform(6, 12, k)]
     cam = pycolmap.Camera(model="PINHOLE", width=640, height=480, params=[525, 525, 320, 240])
-    uv = cam.img_from_cam(pts3d) + rng.normal(0, 0.5, (k, 2))
+    uv = cam.img_from_cam(pts_cam) + rng.normal(0, 0.5, (k, 2))
     inside = (uv[:, 0] > 0) & (uv[:, 0] < 640) & (uv[:, 1] > 0) & (uv[:, 1] < 480)
     ids = np.flatnonzero(inside)
     desc3d = np.zeros((k, 32), np.float32)
@@ -134,22 +171,28 @@ def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
     d2 = np.zeros((ids.size, 128), np.uint8)
     d2[:, 0] = ids % 256  # k <= 256: the id survives uint8
     feats = Features2D(uv[ids].astype(np.float32), np.ones(ids.size, np.float32), d2)
+    pts3d = _world(pts_cam)
     loc = DescriptorMatcherLocalizer(_OracleMatcher(ids, k), pts3d, desc3d, LocalizeOptions())
     r = loc.localize("q", feats, cam)
     assert r.registered, r.reason
     assert r.inliers >= 0.9 * ids.size and r.matches == ids.size
-    assert np.linalg.norm(-r.R.T @ r.t) < 0.02  # the camera sits at the origin
-    assert rotation_error_deg(np.eye(3), r.R) < 0.1
+    assert np.linalg.norm(-r.R.T @ r.t - C_TRUE) < 0.02
+    assert rotation_error_deg(R_TRUE, r.R) < 0.1
+    np.testing.assert_allclose(r.t, T_TRUE, atol=0.03)
+    # the inlier matches it reports are the true 2D-3D pairs
+    proj = cam.img_from_cam(r.inlier_points3D @ R_TRUE.T + T_TRUE)
+    assert np.median(np.linalg.norm(proj - r.inlier_points2D, axis=1)) < 1.5
 
 
 def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
     """Each 3D point seen by two 2D features: one survives with max_per_keypoint 1, both
-    with 2 (the selection keeps the best-scored first)."""
+    with 2 (the selection keeps the best-scored first); the pose is the true one."""
     rng = np.random.default_rng(1)
     k = 120
-    pts3d = np.c_[rng.uniform(-3, 3, (k, 2)), rng.uniform(6, 10, k)]
+    pts_cam = np.c_[rng.uniform(-3, 3, (k, 2)), rng.uniform(6, 10, k)]
+    pts3d = _world(pts_cam)
     cam = pycolmap.Camera(model="PINHOLE", width=640, height=480, params=[525, 525, 320, 240])
-    uv = cam.img_from_cam(pts3d)
+    uv = cam.img_from_cam(pts_cam)
     ids = np.flatnonzero((uv[:, 0] > 1) & (uv[:, 0] < 639) & (uv[:, 1] > 1) & (uv[:, 1] < 479))
     twice = np.r_[ids, ids]
     desc3d = np.zeros((k, 32), np.float32)
@@ -164,3 +207,5 @@ def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
             "q", feats, cam
         )
         assert r.matches == expected and r.registered, (limit, r.reason)
+        assert np.linalg.norm(-r.R.T @ r.t - C_TRUE) < 0.02
+        assert rotation_error_deg(R_TRUE, r.R) < 0.1

@@ -11,13 +11,12 @@ import numpy as np
 import pycolmap
 import pytest
 
+from descloc.dense import DenseOptions, FusionOptions, reconstruct_dense
 from descloc.mvs import (
     CpuStereoOptions,
-    fuse,
-    fused_visibility,
     read_array,
+    read_fused_visibility,
     read_visibility,
-    run_cpu_stereo,
     run_stereo,
     write_array,
 )
@@ -119,18 +118,23 @@ def dense(tmp_path_factory: pytest.TempPathFactory) -> dict:
     # image ids in a random order, so that the fusion's image indices (positions in the
     # workspace model) differ from both the ids and the name order
     ground_truth_model(scene, root / "sparse", num_points=20_000, permute_ids=True)
+    # the dense stage itself: undistortion, CPU stereo, fusion, fused.ply.images.txt
     workspace = root / "dense"
-    pycolmap.undistort_images(
-        output_path=str(workspace),
-        input_path=str(root / "sparse"),
-        image_path=str(scene / "images"),
-        undistort_options=pycolmap.UndistortCameraOptions(max_image_size=SCENE.width),
+    fused = root / "out" / "fused.ply"
+    reconstruct_dense(
+        model_dir=root / "sparse",
+        image_dir=scene / "images",
+        train=set(),  # used in strict mode only
+        workspace=workspace,
+        fused=fused,
+        options=DenseOptions(
+            backend="cpu",
+            max_image_size=SCENE.width,
+            fusion=FusionOptions(min_num_pixels=3),  # 12 views only
+        ),
     )
-    names = run_cpu_stereo(workspace, CpuStereoOptions())
-    options = pycolmap.StereoFusionOptions()
-    options.min_num_pixels = 3  # 12 views only
-    options.num_threads = 2
-    fused = fuse(workspace, root / "out" / "fused.ply", options)
+    rec = pycolmap.Reconstruction(str(workspace / "sparse"))
+    names = [im.name for im in rec.images.values()]
     return {"scene": scene, "workspace": workspace, "names": names, "fused": fused}
 
 
@@ -272,10 +276,12 @@ def _agreement(point: np.ndarray, view, depth: np.ndarray) -> tuple[bool, bool]:
 
 
 def test_fused_visibility_names_images_that_see_the_point(dense: dict) -> None:
-    """The .vis indices are positions in the workspace model's registered images (as read
-    from disk: by image id), which the fixture makes differ from the name order."""
+    """The files the dense stage writes (fused.ply.vis and fused.ply.images.txt) read by the
+    map stage's reader name the images that see each point: the .vis indices are positions
+    in the workspace model's registered images (as read from disk: by image id), which the
+    fixture makes differ from the name order."""
     ws, fused = dense["workspace"], dense["fused"]
-    vis = fused_visibility(Path(f"{fused}.vis"), ws)
+    vis = read_fused_visibility(Path(f"{fused}.vis"), Path(f"{fused}.images.txt"))
     points = read_points(fused)
     assert len(vis) == len(points)
     rec = pycolmap.Reconstruction(str(ws / "sparse"))

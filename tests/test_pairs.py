@@ -33,7 +33,7 @@ def scene_features(small_synthetic: Path, tmp_path_factory: pytest.TempPathFacto
 
 
 def _train(small_synthetic: Path) -> set[str]:
-    split = read_split(small_synthetic)
+    split = read_split(small_synthetic / "split.csv")
     return set(split.loc[split.split == "train", "image"])
 
 
@@ -45,8 +45,9 @@ def test_pairs_stage_and_positives_project_onto_their_keypoints(
         features_path=scene_features,
         model_dir=small_sparse / "model",
         database=small_sparse / "database.db",
-        split_dir=small_synthetic,
+        split=small_synthetic / "split.csv",
         out=out,
+        report_out=out.with_suffix(".json"),
         # the reduced scene's 200k-point scanner cloud is ~2x sparser than the full scene's
         # MVS map (h 2.25 cm); alpha = 3 h of the full scene keeps the test at its geometry
         options=PairsOptions(units="absolute", alpha=0.0675, beta=1.125),
@@ -75,7 +76,10 @@ def test_pairs_stage_and_positives_project_onto_their_keypoints(
 
     # geometry with the GROUND-TRUTH poses: the 3D keypoint lands near its 2D keypoint
     kp = read_features3d(scene_features).points3D.astype(np.float64)
-    gt, cams = read_gt_poses(small_synthetic), read_cameras(small_synthetic)
+    gt, cams = (
+        read_gt_poses(small_synthetic / "gt_poses.csv"),
+        read_cameras(small_synthetic / "cameras.csv"),
+    )
     err = np.empty(int(pos.sum()))
     for j, row in enumerate(np.flatnonzero(pos)):
         name = names[pairs["image_index"][row]]
@@ -167,13 +171,15 @@ def test_chain_localizes_queries_of_the_reduced_scene(
         features_path=scene_features,
         model_dir=small_sparse / "model",
         database=small_sparse / "database.db",
-        split_dir=small_synthetic,
+        split=small_synthetic / "split.csv",
         out=tmp_path / "pairs.npz",
+        report_out=tmp_path / "pairs.json",
         options=PairsOptions(units="absolute", alpha=0.0675, beta=1.125),
     )
     report = run_train_matcher(
         features_path=scene_features,
         pairs_path=tmp_path / "pairs.npz",
+        pairs_report=tmp_path / "pairs.json",
         out=tmp_path / "matcher.joblib",
         validation_out=tmp_path / "validation.json",
         options=MatcherOptions(grid={"n_estimators": [32], "max_depth": [24]}),
@@ -186,10 +192,10 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     # queries keep only 30-45 correct matches of 1000: at the default budget (500k pairs) one
     # fresh SfM run registered 1 of 4 (inlier ratios 0.028, 0.029 < 0.03), at 800k 4 of 4
     options = LocalizeOptions(sift=SparseOptions(max_num_features=4096), pair_budget=800_000)
-    split = read_split(small_synthetic)
+    split = read_split(small_synthetic / "split.csv")
     queries = split.loc[split.split == "query", "image"].tolist()
-    gt = read_gt_poses(small_synthetic)
-    cams = read_cameras(small_synthetic)
+    gt = read_gt_poses(small_synthetic / "gt_poses.csv")
+    cams = read_cameras(small_synthetic / "cameras.csv")
     dm = DescriptorMatcherLocalizer(
         load_matcher(tmp_path / "matcher.joblib", f.descriptors), f.points3D, f.descriptors, options
     )

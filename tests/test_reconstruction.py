@@ -26,7 +26,7 @@ def test_map_matches_the_scanner_cloud(
     scene_size = 40.0  # metres, the diagonal of the 32 m x 22 m corner
     assert report["train"]["position_median"] < 0.005 * scene_size
 
-    split = read_split(small_synthetic)
+    split = read_split(small_synthetic / "split.csv")
     train = set(split.loc[split.split == "train", "image"])
     mvs = reconstruct_dense(
         model_dir=small_sparse / "model",
@@ -39,6 +39,8 @@ def test_map_matches_the_scanner_cloud(
     assert mvs["backend"] == "cpu" and mvs["fused_points"] > 10_000
     built = build_map(
         cloud_path=tmp_path / "dense" / "fused.ply",
+        vis_path=tmp_path / "dense" / "fused.ply.vis",
+        images_path=tmp_path / "dense" / "fused.ply.images.txt",
         out=tmp_path / "dense" / "map.ply",
         options=MapOptions(),
         train=train,

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
+from dataset_files import dataset_inputs, set_files
 
 from descloc.align import AlignOptions
 from descloc.datasets.base import read_gt_poses
@@ -25,7 +26,7 @@ def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Pa
     bad = corrupt / "images" / "query" / "0001.jpg"
     bad.write_bytes(b"not a jpeg at all")
     out = tmp_path / "sparse"
-    report = run_sparse(dataset="small", dataset_dir=corrupt, out_dir=out, options=OPTIONS)
+    report = run_sparse(dataset="small", **dataset_inputs(corrupt), out_dir=out, options=OPTIONS)
 
     unregistered = (out / "unregistered.txt").read_text().split()
     assert "query/0001.jpg" in unregistered
@@ -39,7 +40,7 @@ def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Pa
     assert saved["train_centres_used"] == report["train_registered"]
     # the model is in the ground-truth frame and metres: centres within 0.5% of the scene
     # size (~40 m diagonal -> 0.2 m); SfM on this scene does far better, bound kept honest
-    gt = read_gt_poses(corrupt)
+    gt = read_gt_poses(corrupt / "gt_poses.csv")
     errors = [
         np.linalg.norm(im.projection_center() - gt[im.name].center)
         for im in rec.images.values()
@@ -52,11 +53,13 @@ def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Pa
 
 
 def test_without_ground_truth_keeps_colmap_frame(small_synthetic: Path, tmp_path: Path) -> None:
+    """dataset.json decides: a gt_poses.csv (and cameras.csv) that the dataset says it does
+    not have (e.g. left by another format's ingestion) is not used."""
     ds = tmp_path / "nogt"
     shutil.copytree(small_synthetic, ds)
-    (ds / "gt_poses.csv").unlink()
+    set_files(ds, gt_poses=False, cameras=False)
     out = tmp_path / "sparse"
-    report = run_sparse(dataset="nogt", dataset_dir=ds, out_dir=out, options=OPTIONS)
+    report = run_sparse(dataset="nogt", **dataset_inputs(ds), out_dir=out, options=OPTIONS)
     assert report["aligned"] is False
     assert "model units" in report["reason"]
     assert pycolmap.Reconstruction(str(out / "model")).num_reg_images() >= 26

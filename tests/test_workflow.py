@@ -109,7 +109,8 @@ def test_user_folder_dataset_is_ingested(tmp_path):
         "with_depth": 0,
     }
     assert (ds / "images" / "img03.jpg").resolve() == (images / "img03.jpg").resolve()
-    assert not (ds / "gt_poses.csv").exists()
+    assert meta["files"] == {"cameras": False, "gt_poses": False, "scanner": False}
+    assert pd.read_csv(ds / "gt_poses.csv").empty  # always written, with its header only
     # a second run has nothing to do
     proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
     assert proc.returncode == 0

@@ -10,12 +10,25 @@ from pathlib import Path
 import yaml
 
 from descloc.config import load_config
+from descloc.errors import InputError
 
 
 def summary(root: Path, names: list[str] | None = None) -> int:
     """Print, per target dataset (or ``names``), where the results the workflow wrote are."""
-    with open(root / "config" / "datasets.yaml") as f:
-        cfg = load_config(yaml.safe_load(f), base_dir=root)
+    config = root / "config" / "datasets.yaml"
+    if not config.is_file():
+        print(
+            f"descloc summary: no configuration at {config}: --root must be the repository "
+            "root (the folder with Snakefile and config/)",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        with open(config) as f:
+            cfg = load_config(yaml.safe_load(f), base_dir=root, source=str(config))
+    except (InputError, yaml.YAMLError) as err:
+        print(f"descloc summary: {err}", file=sys.stderr)
+        return 2
     for name in names or cfg.raw["targets"]:
         base = root / "results" / name
         meta = base / "dataset" / "dataset.json"

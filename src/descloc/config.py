@@ -17,10 +17,12 @@ import yaml
 from jsonschema import Draft202012Validator, validators
 from jsonschema.exceptions import ValidationError
 
+from descloc.errors import InputError
+
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A configuration problem; the message names the key or path."""
 
 
@@ -134,12 +136,75 @@ class Config:
         return p if p.is_absolute() else self.data_root / p
 
     def downloads(self, name: str) -> list[dict[str, Any]]:
-        """The archives of a ``download`` dataset, each with url, sha256 and filename."""
+        """The archives of a ``download`` dataset, each with url, sha256 and filename.
+
+        ``filename`` is the item's own, else the last component of the URL's path (no query).
+        Names are unique within a dataset, ignoring case: a name taken from a URL that an
+        explicit ``filename`` or an earlier download already has gets ``-`` and the first 8
+        hex digits of the SHA-256 of its URL before its archive suffix (``data.zip`` ->
+        ``data-1a2b3c4d.zip``). ConfigError, naming the key: a name that is empty, starts with
+        ``.`` or holds ``/``, ``\\`` or NUL; two explicit filenames that coincide.
+        """
+        import hashlib
+        import urllib.parse
+
+        suffixes = (".tar.gz", ".tar.bz2", ".tar.xz", ".tgz", ".tbz2", ".txz", ".tar", ".zip")
+        key = f"datasets.{name}.source.download"
+        entries = self.dataset(name)["source"]["download"]
+
+        def problem(filename: str) -> str | None:
+            if filename in ("", ".", ".."):
+                return "is empty, '.' or '..'"
+            if filename.startswith("."):
+                return "starts with '.'"
+            if any(c in filename for c in "/\\\x00"):
+                return "contains '/', '\\' or a NUL byte"
+            return None
+
+        explicit: dict[str, int] = {}
+        for i, entry in enumerate(entries):
+            filename = entry.get("filename")
+            if filename is None:
+                continue
+            why = problem(filename)
+            if why:
+                raise ConfigError(f"{key}.{i}.filename: {filename!r} {why}")
+            first = explicit.setdefault(filename.casefold(), i)
+            if first != i:
+                raise ConfigError(
+                    f"{key}.{i}.filename: {filename!r} is also the filename of {key}.{first} "
+                    f"(names are compared ignoring case); give each download of dataset "
+                    f"{name!r} its own filename"
+                )
+        taken = set(explicit)
         items = []
-        for item in self.dataset(name)["source"]["download"]:
-            filename = item.get("filename") or item["url"].rstrip("/").split("/")[-1]
-            filename = filename.split("?")[0]
-            items.append({"url": item["url"], "sha256": item["sha256"], "filename": filename})
+        for i, entry in enumerate(entries):
+            url = entry["url"]
+            filename = entry.get("filename")
+            if filename is None:
+                filename = urllib.parse.urlsplit(url).path.rstrip("/").rsplit("/", 1)[-1]
+                why = problem(filename)
+                if why:
+                    raise ConfigError(
+                        f"{key}.{i}.url: the file name {filename!r} taken from {url!r} {why}; "
+                        f"give this download a `filename`"
+                    )
+                if filename.casefold() in taken:
+                    suffix = next(
+                        (x for x in suffixes if filename.lower().endswith(x) and filename != x),
+                        os.path.splitext(filename)[1],
+                    )
+                    stem = filename[: len(filename) - len(suffix)]
+                    tag = hashlib.sha256(url.encode()).hexdigest()[:8]
+                    filename = f"{stem}-{tag}{filename[len(stem) :]}"
+                    if filename.casefold() in taken:
+                        raise ConfigError(
+                            f"{key}.{i}.url: {url!r} gives the same file name as another "
+                            f"download of dataset {name!r} (is it listed twice?); give it a "
+                            f"`filename`"
+                        )
+                taken.add(filename.casefold())
+            items.append({"url": url, "sha256": entry["sha256"], "filename": filename})
         return items
 
     def dataset_root(self, name: str, *, scene_dir: Path | None = None) -> Path:
@@ -184,7 +249,14 @@ def load_config(
         raise ConfigError(
             f"Invalid configuration ({source}): targets names unknown dataset {unknown[0]!r}"
         )
-    return Config(raw=raw, base_dir=Path(base_dir).resolve())
+    cfg = Config(raw=raw, base_dir=Path(base_dir).resolve())
+    for name, entry in raw["datasets"].items():
+        if "download" in entry["source"]:
+            try:
+                cfg.downloads(name)  # unique, safe file names, checked at parse time
+            except ConfigError as exc:
+                raise ConfigError(f"Invalid configuration ({source}): {exc}") from None
+    return cfg
 
 
 def missing_source(cfg: Config, name: str) -> str | None:

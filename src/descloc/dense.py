@@ -4,19 +4,23 @@ statistical outlier removal. Or, where a dataset gives one, a scanner's cloud as
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import shutil
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import pycolmap
 
+from descloc.datasets.base import has_file, read_meta
+from descloc.errors import InputError, MissingInputError
 from descloc.io import write_json, write_text
-from descloc.mvs import CpuStereoOptions, fuse, read_visibility, run_stereo
+from descloc.mvs import CpuStereoOptions, fuse, read_fused_visibility, run_stereo
 from descloc.pointcloud import (
     PointCloud,
     keep_train_supported,
@@ -57,8 +61,13 @@ class DenseOptions:
     # made only by query images; strict: MVS on the train images alone
     max_image_size: int = 1200  # undistorted images are at most this wide/high (pixels)
     num_threads: int = 2
+    deterministic: bool = False  # fuse on one thread: the same cloud bit for bit
     stereo: CpuStereoOptions = field(default_factory=CpuStereoOptions)
     fusion: FusionOptions = field(default_factory=FusionOptions)
+
+    @property
+    def fusion_threads(self) -> int:
+        return 1 if self.deterministic else self.num_threads
 
 
 def _train_only_model(model_dir: Path, train: set[str], out_dir: Path) -> Path:
@@ -67,9 +76,107 @@ def _train_only_model(model_dir: Path, train: set[str], out_dir: Path) -> Path:
     for image in list(rec.images.values()):
         if image.name not in train and image.has_pose:
             rec.deregister_frame(image.frame_id)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True)
     rec.write(str(out_dir))
     return out_dir
+
+
+WORKSPACE_STAMP = "descloc_workspace.json"  # in the workspace: what it was made from
+STEREO_STAMP = "descloc_stereo.json"  # in workspace/stereo: how its maps were made
+
+
+def _sha256_files(paths: list[Path], base: Path) -> str:
+    """One SHA-256 over the names (relative to ``base``) and contents of ``paths``."""
+    sha = hashlib.sha256()
+    for p in paths:
+        sha.update(p.relative_to(base).as_posix().encode() + b"\0")
+        with open(p, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                sha.update(block)
+        sha.update(b"\0")
+    return sha.hexdigest()
+
+
+def workspace_fingerprint(
+    source_model: Path, image_dir: Path, options: DenseOptions
+) -> dict[str, Any]:
+    """What an undistorted workspace is made from: the (train-only, in strict mode) model's
+    files, the contents of the images it registers, the image size and COLMAP's version."""
+    source_model, image_dir = Path(source_model), Path(image_dir)
+    rec = pycolmap.Reconstruction(str(source_model))
+    names = sorted(im.name for im in rec.images.values() if im.has_pose)
+    missing = [n for n in names if not (image_dir / n).is_file()]
+    if missing:
+        raise MissingInputError(f"No image at {image_dir / missing[0]} (registered in the model)")
+    return {
+        "model": _sha256_files(
+            sorted(p for p in source_model.iterdir() if p.is_file()), source_model
+        ),
+        "images": _sha256_files([image_dir / n for n in names], image_dir),
+        "registered_images": len(names),
+        "mode": options.mode,
+        "max_image_size": options.max_image_size,
+        "pycolmap": pycolmap.__version__,
+    }
+
+
+def _read_stamp(path: Path) -> dict[str, Any] | None:
+    try:
+        stamp: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return stamp
+
+
+def prepare_workspace(
+    source_model: Path, image_dir: Path, workspace: Path, options: DenseOptions
+) -> tuple[dict[str, Any], bool]:
+    """The undistorted workspace of ``source_model``: reused where its stamp says it was made
+    from the same inputs, else rebuilt (undistortion into a temporary folder, stamped, renamed
+    into place). Returns the fingerprint and whether the workspace was reused."""
+    fingerprint = workspace_fingerprint(source_model, image_dir, options)
+    if _read_stamp(workspace / WORKSPACE_STAMP) == fingerprint and (workspace / "sparse").is_dir():
+        logger.info("dense: reusing the workspace %s (same model, images and settings)", workspace)
+        return fingerprint, True
+    if workspace.exists():
+        logger.info("dense: the workspace %s was made from other inputs; rebuilding it", workspace)
+    tmp = workspace.with_name(workspace.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    undistort = pycolmap.UndistortCameraOptions()
+    undistort.max_image_size = options.max_image_size
+    pycolmap.undistort_images(
+        output_path=str(tmp),
+        input_path=str(source_model),
+        image_path=str(image_dir),
+        undistort_options=undistort,
+        num_threads=options.num_threads,
+    )
+    write_json(tmp / WORKSPACE_STAMP, fingerprint)
+    if workspace.exists():
+        shutil.rmtree(workspace)
+    tmp.rename(workspace)
+    return fingerprint, False
+
+
+def _stereo_stamp(fingerprint: dict[str, Any], options: DenseOptions) -> dict[str, Any]:
+    cuda = options.backend == "cuda" or (options.backend == "auto" and pycolmap.has_cuda)
+    stereo = asdict(options.stereo)
+    for key in ("num_threads", "cache_mb"):  # how fast, not what: the maps do not depend on them
+        stereo.pop(key)
+    stamp = {"workspace": fingerprint, "backend": "cuda" if cuda else "cpu", "stereo": stereo}
+    return json.loads(json.dumps(stamp))  # as read back from disk (tuples become lists)
+
+
+def _clear_maps(workspace: Path) -> None:
+    for sub in ("depth_maps", "normal_maps", "consistency_graphs"):
+        d = workspace / "stereo" / sub
+        if d.is_dir():
+            shutil.rmtree(d)
+            d.mkdir()
 
 
 def reconstruct_dense(
@@ -81,10 +188,14 @@ def reconstruct_dense(
     fused: Path,
     options: DenseOptions,
 ) -> dict[str, Any]:
-    """MVS on the aligned sparse model: writes ``fused`` (PLY) and ``fused.vis``.
+    """MVS on the aligned sparse model: writes ``fused`` (PLY), ``fused.vis`` and
+    ``fused.images.txt`` (the image names the visibility indices refer to).
 
-    ``workspace`` keeps the undistorted images and the depth/normal maps, so a killed run
-    resumes without recomputing the maps it already wrote.
+    ``workspace`` keeps the undistorted images and the depth/normal maps between runs, and
+    belongs to its inputs: a stamp in it records the model's and the images' contents, the
+    mode and the image size (rebuilt when any differs), and one in ``stereo/`` the stereo
+    backend and options (maps cleared when they differ). A killed run resumes: the CPU
+    backend keeps the photometric maps it already wrote for the same stamp.
     """
     model_dir, workspace = Path(model_dir), Path(workspace)
     t0 = time.perf_counter()
@@ -93,28 +204,24 @@ def reconstruct_dense(
         source_model = _train_only_model(model_dir, train, workspace.parent / "train_model")
     elif options.mode != "paper":
         raise ValueError(f"Unknown dense mode: {options.mode!r}")
-    if not (workspace / "sparse").is_dir():
-        tmp = workspace.with_name(workspace.name + ".partial")
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.parent.mkdir(parents=True, exist_ok=True)
-        undistort = pycolmap.UndistortCameraOptions()
-        undistort.max_image_size = options.max_image_size
-        pycolmap.undistort_images(
-            output_path=str(tmp),
-            input_path=str(source_model),
-            image_path=str(image_dir),
-            undistort_options=undistort,
-            num_threads=options.num_threads,
-        )
-        if workspace.exists():
-            shutil.rmtree(workspace)
-        tmp.rename(workspace)
+    fingerprint, reused = prepare_workspace(source_model, Path(image_dir), workspace, options)
     t1 = time.perf_counter()
-    processed = run_stereo(workspace, options.stereo, backend=options.backend)
-    backend = "cuda" if processed is None else "cpu"  # run_stereo returns None for CUDA
+    stamp_path = workspace / "stereo" / STEREO_STAMP
+    want = _stereo_stamp(fingerprint, options)
+    old = _read_stamp(stamp_path)
+    same = old is not None and {k: v for k, v in old.items() if k != "complete"} == want
+    if same and old is not None and old.get("complete"):
+        logger.info("dense: the depth maps in %s are complete for these inputs", workspace)
+        backend = want["backend"]
+    else:
+        if not same:
+            _clear_maps(workspace)
+            write_json(stamp_path, {**want, "complete": False})
+        processed = run_stereo(workspace, options.stereo, backend=options.backend, resume=same)
+        backend = "cuda" if processed is None else "cpu"  # run_stereo returns None for CUDA
+        write_json(stamp_path, {**want, "complete": True})
     t2 = time.perf_counter()
-    fuse(workspace, Path(fused), options.fusion.to_pycolmap(options.num_threads))
+    fuse(workspace, Path(fused), options.fusion.to_pycolmap(options.fusion_threads))
     # fused.ply.vis indexes the workspace model's registered images: keep their names
     ws_model = pycolmap.Reconstruction(str(workspace / "sparse"))
     order = [ws_model.image(i).name for i in ws_model.reg_image_ids()]
@@ -125,12 +232,19 @@ def reconstruct_dense(
     report = {
         "backend": backend,
         "mode": options.mode,
+        "max_image_size": options.max_image_size,
+        "images": len(order),
         "fused_points": n_points,
+        "workspace": "reused" if reused else "built",
+        "maps": "complete"
+        if same and old and old.get("complete")
+        else ("resumed" if same else "new"),
         "seconds": {"undistort": t1 - t0, "stereo": t2 - t1, "fusion": t3 - t2},
     }
     logger.info(
-        "dense: %d fused points (%s backend, %s mode); stereo %.1f s",
+        "dense: %d fused points from %d images (%s backend, %s mode); stereo %.1f s",
         n_points,
+        len(order),
         backend,
         options.mode,
         t2 - t1,
@@ -151,24 +265,30 @@ def build_map(
     cloud_path: Path,
     out: Path,
     options: MapOptions,
+    vis_path: Path | None = None,
+    images_path: Path | None = None,
     train: set[str] | None = None,
 ) -> dict[str, Any]:
     """``map.ply`` from a fused MVS cloud (dropping points no train image made, then SOR) or
-    from a scanner's cloud (SOR only; pass no ``train``). Writes ``out``, returns counts.
+    from a scanner's cloud (SOR only; pass no visibility). Writes ``out``, returns counts.
 
-    A fused cloud comes with ``fused.ply.vis`` and ``fused.ply.images.txt`` (the image names
-    the visibility indices refer to), both written by :func:`reconstruct_dense`."""
+    A fused cloud comes with ``vis_path`` (``fused.ply.vis``) and ``images_path``
+    (``fused.ply.images.txt``, the image names its indices refer to), both written by
+    :func:`reconstruct_dense` and read by :func:`descloc.mvs.read_fused_visibility`."""
     cloud = read_point_cloud(Path(cloud_path))
     report: dict[str, Any] = {"source": str(cloud_path), "input_points": len(cloud)}
-    if train is not None:
-        order = Path(f"{cloud_path}.images.txt").read_text().split("\n")[:-1]
-        visibility = [
-            [order[int(k)] for k in idx] for idx in read_visibility(Path(f"{cloud_path}.vis"))
-        ]
+    if (vis_path is None) != (images_path is None) or (vis_path is None) != (train is None):
+        raise ValueError("build_map: give vis_path, images_path and train together, or none")
+    if vis_path is not None and images_path is not None and train is not None:
+        visibility = read_fused_visibility(Path(vis_path), Path(images_path))
+        if len(visibility) != len(cloud):
+            raise InputError(
+                f"{vis_path} lists {len(visibility)} points but {cloud_path} holds {len(cloud)}"
+            )
         cloud, keep = keep_train_supported(cloud, visibility, train)
         report["query_only_removed"] = int((~keep).sum())
     if len(cloud) < options.sor_neighbors + 1:
-        raise ValueError(
+        raise InputError(
             f"map: only {len(cloud)} points left before outlier removal in {cloud_path}"
         )
     cloud, keep = statistical_outlier_removal(
@@ -176,7 +296,7 @@ def build_map(
     )
     report["sor_removed"] = int((~keep).sum())
     if len(cloud) == 0:
-        raise ValueError(f"map: the cloud from {cloud_path} is empty after outlier removal")
+        raise InputError(f"map: the cloud from {cloud_path} is empty after outlier removal")
     report["points"] = len(cloud)
     report["median_spacing"] = median_spacing(cloud.points)
     report["bounding_box"] = [cloud.points.min(axis=0).tolist(), cloud.points.max(axis=0).tolist()]
@@ -187,28 +307,30 @@ def build_map(
     return report
 
 
-def scanner_cloud(dataset_json: Path) -> Path:
-    """The normalised dataset's ``scanner.ply``; a clear error where the dataset has none."""
-    import json
-
-    meta = json.loads(Path(dataset_json).read_text())
-    path = Path(dataset_json).parent / "scanner.ply"
-    if not meta.get("files", {}).get("scanner") or not path.is_file():
-        raise FileNotFoundError(
-            f"Dataset {meta.get('name')!r} has no scanner point cloud ({path}); give one with "
-            "`scanner:` in its entry, or use dense.map_source mvs"
+def scanner_cloud(meta_path: Path, scanner_path: Path) -> Path:
+    """The normalised dataset's ``scanner.ply`` where its ``dataset.json`` says it has one;
+    a clear error where it has none."""
+    meta = read_meta(meta_path)
+    if not has_file(meta, "scanner"):
+        raise InputError(
+            f"Dataset {meta.get('name')!r} has no scanner point cloud ({meta_path} says so); "
+            "give one with `scanner:` in its entry, or use dense.map_source mvs"
         )
-    return path
+    if not Path(scanner_path).is_file():
+        raise MissingInputError(f"No scanner point cloud at {scanner_path}")
+    return Path(scanner_path)
 
 
 def dense_options(params: Mapping[str, Any], *, threads: int) -> DenseOptions:
-    """DenseOptions from a dataset's validated ``params`` (section dense)."""
+    """DenseOptions from a dataset's validated ``params`` (section dense and the switch
+    deterministic)."""
     d = params["dense"]
     return DenseOptions(
         backend=d["backend"],
         mode=d["mode"],
         max_image_size=d["max_image_size"],
         num_threads=threads,
+        deterministic=bool(params["deterministic"]),
         stereo=CpuStereoOptions(**d["stereo"], num_threads=threads),
         fusion=FusionOptions(**d["fusion"]),
     )

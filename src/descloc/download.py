@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bz2
+import gzip
 import hashlib
 import logging
 import lzma
@@ -17,10 +19,12 @@ import zipfile
 import zlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import requests
 from tqdm import tqdm
 
+from descloc.errors import InputError
 from descloc.io import atomic_path
 
 logger = logging.getLogger(__name__)
@@ -31,15 +35,32 @@ _MAX_SYMLINK_HOPS = 40
 _ARCHIVE_SUFFIXES = (".tar.gz", ".tar.bz2", ".tar.xz", ".tgz", ".tbz2", ".txz", ".tar", ".zip")
 _DRIVE_RE = re.compile(r"^[A-Za-z]:")
 _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
-_CORRUPT_ERRORS = (zipfile.BadZipFile, tarfile.TarError, EOFError, zlib.error, lzma.LZMAError)
+_CORRUPT_ERRORS = (
+    zipfile.BadZipFile,
+    tarfile.TarError,
+    EOFError,
+    zlib.error,
+    lzma.LZMAError,
+    gzip.BadGzipFile,
+)
+# compressed-tar magic numbers -> (description, opener)
+_COMPRESSED: dict[bytes, tuple[str, Callable[..., Any]]] = {
+    b"\x1f\x8b": ("gzip-compressed tar", gzip.open),
+    b"BZh": ("bzip2-compressed tar", bz2.open),
+    b"\xfd7zXZ\x00": ("xz-compressed tar", lzma.open),
+}
 
 
-class DownloadError(RuntimeError):
+class DownloadError(InputError, RuntimeError):
     """A download, checksum or extraction step failed."""
 
 
 class UnsafeArchiveError(DownloadError):
     """An archive member would escape the destination or is not a plain file/dir/safe link."""
+
+
+class _CorruptArchiveError(DownloadError):
+    """An archive cannot be read (unknown type, truncated, bad CRC)."""
 
 
 # --------------------------------------------------------------------------- download
@@ -53,7 +74,11 @@ def download(
     timeout: float = 60.0,
     progress: bool = True,
 ) -> Path:
-    """Fetch ``url`` to ``dest`` atomically, checking ``sha256`` if given; skip if present."""
+    """Fetch ``url`` to ``dest`` atomically; skip if present.
+
+    Before the rename onto ``dest`` the data must match ``sha256`` or, without one, be a
+    complete, readable zip or tar (gz/bz2/xz) archive (:func:`archive_problem`); otherwise
+    DownloadError says what the data looks like and nothing is left at ``dest``."""
     dest = Path(dest)
     expected = _normalize_digest(sha256) if sha256 is not None else None
     stale_note = ""
@@ -80,10 +105,25 @@ def download(
         else:
             digest = _fetch_http(url, dest, tmp, expected, timeout, progress, stale_note)
         if expected is not None and digest != expected:
+            looks = _sniff_non_archive(tmp)
             raise DownloadError(
                 f"SHA-256 mismatch for {url} (saved as {_abs(dest)}): expected {expected}, "
-                f"got {digest}; the downloaded file was removed."
+                f"got {digest}{f' (the downloaded data is {looks})' if looks else ''}; "
+                f"the downloaded file was removed."
             )
+        if expected is None:
+            problem = archive_problem(tmp)
+            if problem is not None:
+                raise DownloadError(
+                    _manual_message(
+                        url,
+                        dest,
+                        f"the downloaded data is {problem}, not a complete zip or tar archive; "
+                        f"nothing was saved under {_abs(dest)}",
+                        expected,
+                        stale_note,
+                    )
+                )
     logger.info("saved %s (SHA-256 %s)", dest, digest)
     return dest
 
@@ -204,6 +244,89 @@ def _manual_message(
     return msg
 
 
+def archive_problem(path: Path) -> str | None:
+    """What is wrong with ``path`` as an archive, or None if it is a complete, readable zip or
+    tar (plain, gz, bz2, xz): every zip member's CRC and every tar member is read through, and
+    a compressed tar's stream to its end."""
+    path = Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+    if not head:
+        return "empty (0 bytes)"
+    for magic, (what, opener) in _COMPRESSED.items():
+        if head.startswith(magic):
+            return _tar_problem(path, what, opener)
+    if head.startswith((b"PK\x03\x04", b"PK\x05\x06", b"PK\x07\x08")):
+        return _zip_problem(path)
+    if _has_tar_magic(path) or tarfile.is_tarfile(path):
+        return _tar_problem(path, "tar", open)
+    if zipfile.is_zipfile(path):  # e.g. a zip with data in front (self-extracting)
+        return _zip_problem(path)
+    looks = _sniff_non_archive(path)
+    return looks or f"not a zip or tar archive (it starts with {_head_repr(path)})"
+
+
+def _zip_problem(path: Path) -> str | None:
+    """None if the zip's central directory and every member's CRC are readable."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except (*_CORRUPT_ERRORS, OSError, ValueError, RuntimeError, NotImplementedError) as exc:
+        return f"a truncated or corrupt zip archive ({exc})"
+    if bad is not None:
+        return f"a corrupt zip archive (member {bad!r} fails its CRC check)"
+    return None
+
+
+def _tar_problem(path: Path, what: str, opener: Callable[..., Any]) -> str | None:
+    """None if every tar member, the end-of-archive block and (compressed) the whole stream
+    read cleanly."""
+    try:
+        with opener(path, "rb") as raw:
+            with tarfile.open(fileobj=raw, mode="r:") as tf:
+                for _member in tf:
+                    pass
+                end = tf.offset
+            raw.seek(end)
+            block = raw.read(tarfile.BLOCKSIZE)
+            if len(block) < tarfile.BLOCKSIZE or block.count(0) != tarfile.BLOCKSIZE:
+                return f"a truncated or corrupt {what} archive (it ends without the tar end marker)"
+            while raw.read(_CHUNK):
+                pass
+    except (*_CORRUPT_ERRORS, OSError) as exc:
+        return f"a truncated or corrupt {what} archive ({exc})"
+    return None
+
+
+def _has_tar_magic(path: Path) -> bool:
+    """True if ``path`` has the POSIX/GNU tar magic of a first header block."""
+    with open(path, "rb") as fh:
+        fh.seek(257)
+        return fh.read(5) == b"ustar"
+
+
+def _sniff_non_archive(path: Path) -> str | None:
+    """Name what an obviously wrong download is (empty, HTML, XML, JSON), else None."""
+    with open(path, "rb") as fh:
+        head = fh.read(1024)
+    if not head:
+        return "empty (0 bytes)"
+    text = head.lstrip(b"\xef\xbb\xbf \t\r\n").lower()
+    if text.startswith(b"<") and (b"<!doctype html" in text or b"<html" in text):
+        return "an HTML page (an error or sign-in page served instead of the file?)"
+    if text.startswith(b"<?xml"):
+        return "an XML document (an error message served instead of the file?)"
+    if text.startswith((b"{", b"[")) and b'"' in text:
+        return "a JSON document (an error message served instead of the file?)"
+    return None
+
+
+def _head_repr(path: Path, n: int = 32) -> str:
+    """The first ``n`` bytes of ``path``, for a message."""
+    with open(path, "rb") as fh:
+        return repr(fh.read(n))
+
+
 def _content_length(resp: requests.Response) -> int | None:
     """Return the Content-Length header as int, or None when absent/invalid."""
     value = resp.headers.get("Content-Length", "").strip()
@@ -246,7 +369,10 @@ def extract(archive: Path, dest_dir: Path, *, nested: bool = False) -> list[Path
             f"archive {archive} lies inside the extraction directory {dest_dir}, "
             f"which would be replaced; extract it elsewhere"
         )
-    kind = _archive_kind(archive)
+    try:
+        kind = _archive_kind(archive)
+    except _CorruptArchiveError as exc:
+        raise DownloadError(_delete_advice(archive, exc)) from exc
     made: list[Path] = []
 
     def make_tmp() -> Path:
@@ -259,7 +385,10 @@ def extract(archive: Path, dest_dir: Path, *, nested: bool = False) -> list[Path
 
     logger.info("extracting %s -> %s", archive, dest_dir)
     try:
-        _extract_checked(archive, make_tmp, kind)
+        try:
+            _extract_checked(archive, make_tmp, kind)
+        except _CorruptArchiveError as exc:
+            raise DownloadError(_delete_advice(archive, exc)) from exc
         if nested:
             _extract_nested(made[0])
         _replace_dir(made[0], dest_dir)
@@ -268,6 +397,14 @@ def extract(archive: Path, dest_dir: Path, *, nested: bool = False) -> list[Path
             shutil.rmtree(tmp, ignore_errors=True)
         raise
     return sorted(dest_dir.iterdir())
+
+
+def _delete_advice(archive: Path, exc: Exception) -> str:
+    """``exc``'s message plus what to do about a bad archive on disk."""
+    return (
+        f"{exc}\nDelete {_abs(archive)} and re-run to download it again "
+        f"(or place a good copy there by hand)."
+    )
 
 
 def _archive_kind(path: Path) -> str:
@@ -280,8 +417,10 @@ def _archive_kind(path: Path) -> str:
         return "tar"
     if zipfile.is_zipfile(path):
         return "zip"
-    raise DownloadError(
-        f"{path}: unknown archive type (expected zip, tar, tar.gz, tar.bz2 or tar.xz)"
+    looks = _sniff_non_archive(path)
+    raise _CorruptArchiveError(
+        f"{path}: {f'not an archive but {looks}' if looks else 'unknown archive type'} "
+        f"(expected zip, tar, tar.gz, tar.bz2 or tar.xz)"
     )
 
 
@@ -309,7 +448,7 @@ def _extract_checked(
     except tarfile.FilterError as exc:
         raise UnsafeArchiveError(f"unsafe member in archive {archive}: {exc}") from exc
     except _CORRUPT_ERRORS as exc:
-        raise DownloadError(f"corrupt or unreadable archive {archive}: {exc}") from exc
+        raise _CorruptArchiveError(f"corrupt or unreadable archive {archive}: {exc}") from exc
 
 
 def _check_name(archive: Path, name: str) -> list[str]:

@@ -4,7 +4,6 @@ registered queries)."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -12,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from descloc.datasets.base import read_gt_poses, read_split
+from descloc.datasets.base import has_file, read_gt_poses, read_meta, read_split
+from descloc.errors import InputError
 from descloc.geometry import Pose, rotation_error_deg
 from descloc.io import write_csv
-from descloc.localize import is_registered
+from descloc.localize import is_registered, read_poses
 
 ERROR_COLUMNS = ["method", "image", "registered", "position_error", "rotation_error_deg"]
 PERCENTILES = (25, 50, 75, 90, 95)
@@ -33,11 +33,18 @@ def nearest_rank(values: np.ndarray, p: float) -> float:
 
 
 def localization_errors(
-    poses: pd.DataFrame, gt: Mapping[str, Pose], *, method: str, queries: list[str]
+    poses: pd.DataFrame,
+    gt: Mapping[str, Pose],
+    *,
+    method: str,
+    queries: list[str],
+    where: str = "poses",
 ) -> pd.DataFrame:
     """One row per query: position error ||c_gt - c_est|| and rotation error in degrees
     (arccos((trace(R_gt R_est^T) - 1) / 2) * 180/pi); empty for an unregistered query. A query
-    missing from ``poses`` counts as unregistered (never silently dropped)."""
+    missing from ``poses`` counts as unregistered (never silently dropped). A registered query
+    without ground truth or with a non-finite pose is an InputError naming ``where`` (the
+    poses file) and the image; the errors are finite by construction then."""
     by_image = {r.image: r for r in poses.itertuples(index=False)}
     rows = []
     for name in queries:
@@ -46,8 +53,13 @@ def localization_errors(
         pe = re = math.nan
         if registered:
             if name not in gt:
-                raise KeyError(f"No ground-truth pose for query {name!r}")
-            est = Pose.from_quat_t([r.qw, r.qx, r.qy, r.qz], [r.tx, r.ty, r.tz])
+                raise InputError(f"{where}: no ground-truth pose for query {name!r}")
+            values = np.array([r.qw, r.qx, r.qy, r.qz, r.tx, r.ty, r.tz], dtype=np.float64)
+            if not np.isfinite(values).all():
+                raise InputError(
+                    f"{where}: query {name!r} ({method}) is registered with a non-finite pose"
+                )
+            est = Pose.from_quat_t(values[:4], values[4:])
             pe = float(np.linalg.norm(gt[name].center - est.center))
             re = rotation_error_deg(gt[name].R, est.R)
         rows.append(
@@ -72,6 +84,8 @@ def percentile_table(errors: pd.DataFrame, *, unit: str) -> pd.DataFrame:
         ("angle", "rotation_error_deg", "deg"),
     ):
         v = reg[col].to_numpy(dtype=np.float64)
+        if not np.isfinite(v).all():  # localization_errors never makes one: a bug if so
+            raise ValueError(f"non-finite {col} among the registered queries")
         entry = {"error": row, "median": float(np.median(v)) if v.size else math.nan}
         entry.update({f"p{p}": nearest_rank(v, p) for p in PERCENTILES})
         entry.update({"registered": int(len(reg)), "queries": int(len(errors)), "unit": u})
@@ -81,23 +95,34 @@ def percentile_table(errors: pd.DataFrame, *, unit: str) -> pd.DataFrame:
 
 def run_evaluate(
     *,
-    dataset_dir: Path,
+    split: Path,
+    gt_poses: Path,
+    meta: Path,
     poses: Mapping[str, Path],
     errors_out: Path,
     table_out: Path,
     table_all_out: Path,
     main_method: str = "descriptor_matcher",
 ) -> pd.DataFrame:
-    """errors.csv (every method), table.csv (the Descriptor-Matcher), table_all.csv."""
-    dataset_dir = Path(dataset_dir)
-    split = read_split(dataset_dir)
-    queries = split.loc[split.split == "query", "image"].tolist()
-    gt = read_gt_poses(dataset_dir)
-    meta = json.loads((dataset_dir / "dataset.json").read_text())
-    unit = str(meta.get("units", "model units"))
+    """errors.csv (every method), table.csv (the Descriptor-Matcher), table_all.csv, from the
+    normalised dataset's ``split``, ``gt_poses`` and ``meta`` (dataset.json) and each
+    method's poses.csv. Nothing non-finite enters a table: ground truth and registered
+    poses are checked where they are read."""
+    table = read_split(split)
+    queries = table.loc[table.split == "query", "image"].tolist()
+    info = read_meta(meta)
+    if not has_file(info, "gt_poses"):
+        raise InputError(
+            f"Dataset {info.get('name')!r} has no ground truth ({meta} says so): there is "
+            "nothing to evaluate; the estimated poses are in localize/<method>/poses.csv"
+        )
+    gt = read_gt_poses(gt_poses)
+    unit = str(info.get("units", "model units"))
     frames, tables = [], []
     for method, path in poses.items():
-        err = localization_errors(pd.read_csv(path), gt, method=method, queries=queries)
+        err = localization_errors(
+            read_poses(Path(path)), gt, method=method, queries=queries, where=str(path)
+        )
         frames.append(err)
         t = percentile_table(err, unit=unit)
         t.insert(0, "method", method)

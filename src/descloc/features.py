@@ -194,12 +194,15 @@ def read_features3d(path: Path) -> Features3D:
         return Features3D(z["points3D"], z["scales"], z["descriptors"], json.loads(str(z["meta"])))
 
 
-def run_features3d(*, map_path: Path, out: Path, options: Features3DOptions) -> dict[str, Any]:
-    """The stage: read ``map.ply``, compute features, write ``out`` (.npz) and ``out`` .json."""
+def run_features3d(
+    *, map_path: Path, out: Path, report_out: Path, options: Features3DOptions
+) -> dict[str, Any]:
+    """The stage: read ``map.ply``, compute features, write ``out`` (.npz) and ``report_out``
+    (.json)."""
     features = compute_features3d(read_point_cloud(Path(map_path)), options)
     write_features3d(Path(out), features)
     report = {"map": str(map_path), **features.meta}
-    write_json(Path(out).with_suffix(".json"), report)
+    write_json(Path(report_out), report)
     return report
 
 

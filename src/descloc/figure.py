@@ -4,7 +4,6 @@ the inlier 2D-3D matches drawn on the image."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -66,10 +65,21 @@ def localization_figure(
     *,
     title: str = "",
 ) -> Path:
+    """:func:`localization_figure_of` saved as PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = localization_figure_of(items, title=title)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return Path(out)
+
+
+def localization_figure_of(items: list[dict], *, title: str = ""):
     """One row per query: the query image with its inlier matches (green: 2D keypoint, red:
     its 3D keypoint projected with the estimated pose, joined), and the map rendered from the
     estimated pose. ``items``: dicts with image (H, W, 3), render (H, W, 3), points2D,
-    projected (I, 2), name, caption."""
+    projected (I, 2) in COLMAP pixels, name, caption."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -93,47 +103,86 @@ def localization_figure(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return Path(out)
+    return fig
 
 
 def run_figure(
     *,
-    dataset_dir: Path,
+    cameras: Path,
+    meta: Path,
+    images: Path,
+    model_dir: Path,
     map_path: Path,
     poses_csv: Path,
     inlier_files: list[Path],
-    errors: Mapping[str, tuple[float, float]] | None,
+    errors_csv: Path,
     out: Path,
     max_queries: int = 3,
 ) -> Path:
-    """The stage: the first ``max_queries`` registered queries of the Descriptor-Matcher."""
+    """The stage: :func:`figure_items` drawn by :func:`localization_figure` into ``out``."""
+    from descloc.datasets.base import read_meta
+
+    items = figure_items(
+        cameras=cameras,
+        meta=meta,
+        images=images,
+        model_dir=model_dir,
+        map_path=map_path,
+        poses_csv=poses_csv,
+        inlier_files=inlier_files,
+        errors_csv=errors_csv,
+        max_queries=max_queries,
+    )
+    name = read_meta(Path(meta))["name"]
+    return localization_figure(items, Path(out), title=f"Descriptor-Matcher: {name}")
+
+
+def figure_items(
+    *,
+    cameras: Path,
+    meta: Path,
+    images: Path,
+    model_dir: Path,
+    map_path: Path,
+    poses_csv: Path,
+    inlier_files: list[Path],
+    errors_csv: Path,
+    max_queries: int = 3,
+) -> list[dict]:
+    """The rows of the figure: the first ``max_queries`` registered queries of the
+    Descriptor-Matcher (by name) with inlier matches, each with its errors from
+    ``errors_csv``; intrinsics from ``cameras`` where ``meta`` says the dataset has them,
+    else from the SfM model in ``model_dir``."""
+    import pandas as pd
     from PIL import Image
 
-    from descloc.datasets.base import read_cameras
-    from descloc.localize import query_camera, read_inliers
+    from descloc.datasets.base import has_file, read_cameras, read_meta
+    from descloc.localize import is_registered, query_camera, read_inliers
     from descloc.plots import registered_poses
     from descloc.pointcloud import read_point_cloud
 
-    dataset_dir = Path(dataset_dir)
+    info = read_meta(Path(meta))
     cloud = read_point_cloud(Path(map_path))
     colors = cloud.colors if cloud.colors is not None else np.full((len(cloud), 3), 90, np.uint8)
     poses = registered_poses(Path(poses_csv))
     inliers = read_inliers([Path(p) for p in inlier_files])
-    cams = read_cameras(dataset_dir) if (dataset_dir / "cameras.csv").is_file() else None
+    cams = read_cameras(Path(cameras)) if has_file(info, "cameras") else None
+    model = None if cams is not None else pycolmap.Reconstruction(str(model_dir))
+    e = pd.read_csv(errors_csv, dtype={"image": str})
+    e = e[(e.method == "descriptor_matcher") & e.registered.map(is_registered)]
+    errors = {r.image: (r.position_error, r.rotation_error_deg) for r in e.itertuples()}
+    unit = info.get("units", "model units")
     items = []
     for name in sorted(set(poses) & set(inliers))[:max_queries]:
-        camera = query_camera(name, cams, None)
+        camera = query_camera(name, cams, model)
         pose = poses[name]
         p2d, p3d = inliers[name]
         pc = (pose.R @ p3d.T).T + pose.t
-        img = np.asarray(Image.open(dataset_dir / "images" / name).convert("RGB"))
+        img = np.asarray(Image.open(Path(images) / name).convert("RGB"))
         caption = "map rendered from the estimated pose"
-        if errors and name in errors:
+        if name in errors:
             pe, re = errors[name]
-            caption += f" (error {pe:.3g} m, {re:.2f} deg)"
+            caption += f" (error {pe:.3g} {unit}, {re:.2f} deg)"
         items.append(
             {
                 "name": name,
@@ -144,9 +193,13 @@ def run_figure(
                 "caption": caption,
             }
         )
-    return localization_figure(
-        items, Path(out), title=f"Descriptor-Matcher: {dataset_dir.parent.name}"
-    )
+    return items
 
 
-__all__ = ["localization_figure", "render_points", "run_figure"]
+__all__ = [
+    "figure_items",
+    "localization_figure",
+    "localization_figure_of",
+    "render_points",
+    "run_figure",
+]

@@ -9,6 +9,7 @@ from typing import Any
 
 from descloc.datasets import get_reader, write_normalized
 from descloc.datasets.split import SplitOptions, assign_split
+from descloc.errors import InputError, MissingInputError
 
 logger = logging.getLogger(__name__)
 
@@ -43,7 +44,7 @@ def ingest_dataset(
     (PLY, PCD, LAS/LAZ or E57) that becomes the dataset's ``scanner.ply``."""
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(f"Dataset {name!r}: no dataset folder at {root}")
+        raise MissingInputError(f"Dataset {name!r}: no dataset folder at {root}")
     records = get_reader(fmt)(root)
     if scanner is not None:
         records.scanner = root / scanner
@@ -72,7 +73,7 @@ def extract_downloads(
         for child in sorted(part.iterdir()):
             target = staging / "all" / child.name
             if target.exists():
-                raise ValueError(f"Archives of {dest} both contain {child.name!r}")
+                raise InputError(f"Archives of {dest} both contain {child.name!r}")
             target.parent.mkdir(exist_ok=True)
             child.rename(target)
     if dest.exists():

@@ -16,7 +16,8 @@ import numpy as np
 import pandas as pd
 import pycolmap
 
-from descloc.datasets.base import Camera, read_cameras, read_split
+from descloc.datasets.base import Camera, has_file, read_cameras, read_meta, read_split
+from descloc.errors import InputError, MissingInputError
 from descloc.features2d import Features2D, SiftExtractor
 from descloc.geometry import quat_from_rotmat
 from descloc.io import write_csv
@@ -113,7 +114,7 @@ def query_camera(
         for im in model.images.values():
             if im.name == name:
                 return model.cameras[im.camera_id]
-    raise KeyError(f"No intrinsics for query {name!r}: not in cameras.csv nor in the SfM model")
+    raise InputError(f"No intrinsics for query {name!r}: not in cameras.csv nor in the SfM model")
 
 
 class DescriptorMatcherLocalizer:
@@ -252,14 +253,29 @@ def localize_queries(
 
 
 def write_results(path: Path, results: list[QueryResult]) -> Path:
-    """poses.csv rows plus diagnostics (timing split, reason) in the same table."""
+    """poses.csv rows plus diagnostics (timing split, reason) in the same table; a chunk
+    without queries is a valid table with the poses.csv columns and no rows."""
     rows = []
     for r in results:
         row = r.row()
         row.update({f"seconds_{k}": v for k, v in r.timing.items()})
         row["reason"] = r.reason
         rows.append(row)
-    return write_csv(Path(path), pd.DataFrame(rows))
+    frame = pd.DataFrame(rows) if rows else pd.DataFrame(columns=[*POSE_COLUMNS, "reason"])
+    return write_csv(Path(path), frame)
+
+
+def read_poses(path: Path, *, columns: list[str] = POSE_COLUMNS[:9]) -> pd.DataFrame:
+    """A poses.csv (or a chunk of one) with at least ``columns`` (default: image, registered
+    and the pose)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInputError(f"No poses at {path}")
+    df = pd.read_csv(path, dtype={"image": str})
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing columns {missing} (expected {columns})")
+    return df
 
 
 def write_inliers(path: Path, results: list[QueryResult]) -> Path:
@@ -288,18 +304,22 @@ def read_inliers(paths: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def chunk_queries(split_dir: Path, chunk: int, chunks: int) -> list[str]:
-    """Queries of chunk ``chunk`` of ``chunks`` (every chunks-th query, in split order)."""
+def chunk_queries(split: Path, chunk: int, chunks: int) -> list[str]:
+    """Queries of chunk ``chunk`` of ``chunks`` (every chunks-th query, in split order; a
+    chunk beyond the number of queries has none)."""
     if not 0 <= chunk < chunks:
         raise ValueError(f"chunk {chunk} is outside 0..{chunks - 1}")
-    split = read_split(Path(split_dir))
-    return split.loc[split.split == "query", "image"].tolist()[chunk::chunks]
+    table = read_split(Path(split))
+    return table.loc[table.split == "query", "image"].tolist()[chunk::chunks]
 
 
 def run_localize_chunk(
     *,
     method: str,
-    dataset_dir: Path,
+    split: Path,
+    cameras: Path,
+    meta: Path,
+    images: Path,
     chunk: int,
     chunks: int,
     out: Path,
@@ -311,10 +331,13 @@ def run_localize_chunk(
     baseline_options: Any | None = None,
     inliers_out: Path | None = None,
 ) -> list[QueryResult]:
-    """The stage for one chunk of queries and one method."""
-    dataset_dir = Path(dataset_dir)
-    names = chunk_queries(dataset_dir, chunk, chunks)
-    cameras = read_cameras(dataset_dir) if (dataset_dir / "cameras.csv").is_file() else None
+    """The stage for one chunk of queries and one method: the normalised dataset's ``split``,
+    ``cameras`` (used where ``meta`` says the dataset has intrinsics; else the SfM model's)
+    and ``images`` folder."""
+    names = chunk_queries(Path(split), chunk, chunks)
+    if not names:
+        logger.warning("chunk %d of %d has no queries (fewer queries than chunks)", chunk, chunks)
+    known = read_cameras(Path(cameras)) if has_file(read_meta(Path(meta)), "cameras") else None
     model = pycolmap.Reconstruction(str(model_dir)) if model_dir is not None else None
     if method == "descriptor_matcher":
         from descloc.features import read_features3d
@@ -331,7 +354,7 @@ def run_localize_chunk(
     else:
         raise ValueError(f"Unknown localization method: {method!r} (one of {METHODS})")
     results = localize_queries(
-        localizer, image_dir=dataset_dir / "images", names=names, cameras=cameras, model=model,
+        localizer, image_dir=Path(images), names=names, cameras=known, model=model,
         options=options,
     )  # fmt: skip
     write_results(Path(out), results)
@@ -341,8 +364,10 @@ def run_localize_chunk(
 
 
 def merge_chunks(chunk_files: list[Path], out: Path, details_out: Path) -> pd.DataFrame:
-    """``poses.csv`` (the issue's columns) and ``details.csv`` (with timings and reasons)."""
-    frames = [pd.read_csv(p, keep_default_na=True) for p in chunk_files]
+    """``poses.csv`` (the issue's columns) and ``details.csv`` (with timings and reasons);
+    chunks without queries add no rows."""
+    frames = [read_poses(Path(p), columns=POSE_COLUMNS) for p in chunk_files]
+    frames = [f for f in frames if len(f)] or frames[:1]
     df = pd.concat(frames, ignore_index=True).sort_values("image", kind="stable")
     write_csv(Path(details_out), df)
     write_csv(Path(out), df[POSE_COLUMNS])
@@ -390,5 +415,6 @@ __all__ = [
     "merge_chunks",
     "pinhole_view",
     "query_camera",
+    "read_poses",
     "run_localize_chunk",
 ]

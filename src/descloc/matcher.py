@@ -6,7 +6,6 @@ types, where each 2D descriptor's nearest 3D keypoints are the forest's candidat
 from __future__ import annotations
 
 import itertools
-import json
 import logging
 import platform
 import time
@@ -514,24 +513,26 @@ def run_train_matcher(
     *,
     features_path: Path,
     pairs_path: Path,
+    pairs_report: Path,
     out: Path,
     validation_out: Path,
     options: MatcherOptions,
 ) -> dict[str, Any]:
-    """The stage: ``model/matcher.joblib`` and ``model/validation.json``."""
+    """The stage: ``model/matcher.joblib`` and ``model/validation.json`` from the 3D features,
+    the training pairs and their report (``pairs.json``: the α and β the pairs were made
+    with, which the hard negatives must respect; no default stands in for them)."""
     from descloc.features import read_features3d
-    from descloc.pairs import read_pairs
+    from descloc.pairs import read_pairs, read_pairs_report
 
     f = read_features3d(Path(features_path))
-    pairs_json = Path(pairs_path).with_suffix(".json")
-    info = json.loads(pairs_json.read_text()) if pairs_json.is_file() else {}
+    info = read_pairs_report(Path(pairs_report))
     matcher, report = train_matcher(
         desc3d=f.descriptors,
         pairs=read_pairs(Path(pairs_path)),
         options=options,
         points3D=f.points3D.astype(np.float64),
-        alpha=float(info.get("alpha", 0.0)),
-        beta=float(info.get("beta", 0.0)),
+        alpha=info["alpha"],
+        beta=info["beta"],
     )
     save_matcher(Path(out), matcher)
     write_json(

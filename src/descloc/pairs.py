@@ -7,7 +7,9 @@ positions come from the joint bundle adjustment (the queries only add constraint
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -17,6 +19,7 @@ import numpy as np
 import pycolmap
 from scipy.spatial import cKDTree
 
+from descloc.errors import InputError, MissingInputError
 from descloc.features import Features3D
 from descloc.features2d import read_database_features
 from descloc.io import write_json, write_npz
@@ -241,16 +244,17 @@ def run_pairs(
     features_path: Path,
     model_dir: Path,
     database: Path,
-    split_dir: Path,
+    split: Path,
     out: Path,
+    report_out: Path,
     options: PairsOptions,
 ) -> dict[str, Any]:
-    """The stage: ``train/pairs.npz`` and ``train/pairs.json`` (``out`` with suffix .json)."""
+    """The stage: ``out`` (``train/pairs.npz``) and ``report_out`` (``train/pairs.json``)."""
     from descloc.datasets.base import read_split
     from descloc.features import read_features3d
 
-    split = read_split(Path(split_dir))
-    train = set(split.loc[split.split == "train", "image"])
+    table = read_split(Path(split))
+    train = set(table.loc[table.split == "train", "image"])
     arrays, report = build_training_pairs(
         features=read_features3d(Path(features_path)),
         model_dir=Path(model_dir),
@@ -259,7 +263,7 @@ def run_pairs(
         options=options,
     )
     report = {"features3d": str(features_path), **report}
-    write_pairs(Path(out), Path(out).with_suffix(".json"), arrays, report)
+    write_pairs(Path(out), Path(report_out), arrays, report)
     return report
 
 
@@ -268,11 +272,27 @@ def pairs_options(params: Mapping[str, Any], *, seed: int) -> PairsOptions:
     return PairsOptions(**params["pairs"], seed=seed)
 
 
+def read_pairs_report(path: Path) -> dict[str, Any]:
+    """``pairs.json``; its ``alpha`` and ``beta`` (map units) must be there and finite."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInputError(f"No training-pair report at {path}")
+    try:
+        report: dict[str, Any] = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(f"{path}: not valid JSON ({e})") from None
+    for key in ("alpha", "beta"):
+        value = report.get(key)
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise InputError(f"{path}: {key} must be a positive number, got {value!r}")
+    return report
+
+
 def read_pairs(path: Path) -> dict[str, np.ndarray]:
     """The arrays of ``pairs.npz``."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"No training pairs at {path}")
+        raise MissingInputError(f"No training pairs at {path}")
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
@@ -283,6 +303,7 @@ __all__ = [
     "build_training_pairs",
     "pairs_options",
     "read_pairs",
+    "read_pairs_report",
     "run_pairs",
     "train_tracks",
     "write_pairs",

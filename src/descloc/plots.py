@@ -33,7 +33,17 @@ def _save(fig, path: Path) -> Path:
 
 def plot_cumulative_errors(errors: pd.DataFrame, out: Path, *, unit: str = "m") -> Path:
     """Share of ALL queries localized within a position / rotation error (an unregistered
-    query never counts, so a curve tops out at the registered share)."""
+    query never counts, so a curve tops out at the registered share), saved as PNG."""
+    plt = _figure()
+    fig = cumulative_errors_figure(errors, unit=unit)
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
+def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str = "m"):
+    """The figure of :func:`plot_cumulative_errors`: per method, one step curve per axis
+    (position, rotation) labelled with the method and its registered/queries count."""
     plt = _figure()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for method, e in errors.groupby("method", sort=False):
@@ -52,9 +62,7 @@ def plot_cumulative_errors(errors: pd.DataFrame, out: Path, *, unit: str = "m") 
         ax.grid(True, alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
     fig.suptitle("Cumulative localization errors")
-    path = _save(fig, out)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def _up_axis(poses: list[Pose]) -> np.ndarray:
@@ -79,13 +87,35 @@ def plot_top_view(
     *,
     train: list[str] | None = None,
     queries: list[str] | None = None,
+) -> Path:
+    """:func:`top_view_figure` saved as PNG."""
+    plt = _figure()
+    fig = top_view_figure(map_points, gt, estimates, train=train, queries=queries)
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
+def top_view_basis(gt: Mapping[str, Pose]) -> np.ndarray:
+    """(2, 3): the top view's axes, perpendicular to the cameras' up direction."""
+    return _plane_basis(_up_axis(list(gt.values())))
+
+
+def top_view_figure(
+    map_points: np.ndarray,
+    gt: Mapping[str, Pose],
+    estimates: Mapping[str, Mapping[str, Pose]],
+    *,
+    train: list[str] | None = None,
+    queries: list[str] | None = None,
     max_points: int = 60_000,
     seed: int = 0,
-) -> Path:
-    """The map seen from above (perpendicular to the cameras' up direction), ground-truth
-    query centres (black), estimated centres per method, joined to their ground truth."""
+):
+    """The map seen from above (:func:`top_view_basis`), train centres (green), ground-truth
+    query centres (black), estimated centres per method (labelled with the method), each
+    joined to its ground truth by a line of the method's colour."""
     plt = _figure()
-    basis = _plane_basis(_up_axis(list(gt.values())))
+    basis = top_view_basis(gt)
     rng = np.random.default_rng(seed)
     pts = np.asarray(map_points)
     if len(pts) > max_points:
@@ -112,9 +142,7 @@ def plot_top_view(
     ax.set_aspect("equal")
     ax.legend(loc="best", fontsize=8, markerscale=2)
     ax.set_title("Top view: map, ground-truth and estimated query centres")
-    path = _save(fig, out)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def registered_poses(poses_csv: Path) -> dict[str, Pose]:
@@ -129,30 +157,38 @@ def registered_poses(poses_csv: Path) -> dict[str, Pose]:
 
 def run_plots(
     *,
-    dataset_dir: Path,
+    split: Path,
+    gt_poses: Path,
+    meta: Path,
     errors_csv: Path,
     map_path: Path,
     poses: Mapping[str, Path],
     cumulative_out: Path,
     top_view_out: Path,
 ) -> list[Path]:
-    """The stage: both figures of a dataset."""
-    import json
-
-    from descloc.datasets.base import read_gt_poses, read_split
+    """The stage: both figures of a dataset, from its ``split``, ``gt_poses`` and ``meta``
+    (dataset.json), ``errors.csv``, the map and each method's poses.csv."""
+    from descloc.datasets.base import read_gt_poses, read_meta, read_split
     from descloc.pointcloud import read_point_cloud
 
-    dataset_dir = Path(dataset_dir)
-    unit = json.loads((dataset_dir / "dataset.json").read_text()).get("units", "model units")
-    split = read_split(dataset_dir)
-    gt = read_gt_poses(dataset_dir)
-    train = split.loc[split.split == "train", "image"].tolist()
+    unit = read_meta(Path(meta)).get("units", "model units")
+    table = read_split(Path(split))
+    gt = read_gt_poses(Path(gt_poses))
+    train = table.loc[table.split == "train", "image"].tolist()
     a = plot_cumulative_errors(pd.read_csv(errors_csv), Path(cumulative_out), unit=unit)
     est = {m: registered_poses(p) for m, p in poses.items()}
-    queries = split.loc[split.split == "query", "image"].tolist()
+    queries = table.loc[table.split == "query", "image"].tolist()
     b = plot_top_view(read_point_cloud(Path(map_path)).points, gt, est, Path(top_view_out),
                       train=train, queries=queries)  # fmt: skip
     return [a, b]
 
 
-__all__ = ["plot_cumulative_errors", "plot_top_view", "registered_poses", "run_plots"]
+__all__ = [
+    "cumulative_errors_figure",
+    "plot_cumulative_errors",
+    "plot_top_view",
+    "registered_poses",
+    "run_plots",
+    "top_view_basis",
+    "top_view_figure",
+]

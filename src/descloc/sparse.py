@@ -14,7 +14,15 @@ from typing import Any, Literal
 import pycolmap
 
 from descloc.align import AlignOptions, align_to_ground_truth
-from descloc.datasets.base import Camera, read_cameras, read_gt_poses, read_split
+from descloc.datasets.base import (
+    Camera,
+    has_file,
+    read_cameras,
+    read_gt_poses,
+    read_meta,
+    read_split,
+)
+from descloc.errors import InputError, MissingInputError
 from descloc.io import write_json, write_text
 
 logger = logging.getLogger(__name__)
@@ -32,6 +40,13 @@ class SparseOptions:
     sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
     num_threads: int = 2
     seed: int = 0
+    deterministic: bool = False  # match and map on one thread: the same model bit for bit
+    # (COLMAP's RANSAC and bundle adjustment on several threads are not repeatable)
+
+    @property
+    def sfm_threads(self) -> int:
+        """Threads of matching and mapping (extraction is repeatable on any number)."""
+        return 1 if self.deterministic else self.num_threads
 
 
 def sift_extraction_options(options: SparseOptions) -> pycolmap.FeatureExtractionOptions:
@@ -77,7 +92,7 @@ def reconstruct_sparse(
     image_dir, work_dir = Path(image_dir), Path(work_dir)
     for name in image_names:
         if not (image_dir / name).is_file():
-            raise FileNotFoundError(f"No image at {image_dir / name}")
+            raise MissingInputError(f"No image at {image_dir / name}")
     work_dir.mkdir(parents=True, exist_ok=True)
     database = work_dir / "database.db"
     for stale in (database, work_dir / "database.db-wal", work_dir / "database.db-shm"):
@@ -112,7 +127,7 @@ def reconstruct_sparse(
     t1 = time.perf_counter()
 
     matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = options.num_threads
+    matching.num_threads = options.sfm_threads
     matcher = options.matcher
     if matcher == "auto":
         matcher = (
@@ -122,7 +137,7 @@ def reconstruct_sparse(
         pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
     elif matcher == "sequential":
         pairing = pycolmap.SequentialPairingOptions()
-        pairing.num_threads = options.num_threads
+        pairing.num_threads = options.sfm_threads
         pairing.overlap = options.sequential_overlap
         pycolmap.match_sequential(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
@@ -132,9 +147,9 @@ def reconstruct_sparse(
     t2 = time.perf_counter()
 
     mapping = pycolmap.IncrementalPipelineOptions()
-    mapping.num_threads = options.num_threads
+    mapping.num_threads = options.sfm_threads
     mapping.random_seed = options.seed
-    mapping.mapper.num_threads = options.num_threads
+    mapping.mapper.num_threads = options.sfm_threads
     mapping.mapper.random_seed = options.seed
     mapping.triangulation.random_seed = options.seed
     if cameras is not None and not refine_intrinsics:  # known intrinsics: keep them fixed
@@ -148,7 +163,10 @@ def reconstruct_sparse(
     models = pycolmap.incremental_mapping(database, image_dir, sparse_dir, options=mapping)
     t3 = time.perf_counter()
     if not models:
-        raise RuntimeError(f"COLMAP reconstructed no model from {len(image_names)} images")
+        raise InputError(
+            f"COLMAP reconstructed no model from the {len(image_names)} images in {image_dir} "
+            "(too little texture or overlap?)"
+        )
     best = max(models.values(), key=lambda r: r.num_reg_images())
     logger.info(
         "sparse: %d/%d images registered (%d models, %d points); extract %.1f s, match %.1f s, "
@@ -185,28 +203,40 @@ def _write_model_atomically(rec: pycolmap.Reconstruction, model_dir: Path) -> No
 
 
 def run_sparse(
-    *, dataset: str, dataset_dir: Path, out_dir: Path, options: SparseStageOptions
+    *,
+    dataset: str,
+    split: Path,
+    cameras: Path,
+    gt_poses: Path,
+    meta: Path,
+    images: Path,
+    out_dir: Path,
+    options: SparseStageOptions,
 ) -> dict[str, Any]:
     """The sparse stage: SfM over train and query images, alignment to the ground-truth frame
     (train centres only) where the dataset has ground truth.
 
-    Writes ``out_dir/model/`` (COLMAP binary), ``database.db`` (the features the model's tracks
-    refer to), ``unregistered.txt`` and ``alignment.json``; returns the alignment report.
+    Reads the normalised dataset's ``split`` (split.csv), ``cameras`` (cameras.csv, used where
+    ``meta`` says the dataset has intrinsics), ``gt_poses`` (gt_poses.csv, used where ``meta``
+    says it has ground truth) and ``images`` (the folder). Writes ``out_dir/model/`` (COLMAP
+    binary), ``database.db`` (the features the model's tracks refer to), ``unregistered.txt``
+    and ``alignment.json``; returns the alignment report.
     """
-    dataset_dir, out_dir = Path(dataset_dir), Path(out_dir)
-    split = read_split(dataset_dir)
-    names = split.image.tolist()
-    train = set(split.loc[split.split == "train", "image"])
-    cameras = read_cameras(dataset_dir) if (dataset_dir / "cameras.csv").is_file() else None
-    if cameras is not None and set(cameras) != set(names):
-        cameras = None  # partial intrinsics: let COLMAP estimate every camera alike
+    out_dir = Path(out_dir)
+    table = read_split(split)
+    names = table.image.tolist()
+    train = set(table.loc[table.split == "train", "image"])
+    info = read_meta(meta)
+    known = read_cameras(cameras) if has_file(info, "cameras") else None
+    if known is not None and set(known) != set(names):
+        known = None  # partial intrinsics: let COLMAP estimate every camera alike
         logger.warning("%s: cameras.csv does not cover every image; COLMAP estimates them", dataset)
     work = out_dir / "sfm"
     rec = reconstruct_sparse(
-        dataset_dir / "images",
+        Path(images),
         work,
         image_names=names,
-        cameras=cameras,
+        cameras=known,
         refine_intrinsics=options.known_intrinsics == "refine",
         options=options.sfm,
     )
@@ -231,9 +261,9 @@ def run_sparse(
         "points3D": rec.num_points3D(),
         "mean_reprojection_error": rec.compute_mean_reprojection_error(),
     }
-    if (dataset_dir / "gt_poses.csv").is_file():
+    if has_file(info, "gt_poses"):
         report = align_to_ground_truth(
-            rec, read_gt_poses(dataset_dir), train=train, options=options.align
+            rec, read_gt_poses(gt_poses), train=train, options=options.align
         )
         report = {"aligned": True, **summary, **report}
     else:
@@ -250,7 +280,8 @@ def run_sparse(
 
 
 def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> SparseStageOptions:
-    """SparseStageOptions from a dataset's validated ``params`` (sections sparse and align)."""
+    """SparseStageOptions from a dataset's validated ``params`` (sections sparse and align,
+    and the switch deterministic)."""
     sp, al = params["sparse"], params["align"]
     return SparseStageOptions(
         sfm=SparseOptions(
@@ -261,6 +292,7 @@ def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Spar
             sequential_overlap=sp["sequential_overlap"],
             num_threads=threads,
             seed=seed,
+            deterministic=bool(params["deterministic"]),
         ),
         known_intrinsics=sp["known_intrinsics"],
         align=AlignOptions(

@@ -52,9 +52,9 @@ def ingest_input(wildcards):
     name = wildcards.dataset
     kind = CFG.source_kind(name)
     if kind == "download":
-        return {"source": f"resources/{name}/extracted.ok"}
+        return {"source": f"resources/{name}/extracted"}
     if kind == "generate":
-        return {"source": f"results/{name}/scene/scene.json"}
+        return {"source": f"results/{name}/scene"}
     problem = missing_source(CFG, name)
     if problem:
         raise WorkflowError(problem)
@@ -74,15 +74,17 @@ def dataset_root(wildcards):
 def map_input(wildcards):
     """The cloud the map is built from: the fused MVS cloud or the dataset's scanner.ply."""
     name = wildcards.dataset
-    split = f"results/{name}/dataset/split.csv"
     if CFG.params(name)["dense"]["map_source"] == "scanner":
-        # scanner.ply is written by ingestion where the dataset has one (dataset.json says)
-        return {"meta": f"results/{name}/dataset/dataset.json", "split": split}
+        # ingestion always writes scanner.ply; dataset.json says whether it holds a cloud
+        return {
+            "meta": f"results/{name}/dataset/dataset.json",
+            "scanner": f"results/{name}/dataset/scanner.ply",
+        }
     return {
         "cloud": f"results/{name}/dense/fused.ply",
         "vis": f"results/{name}/dense/fused.ply.vis",
         "images": f"results/{name}/dense/fused.ply.images.txt",
-        "split": split,
+        "split": f"results/{name}/dataset/split.csv",
     }
 
 
@@ -105,6 +107,8 @@ def localize_input(wildcards):
     d = wildcards.dataset
     common = {
         "split": f"results/{d}/dataset/split.csv",
+        "cameras": f"results/{d}/dataset/cameras.csv",
+        "images": f"results/{d}/dataset/images",
         "meta": f"results/{d}/dataset/dataset.json",
         "model": f"results/{d}/sparse/model",
     }

@@ -2,6 +2,7 @@ rule dense_mvs:
     input:
         model="results/{dataset}/sparse/model",
         split="results/{dataset}/dataset/split.csv",
+        images="results/{dataset}/dataset/images",
     output:
         fused="results/{dataset}/dense/fused.ply",
         vis="results/{dataset}/dense/fused.ply.vis",
@@ -15,10 +16,10 @@ rule dense_mvs:
     resources:
         mem_mb=12000,
     params:
-        params=stage_params("dense"),
-        # undistorted images and depth/normal maps: kept so that a killed run resumes
+        params=stage_params("dense", "deterministic"),
+        # undistorted images and depth/normal maps, kept between runs so that a killed run
+        # resumes; stamped with what they were made from and rebuilt when that changes
         workspace="results/{dataset}/dense/workspace",
-        images="results/{dataset}/dataset/images",
     script:
         "../scripts/dense_mvs.py"
 

@@ -18,11 +18,10 @@ rule extract:
             for item in CFG.downloads(wc.dataset)
         ],
     output:
-        touch("resources/{dataset}/extracted.ok"),
+        extracted=directory("resources/{dataset}/extracted"),
     log:
         "logs/extract/{dataset}.log",
     params:
-        dest="resources/{dataset}/extracted",
         nested=lambda wc: CFG.dataset(wc.dataset)["source"]["nested"],
     script:
         "../scripts/extract.py"

@@ -2,6 +2,7 @@ rule evaluate:
     input:
         poses=expand("results/{{dataset}}/localize/{method}/poses.csv", method=METHODS),
         split="results/{dataset}/dataset/split.csv",
+        gt_poses="results/{dataset}/dataset/gt_poses.csv",
         meta="results/{dataset}/dataset/dataset.json",
     output:
         errors="results/{dataset}/errors.csv",
@@ -29,6 +30,8 @@ rule plots:
         map="results/{dataset}/dense/map.ply",
         poses=expand("results/{{dataset}}/localize/{method}/poses.csv", method=METHODS),
         split="results/{dataset}/dataset/split.csv",
+        gt_poses="results/{dataset}/dataset/gt_poses.csv",
+        meta="results/{dataset}/dataset/dataset.json",
     output:
         cumulative=report(
             "results/{dataset}/plots/cumulative_errors.png",
@@ -83,7 +86,10 @@ rule localization_figure:
             for k in range(CFG.params(wc.dataset)["localize"]["chunks"])
         ],
         errors="results/{dataset}/errors.csv",
-        split="results/{dataset}/dataset/split.csv",
+        cameras="results/{dataset}/dataset/cameras.csv",
+        images="results/{dataset}/dataset/images",
+        meta="results/{dataset}/dataset/dataset.json",
+        model="results/{dataset}/sparse/model",
     output:
         figure=report(
             "results/{dataset}/plots/localization.png",

@@ -1,6 +1,6 @@
 rule synthesize_scene:
     output:
-        "results/{dataset}/scene/scene.json",
+        scene=directory("results/{dataset}/scene"),
     log:
         "logs/synthesize_scene/{dataset}.log",
     benchmark:
@@ -15,11 +15,18 @@ rule synthesize_scene:
         "../scripts/synthesize_scene.py"
 
 
+# Ingestion owns results/{dataset}/dataset/ whole and always writes every file below (empty
+# tables where the dataset has no intrinsics or ground truth; dataset.json says which hold
+# data), so that each file a later stage reads is a declared output here.
 rule ingest:
     input:
         unpack(ingest_input),
     output:
         split="results/{dataset}/dataset/split.csv",
+        cameras="results/{dataset}/dataset/cameras.csv",
+        gt_poses="results/{dataset}/dataset/gt_poses.csv",
+        scanner="results/{dataset}/dataset/scanner.ply",
+        images=directory("results/{dataset}/dataset/images"),
         meta="results/{dataset}/dataset/dataset.json",
     log:
         "logs/ingest/{dataset}.log",

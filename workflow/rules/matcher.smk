@@ -2,6 +2,7 @@ rule train_matcher:
     input:
         features=features3d_for_training,
         pairs="results/{dataset}/train/pairs.npz",
+        pairs_report="results/{dataset}/train/pairs.json",
     output:
         matcher="results/{dataset}/model/matcher.joblib",
         validation="results/{dataset}/model/validation.json",

@@ -1,6 +1,9 @@
 rule sparse:
     input:
         split="results/{dataset}/dataset/split.csv",
+        cameras="results/{dataset}/dataset/cameras.csv",
+        gt_poses="results/{dataset}/dataset/gt_poses.csv",
+        images="results/{dataset}/dataset/images",
         meta="results/{dataset}/dataset/dataset.json",
     output:
         model=directory("results/{dataset}/sparse/model"),
@@ -15,7 +18,7 @@ rule sparse:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("sparse", "align"),
+        params=stage_params("sparse", "align", "deterministic"),
         seed=CFG.seed,
     script:
         "../scripts/sparse.py"

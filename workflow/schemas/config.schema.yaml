@@ -36,6 +36,15 @@ $defs:
     type: object
     additionalProperties: false
     properties:
+      deterministic:
+        type: boolean
+        default: false
+        description: >
+          Make the whole chain repeatable bit for bit (the same config gives the same
+          errors.csv and tables): COLMAP's feature matching, incremental mapping and stereo
+          fusion run on one thread (on several, their RANSAC and bundle adjustment are not
+          repeatable); every other step is repeatable on any number of threads with the seed.
+          Costs time in the sparse and dense stages.
       ingest:
         type: object
         default: {}
@@ -279,7 +288,16 @@ $defs:
               pattern: "^[0-9a-f]{64}$"
               default: null
               description: Expected SHA-256 of the archive; null skips the check.
-            filename: {type: string, pattern: "^[^/]+$", description: Name to save as (default the URL's last component).}
+            filename:
+              type: string
+              pattern: '^[^./\\\x00][^/\\\x00]*$'
+              description: >
+                Name to save as in resources/{dataset}/downloads/: not empty, not starting with
+                `.`, without `/`, `\` or NUL; the downloads of a dataset need different names
+                (ignoring case). Default the last component of the URL's path (without query);
+                where that name is taken (by an explicit filename or an earlier download), `-`
+                and the first 8 hex digits of the SHA-256 of the URL go before its archive
+                suffix (data.zip -> data-1a2b3c4d.zip).
       root:
         type: string
         default: "."

@@ -10,7 +10,7 @@ from descloc.logutil import step_logging
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 with step_logging(snakemake.log[0], step="baseline_index", dataset=snakemake.wildcards.dataset):
-    split = read_split(Path(snakemake.input.split).parent)
+    split = read_split(Path(snakemake.input.split))
     BaselineIndex.build(
         Path(snakemake.input.model),
         Path(snakemake.input.database),

@@ -9,10 +9,10 @@ from descloc.logutil import step_logging
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 with step_logging(snakemake.log[0], step="dense_mvs", dataset=snakemake.wildcards.dataset):
-    split = read_split(Path(snakemake.input.split).parent)
+    split = read_split(Path(snakemake.input.split))
     report = reconstruct_dense(
         model_dir=Path(snakemake.input.model),
-        image_dir=Path(snakemake.params.images),
+        image_dir=Path(snakemake.input.images),
         train=set(split.loc[split.split == "train", "image"]),
         workspace=Path(snakemake.params.workspace),
         fused=Path(snakemake.output.fused),

@@ -7,5 +7,7 @@ snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 with step_logging(snakemake.log[0], step="extract", dataset=snakemake.wildcards.dataset):
     extract_downloads(
-        list(snakemake.input), snakemake.params.dest, nested=bool(snakemake.params.nested)
+        list(snakemake.input),
+        snakemake.output.extracted,
+        nested=bool(snakemake.params.nested),
     )

@@ -12,6 +12,7 @@ with step_logging(snakemake.log[0], step="features3d", dataset=wc.dataset):
     run_features3d(
         map_path=Path(snakemake.input.map),
         out=Path(snakemake.output.features),
+        report_out=Path(snakemake.output.report),
         options=features3d_options(
             snakemake.params.params, detector=wc.detector, descriptor=wc.descriptor
         ),

@@ -2,21 +2,21 @@
 
 from pathlib import Path
 
-import pandas as pd
-
 from descloc.figure import run_figure
 from descloc.logutil import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 with step_logging(snakemake.log[0], step="figure", dataset=snakemake.wildcards.dataset):
-    e = pd.read_csv(snakemake.input.errors)
-    e = e[(e.method == "descriptor_matcher") & e.registered.astype(bool)]
+    inp = snakemake.input
     run_figure(
-        dataset_dir=Path(snakemake.input.split).parent,
-        map_path=Path(snakemake.input.map),
-        poses_csv=Path(snakemake.input.poses),
-        inlier_files=[Path(p) for p in snakemake.input.inliers],
-        errors={r.image: (r.position_error, r.rotation_error_deg) for r in e.itertuples()},
+        cameras=Path(inp.cameras),
+        meta=Path(inp.meta),
+        images=Path(inp.images),
+        model_dir=Path(inp.model),
+        map_path=Path(inp.map),
+        poses_csv=Path(inp.poses),
+        inlier_files=[Path(p) for p in inp.inliers],
+        errors_csv=Path(inp.errors),
         out=Path(snakemake.output.figure),
     )

@@ -12,7 +12,10 @@ with step_logging(snakemake.log[0], step=f"localize {wc.method} {wc.chunk}", dat
     params = snakemake.params.params
     run_localize_chunk(
         method=wc.method,
-        dataset_dir=Path(inp.split).parent,
+        split=Path(inp.split),
+        cameras=Path(inp.cameras),
+        meta=Path(inp.meta),
+        images=Path(inp.images),
         chunk=int(wc.chunk),
         chunks=int(snakemake.params.chunks),
         out=Path(snakemake.output.chunk),

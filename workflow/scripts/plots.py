@@ -9,7 +9,9 @@ snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 with step_logging(snakemake.log[0], step="plots", dataset=snakemake.wildcards.dataset):
     run_plots(
-        dataset_dir=Path(snakemake.input.split).parent,
+        split=Path(snakemake.input.split),
+        gt_poses=Path(snakemake.input.gt_poses),
+        meta=Path(snakemake.input.meta),
         errors_csv=Path(snakemake.input.errors),
         map_path=Path(snakemake.input.map),
         poses=dict(zip(snakemake.params.methods, map(Path, snakemake.input.poses), strict=True)),

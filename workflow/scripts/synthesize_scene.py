@@ -9,4 +9,4 @@ snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 with step_logging(snakemake.log[0], step="synthesize_scene", dataset=snakemake.wildcards.dataset):
     options = SceneOptions(seed=snakemake.params.seed, **snakemake.params.options)
-    generate_scene(Path(snakemake.output[0]).parent, options)
+    generate_scene(Path(snakemake.output.scene), options)

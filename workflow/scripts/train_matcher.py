@@ -11,6 +11,7 @@ with step_logging(snakemake.log[0], step="train_matcher", dataset=snakemake.wild
     run_train_matcher(
         features_path=Path(snakemake.input.features),
         pairs_path=Path(snakemake.input.pairs),
+        pairs_report=Path(snakemake.input.pairs_report),
         out=Path(snakemake.output.matcher),
         validation_out=Path(snakemake.output.validation),
         options=matcher_options(

@@ -12,7 +12,8 @@ with step_logging(snakemake.log[0], step="train_pairs", dataset=snakemake.wildca
         features_path=Path(snakemake.input.features),
         model_dir=Path(snakemake.input.model),
         database=Path(snakemake.input.database),
-        split_dir=Path(snakemake.input.split).parent,
+        split=Path(snakemake.input.split),
         out=Path(snakemake.output.pairs),
+        report_out=Path(snakemake.output.report),
         options=pairs_options(snakemake.params.params, seed=snakemake.params.seed),
     )

@@ -4,28 +4,39 @@
 
 - ``images/``: one symbolic link (or copy) per image, under the image's name;
 - ``split.csv``: ``image,split`` with split in {train, query};
-- ``cameras.csv``: ``image,model,width,height,params`` where the format gives intrinsics
-  (COLMAP camera model name and its parameters, space separated, in COLMAP's pixel
-  convention: the centre of the top-left pixel is (0.5, 0.5));
-- ``gt_poses.csv``: ``image,qw,qx,qy,qz,tx,ty,tz`` where the format has ground truth
+- ``cameras.csv``: ``image,model,width,height,params``, a row per image the format gives
+  intrinsics for (COLMAP camera model name and its parameters, space separated, in COLMAP's
+  pixel convention: the centre of the top-left pixel is (0.5, 0.5));
+- ``gt_poses.csv``: ``image,qw,qx,qy,qz,tx,ty,tz``, a row per image with ground truth
   (world-to-camera, unit quaternion w first, translation in the dataset's units);
 - ``depth/``: per-image depth maps where the format has them (16-bit PNG, see dataset.json);
-- ``scanner.ply``: a point cloud in the ground-truth frame, where the dataset gives one;
-- ``dataset.json``: name, format, units, counts (written last).
+- ``scanner.ply``: a point cloud in the ground-truth frame (no points where the dataset gives
+  none);
+- ``dataset.json``: name, format, units, counts, and ``files``: whether the dataset has
+  intrinsics (``cameras``), ground truth (``gt_poses``) and a scanner cloud (``scanner``).
+
+Every file is always written (tables with their header only where empty), so that each is a
+declared output of ingestion and a declared input of the stages that read it; those stages
+decide from ``dataset.json`` (:func:`has_file`), never from which files exist. Numbers are
+finite: readers refuse anything else naming the file, line and image.
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import pandas as pd
 
+from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose
 from descloc.io import write_csv, write_json
 
@@ -55,14 +66,16 @@ class Camera:
 
     def __post_init__(self) -> None:
         if self.model not in CAMERA_MODELS:
-            raise ValueError(f"Unknown camera model: {self.model}")
+            raise InputError(f"Unknown camera model: {self.model}")
         if len(self.params) != CAMERA_MODELS[self.model]:
-            raise ValueError(
+            raise InputError(
                 f"Camera model {self.model} takes {CAMERA_MODELS[self.model]} parameters, "
                 f"got {len(self.params)}"
             )
         if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"Invalid image size {self.width}x{self.height}")
+            raise InputError(f"Invalid image size {self.width}x{self.height}")
+        if not all(math.isfinite(p) for p in self.params):
+            raise InputError(f"Camera {self.model} has non-finite parameters {self.params}")
 
     @staticmethod
     def pinhole(K: Any, width: int, height: int, pixel_offset: float = 0.0) -> Camera:
@@ -114,6 +127,56 @@ def _place(src: Path, dst: Path, link: bool) -> None:
         shutil.copy2(src, dst)
 
 
+CAMERA_COLUMNS = ["image", "model", "width", "height", "params"]
+POSE_COLUMNS = ["image", "qw", "qx", "qy", "qz", "tx", "ty", "tz"]
+EMPTY_PLY = (
+    "ply\nformat ascii 1.0\nelement vertex 0\n"
+    "property float x\nproperty float y\nproperty float z\nend_header\n"
+)
+
+
+def _check_records(name: str, images: Sequence[ImageRecord], scanner: Path | None) -> None:
+    """Everything :func:`write_normalized` refuses, checked before anything is written."""
+    if not images:
+        raise InputError(f"Dataset {name!r}: no images found")
+    names = [r.name for r in images]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})[:5]
+        raise InputError(f"Dataset {name!r}: duplicate image names {dup}")
+    for r in images:
+        if r.split not in SPLITS:
+            raise InputError(f"Dataset {name!r}: image {r.name!r} has no train/query split")
+        if not r.source.is_file():
+            raise MissingInputError(f"Dataset {name!r}: no image at {r.source}")
+        pose = r.cam_from_world
+        if pose is not None and not (np.isfinite(pose.R).all() and np.isfinite(pose.t).all()):
+            raise InputError(f"Dataset {name!r}: image {r.name!r} has a non-finite pose")
+    if any(r.cam_from_world is not None for r in images):
+        bare = [r.name for r in images if r.split == "query" and r.cam_from_world is None]
+        if bare:
+            raise InputError(
+                f"Dataset {name!r}: {len(bare)} query image(s) have no ground-truth pose "
+                f"(e.g. {bare[0]!r}; all: {bare[:10]}), so they cannot be evaluated: choose "
+                "queries among the images with ground truth (split.method list, or another "
+                "split.offset / split.step)"
+            )
+    if scanner is not None and not scanner.is_file():
+        raise MissingInputError(f"Dataset {name!r}: no scanner point cloud at {scanner}")
+
+
+def _replace_dir(staging: Path, out: Path) -> None:
+    """Put the finished ``staging`` folder at ``out``, replacing whatever was there."""
+    if not out.exists() and not out.is_symlink():
+        staging.rename(out)
+        return
+    old = out.with_name(f".{out.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    out.rename(old)
+    staging.rename(out)
+    shutil.rmtree(old)
+
+
 def write_normalized(
     out_dir: str | os.PathLike[str],
     *,
@@ -122,66 +185,59 @@ def write_normalized(
     records: DatasetRecords,
     link: bool = True,
 ) -> Path:
-    """Write the normalised layout for ``records`` (every image must have a split)."""
+    """Write the normalised layout for ``records`` (every image must have a split).
+
+    The function owns ``out_dir``: the layout is written into a staging folder beside it that
+    then replaces ``out_dir`` whole, so no file of an earlier ingestion survives and a killed
+    run leaves the old folder (or none) in place. ``split.csv``, ``cameras.csv``,
+    ``gt_poses.csv``, ``scanner.ply``, ``images/`` and ``dataset.json`` are always written
+    (the tables with their header only, ``scanner.ply`` with no points, where the dataset has
+    none): ``dataset.json``'s ``files`` says which hold data, and later stages decide from it.
+    """
     out = Path(out_dir)
     images: Sequence[ImageRecord] = records.images
-    if not images:
-        raise ValueError(f"Dataset {name!r}: no images found")
+    _check_records(name, images, records.scanner)
     names = [r.name for r in images]
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})[:5]
-        raise ValueError(f"Dataset {name!r}: duplicate image names {dup}")
-    for r in images:
-        if r.split not in SPLITS:
-            raise ValueError(f"Dataset {name!r}: image {r.name!r} has no train/query split")
-        if not r.source.is_file():
-            raise FileNotFoundError(f"Dataset {name!r}: no image at {r.source}")
 
-    out.mkdir(parents=True, exist_ok=True)
-    for sub in ("images", "depth"):  # this function owns these: no stale files from an old run
-        if (out / sub).exists():
-            shutil.rmtree(out / sub)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = out.with_name(f".{out.name}.partial")
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir()
+    (staging / "images").mkdir()
     for r in images:
-        _place(r.source, out / "images" / r.name, link)
+        _place(r.source, staging / "images" / r.name, link)
         if r.depth is not None:
-            _place(r.depth, out / "depth" / (r.name + ".png"), link)
+            _place(r.depth, staging / "depth" / (r.name + ".png"), link)
 
-    write_csv(out / "split.csv", pd.DataFrame({"image": names, "split": [r.split for r in images]}))
-
+    write_csv(
+        staging / "split.csv", pd.DataFrame({"image": names, "split": [r.split for r in images]})
+    )
     cams = [r for r in images if r.camera is not None]
-    if cams:
-        rows = [
-            {
-                "image": r.name,
-                "model": r.camera.model,
-                "width": r.camera.width,
-                "height": r.camera.height,
-                "params": " ".join(f"{p:.10g}" for p in r.camera.params),
-            }
-            for r in cams
-            if r.camera is not None
-        ]
-        write_csv(out / "cameras.csv", pd.DataFrame(rows))
-
+    rows = [
+        {
+            "image": r.name,
+            "model": r.camera.model,
+            "width": r.camera.width,
+            "height": r.camera.height,
+            "params": " ".join(f"{p:.10g}" for p in r.camera.params),
+        }
+        for r in cams
+        if r.camera is not None
+    ]
+    write_csv(staging / "cameras.csv", pd.DataFrame(rows, columns=CAMERA_COLUMNS))
     posed = [r for r in images if r.cam_from_world is not None]
-    if posed:
-        rows = []
-        for r in posed:
-            assert r.cam_from_world is not None  # narrowed above
-            rows.append({"image": r.name, **r.cam_from_world.as_row()})
-        write_csv(out / "gt_poses.csv", pd.DataFrame(rows))
+    rows = [{"image": r.name, **r.cam_from_world.as_row()} for r in posed if r.cam_from_world]
+    write_csv(staging / "gt_poses.csv", pd.DataFrame(rows, columns=POSE_COLUMNS))
 
-    if records.scanner is not None:
-        if not records.scanner.is_file():
-            raise FileNotFoundError(
-                f"Dataset {name!r}: no scanner point cloud at {records.scanner}"
-            )
-        if records.scanner.suffix.lower() == ".ply":
-            _place(records.scanner, out / "scanner.ply", link=False)
-        else:  # PCD / LAS / LAZ / E57 -> PLY
-            from descloc.pointcloud import read_point_cloud, write_ply
+    from descloc.pointcloud import read_point_cloud, write_ply
 
-            write_ply(out / "scanner.ply", read_point_cloud(records.scanner))
+    if records.scanner is None:  # a valid PLY without points: dataset.json says "no scanner"
+        (staging / "scanner.ply").write_text(EMPTY_PLY)
+    elif records.scanner.suffix.lower() == ".ply":
+        _place(records.scanner, staging / "scanner.ply", link=False)
+    else:  # PCD / LAS / LAZ / E57 -> PLY
+        write_ply(staging / "scanner.ply", read_point_cloud(records.scanner))
 
     n_train = sum(r.split == "train" for r in images)
     meta: dict[str, Any] = {
@@ -205,43 +261,102 @@ def write_normalized(
     if records.depth_scale is not None:
         meta["depth_scale_m"] = records.depth_scale
     meta.update(records.extra)
-    write_json(out / "dataset.json", meta)
+    write_json(staging / "dataset.json", meta)
+    _replace_dir(staging, out)
     logger.info("dataset %s: %d images (%d train) -> %s", name, len(images), n_train, out)
     return out
 
 
-def read_split(dataset_dir: str | os.PathLike[str]) -> pd.DataFrame:
-    """Read ``split.csv`` of a normalised dataset."""
-    path = Path(dataset_dir) / "split.csv"
+def read_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """``dataset.json`` of a normalised dataset."""
+    path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"No split file at {path}")
-    return pd.read_csv(path, dtype={"image": str, "split": str})
+        raise MissingInputError(f"No dataset description at {path}")
+    try:
+        meta: dict[str, Any] = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(meta.get("files"), dict):
+        raise InputError(f"{path}: no 'files' entry (ingested by an older version: re-ingest)")
+    return meta
 
 
-def read_gt_poses(dataset_dir: str | os.PathLike[str]) -> dict[str, Pose]:
-    """Read ``gt_poses.csv`` of a normalised dataset into ``{image: Pose}``."""
-    path = Path(dataset_dir) / "gt_poses.csv"
+def has_file(meta: Mapping[str, Any], kind: str) -> bool:
+    """Whether the dataset holds ``kind`` ('cameras', 'gt_poses' or 'scanner') per its
+    ``dataset.json``: the one place later stages decide this from."""
+    return bool(meta["files"][kind])
+
+
+def _read_table(path: Path, what: str, columns: list[str], dtype: dict[str, Any]) -> pd.DataFrame:
     if not path.is_file():
-        raise FileNotFoundError(f"No ground-truth poses at {path}")
-    df = pd.read_csv(path, dtype={"image": str})
-    return {
-        row.image: Pose.from_quat_t([row.qw, row.qx, row.qy, row.qz], [row.tx, row.ty, row.tz])
-        for row in df.itertuples(index=False)
-    }
+        raise MissingInputError(f"No {what} at {path}")
+    try:
+        df = pd.read_csv(path, dtype=dtype)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as e:
+        raise InputError(f"{path}: cannot read the {what} ({e})") from None
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing columns {missing} (expected {columns})")
+    return df
 
 
-def read_cameras(dataset_dir: str | os.PathLike[str]) -> dict[str, Camera]:
-    """Read ``cameras.csv`` of a normalised dataset into ``{image: Camera}``."""
-    path = Path(dataset_dir) / "cameras.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"No cameras file at {path}")
-    df = pd.read_csv(path, dtype={"image": str, "model": str, "params": str})
-    return {
-        row.image: Camera(
-            model=row.model,
-            width=int(row.width),
-            height=int(row.height),
-            params=tuple(float(p) for p in str(row.params).split()),
+def _finite_rows(path: Path, df: pd.DataFrame, columns: list[str]) -> None:
+    """Refuse a table with a missing or non-finite number, naming file, line and image."""
+    values = df[columns].to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{path}:{i + 2}: image {df.image.iloc[i]!r} has a missing or non-finite value "
+            f"in {columns}"
         )
-        for row in df.itertuples(index=False)
-    }
+
+
+def read_split(path: str | os.PathLike[str]) -> pd.DataFrame:
+    """``split.csv`` of a normalised dataset: columns image, split."""
+    path = Path(path)
+    df = _read_table(path, "split file", ["image", "split"], {"image": str, "split": str})
+    bad = df[~df.split.isin(SPLITS)]
+    if len(bad):
+        raise InputError(
+            f"{path}:{int(bad.index[0]) + 2}: image {bad.image.iloc[0]!r} has split "
+            f"{bad.split.iloc[0]!r} (expected train or query)"
+        )
+    return df
+
+
+def read_gt_poses(path: str | os.PathLike[str]) -> dict[str, Pose]:
+    """``gt_poses.csv`` of a normalised dataset as ``{image: Pose}``; non-finite values are
+    refused naming the file, line and image."""
+    path = Path(path)
+    df = _read_table(path, "ground-truth poses", POSE_COLUMNS, {"image": str})
+    _finite_rows(path, df, POSE_COLUMNS[1:])
+    out = {}
+    for i, row in enumerate(df.itertuples(index=False)):
+        try:
+            pose = Pose.from_quat_t([row.qw, row.qx, row.qy, row.qz], [row.tx, row.ty, row.tz])
+        except ValueError as e:
+            raise InputError(f"{path}:{i + 2}: image {row.image!r}: {e}") from None
+        out[row.image] = pose
+    return out
+
+
+def read_cameras(path: str | os.PathLike[str]) -> dict[str, Camera]:
+    """``cameras.csv`` of a normalised dataset as ``{image: Camera}``; bad or non-finite
+    values are refused naming the file, line and image."""
+    path = Path(path)
+    df = _read_table(
+        path, "cameras file", CAMERA_COLUMNS, {"image": str, "model": str, "params": str}
+    )
+    out = {}
+    for i, row in enumerate(df.itertuples(index=False)):
+        try:
+            out[row.image] = Camera(
+                model=row.model,
+                width=int(row.width),
+                height=int(row.height),
+                params=tuple(float(p) for p in str(row.params).split()),
+            )
+        except ValueError as e:
+            raise InputError(f"{path}:{i + 2}: image {row.image!r}: {e}") from None
+    return out

@@ -10,6 +10,7 @@ from typing import Literal
 import numpy as np
 
 from descloc.datasets.base import ImageRecord
+from descloc.errors import InputError, MissingInputError
 
 logger = logging.getLogger(__name__)
 
@@ -43,14 +44,14 @@ def assign_split(
     if method == "official":
         missing = [r.name for r in images if r.split is None]
         if missing:
-            raise ValueError(
+            raise InputError(
                 f"Dataset {dataset!r}: split method 'official' but {len(missing)} images have "
                 f"no official split (e.g. {missing[0]!r}); this format needs "
                 "split.method random, every_nth or list"
             )
     elif method == "random":
         if not 0.0 < options.fraction < 1.0:
-            raise ValueError(f"Dataset {dataset!r}: split.fraction must be in (0, 1)")
+            raise InputError(f"Dataset {dataset!r}: split.fraction must be in (0, 1)")
         candidates = [i for i, r in enumerate(images) if r.cam_from_world is not None]
         if not candidates:
             candidates = list(range(len(images)))
@@ -62,40 +63,40 @@ def assign_split(
             r.split = "query" if i in chosen else "train"
     elif method == "every_nth":
         if options.step < 2:
-            raise ValueError(f"Dataset {dataset!r}: split.step must be at least 2")
+            raise InputError(f"Dataset {dataset!r}: split.step must be at least 2")
         for i, r in enumerate(images):
             is_query = i >= options.offset and (i - options.offset) % options.step == 0
             r.split = "query" if is_query else "train"
     elif method == "list":
         if options.query_list is None:
-            raise ValueError(f"Dataset {dataset!r}: split.method 'list' needs split.query_list")
+            raise InputError(f"Dataset {dataset!r}: split.method 'list' needs split.query_list")
         path = Path(options.query_list)
         if not path.is_file():
-            raise FileNotFoundError(f"Dataset {dataset!r}: no query list at {path}")
+            raise MissingInputError(f"Dataset {dataset!r}: no query list at {path}")
         wanted = {ln.strip() for ln in path.read_text().splitlines() if ln.strip()}
         names = {r.name for r in images}
         unknown = sorted(wanted - names)
         if unknown:
-            raise ValueError(
+            raise InputError(
                 f"Dataset {dataset!r}: {path} names {len(unknown)} images not in the dataset "
                 f"(e.g. {unknown[0]!r})"
             )
         for r in images:
             r.split = "query" if r.name in wanted else "train"
     else:
-        raise ValueError(f"Unknown split method: {method}")
+        raise InputError(f"Unknown split method: {method}")
 
     kept: list[ImageRecord] = []
     for split in ("train", "query"):
         k = int(options.stride.get(split, 1))
         if k < 1:
-            raise ValueError(f"Dataset {dataset!r}: split.stride.{split} must be >= 1")
+            raise InputError(f"Dataset {dataset!r}: split.stride.{split} must be >= 1")
         members = [r for r in images if r.split == split]
         kept.extend(members[::k])
     kept.sort(key=lambda r: r.name)
     n_query = sum(r.split == "query" for r in kept)
     if n_query == 0 or n_query == len(kept):
-        raise ValueError(
+        raise InputError(
             f"Dataset {dataset!r}: the split leaves {len(kept) - n_query} train and "
             f"{n_query} query images; both must be non-empty"
         )

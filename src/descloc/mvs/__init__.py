@@ -4,7 +4,7 @@ from descloc.mvs.colmap_io import read_array, write_array
 from descloc.mvs.cpu_stereo import (
     CpuStereoOptions,
     fuse,
-    fused_visibility,
+    read_fused_visibility,
     read_visibility,
     run_cpu_stereo,
     run_stereo,
@@ -13,8 +13,8 @@ from descloc.mvs.cpu_stereo import (
 __all__ = [
     "CpuStereoOptions",
     "fuse",
-    "fused_visibility",
     "read_array",
+    "read_fused_visibility",
     "read_visibility",
     "run_cpu_stereo",
     "run_stereo",

@@ -878,7 +878,11 @@ def _geometric_filter(
 
 
 def run_cpu_stereo(
-    workspace: Path, options: CpuStereoOptions, *, image_names: list[str] | None = None
+    workspace: Path,
+    options: CpuStereoOptions,
+    *,
+    image_names: list[str] | None = None,
+    resume: bool = False,
 ) -> list[str]:
     """Depth and normal maps for the images of an undistorted COLMAP workspace
     (``workspace/{images,sparse,stereo}``); writes ``stereo/{depth,normal}_maps/NAME.
@@ -889,6 +893,11 @@ def run_cpu_stereo(
     explicitly (``__auto__``/``__all__`` lines mean: choose). The geometric filter of an image
     uses its sources' photometric maps from this run or, for sources not processed now, from
     disk where they exist. Images without sparse points or sources get empty (all-zero) maps.
+
+    With ``resume``, an image whose photometric depth and normal maps are already on disk is
+    not matched again (each map is written atomically, so one that exists is whole; the caller
+    makes sure they were made from this workspace with these options); the geometric filter
+    always runs for every image.
     """
     workspace = Path(workspace)
     t_start = time.perf_counter()
@@ -913,6 +922,9 @@ def run_cpu_stereo(
     cv2.setNumThreads(1 if workers > 1 else prev_cv_threads)
 
     def photometric(name: str) -> tuple[str, dict[str, float]]:
+        dpath, npath = _map_paths(workspace, name, "photometric")
+        if resume and dpath.is_file() and npath.is_file():
+            return name, {"valid": float((read_array(dpath) > 0).mean()), "resumed": 1.0}
         v = by_name[name]
         srcs = [views[j] for j in info.sources[v.index]]
         z_range = info.depth_range[v.index]
@@ -929,7 +941,6 @@ def run_cpu_stereo(
             depth, normals, timing = _photometric(
                 v, srcs, z_range, info.planes[v.index], cache, options
             )
-        dpath, npath = _map_paths(workspace, name, "photometric")
         write_array(dpath, depth)
         write_array(npath, normals)
         timing["valid"] = float((depth > 0).mean())
@@ -988,9 +999,10 @@ def run_cpu_stereo(
     elapsed = time.perf_counter() - t_start
     if stats:
         logger.info(
-            "cpu stereo: %d images in %.1f s (%.2f s/image); valid pixels photometric %.1f%%, "
-            "geometric %.1f%%",
+            "cpu stereo: %d images (%d resumed from disk) in %.1f s (%.2f s/image); valid "
+            "pixels photometric %.1f%%, geometric %.1f%%",
             len(image_names),
+            sum(int(s.get("resumed", 0)) for s in stats.values()),
             elapsed,
             elapsed / len(image_names),
             100 * np.mean([s["valid"] for s in stats.values()]),
@@ -1045,17 +1057,29 @@ def read_visibility(vis_path: Path) -> list[NDArray[np.uint32]]:
     return out
 
 
-def fused_visibility(vis_path: Path, workspace: Path) -> list[list[str]]:
-    """Per fused point, the names of the images whose depth maps made it.
+def read_fused_visibility(vis_path: Path, images_path: Path) -> list[list[str]]:
+    """Per fused point, the names of the images whose depth maps made it: ``fused.ply.vis``
+    (indices) with ``fused.ply.images.txt`` (one name per line, the index order), both as
+    :func:`descloc.dense.reconstruct_dense` writes them.
 
     The ``.vis`` indices are positions in COLMAP's MVS model, i.e. in ``reg_image_ids()`` of
     the workspace's ``sparse/`` model as read from disk (ordered by image id, not by name);
     tested against the depth maps in ``tests/test_mvs.py``. The Reconstruction that
     ``pycolmap.stereo_fusion`` returns holds the fused points without tracks, so this file is
     the only record of a point's images."""
-    rec = pycolmap.Reconstruction(str(Path(workspace) / "sparse"))
-    names = [rec.image(i).name for i in rec.reg_image_ids()]
-    return [[names[int(k)] for k in idx] for idx in read_visibility(vis_path)]
+    images_path = Path(images_path)
+    if not images_path.is_file():
+        raise FileNotFoundError(f"No image list at {images_path}")
+    names = images_path.read_text().split("\n")[:-1]
+    out = []
+    for idx in read_visibility(Path(vis_path)):
+        if idx.size and int(idx.max()) >= len(names):
+            raise ValueError(
+                f"{vis_path}: image index {int(idx.max())} but {images_path} names "
+                f"{len(names)} images"
+            )
+        out.append([names[int(k)] for k in idx])
+    return out
 
 
 def run_stereo(
@@ -1064,10 +1088,12 @@ def run_stereo(
     *,
     backend: Literal["auto", "cuda", "cpu"] = "auto",
     image_names: Sequence[str] | None = None,
+    resume: bool = False,
 ) -> list[str] | None:
     """Dense maps of a workspace with COLMAP's CUDA PatchMatch (``cuda``, or ``auto`` where
     pycolmap has CUDA) or :func:`run_cpu_stereo`. Returns the CPU backend's processed names,
-    None for CUDA (it processes ``stereo/patch-match.cfg``)."""
+    None for CUDA (it processes ``stereo/patch-match.cfg``). ``resume`` (CPU backend) keeps the
+    photometric maps already on disk, see :func:`run_cpu_stereo`."""
     if backend not in ("auto", "cuda", "cpu"):
         raise ValueError(f"Unknown stereo backend {backend!r}")
     if backend == "cuda" or (backend == "auto" and pycolmap.has_cuda):
@@ -1082,5 +1108,8 @@ def run_stereo(
         pycolmap.patch_match_stereo(str(workspace), options=pm)
         return None
     return run_cpu_stereo(
-        Path(workspace), options, image_names=list(image_names) if image_names is not None else None
+        Path(workspace),
+        options,
+        image_names=list(image_names) if image_names is not None else None,
+        resume=resume,
     )
