@@ -30,7 +30,8 @@ def main() -> None:
     report = json.loads((res / "train/pairs.json").read_text())
     pairs = read_pairs(res / "train/pairs.npz")
     kp = read_features3d(Path(report["features3d"])).points3D.astype(np.float64)
-    gt, cams = read_gt_poses(res / "dataset" / "gt_poses.csv"), read_cameras(res / "dataset" / "cameras.csv")
+    gt = read_gt_poses(res / "dataset" / "gt_poses.csv")
+    cams = read_cameras(res / "dataset" / "cameras.csv")
     names = pairs["image_names"]
     pos = np.flatnonzero(pairs["label"] == 1)
     err = np.full(pos.size, np.inf)

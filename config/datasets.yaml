@@ -1,6 +1,6 @@
 # Datasets and stage parameters. Defaults and descriptions of every key are in
 # workflow/schemas/config.schema.yaml. Add your own dataset with
-#   snakemake --configfile my.yaml results/mydata/dataset/dataset.json
+#   snakemake --cores 2 --configfile my.yaml -- results/mydata/dataset/dataset.json
 # where my.yaml has a `datasets:` mapping like the entries below.
 
 data_root: ../shared/data  # local datasets' source.path is relative to this

@@ -8,6 +8,7 @@ Images are tiny real files (PNG/JPG written with PIL) so that header reads work.
 
 from __future__ import annotations
 
+import json
 import shutil
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
@@ -326,3 +327,30 @@ def write_middlebury(
         readme = MIDDLEBURY_README.format(prefix=prefix, n=len(poses), a=bbox[0], b=bbox[1])
         (root / "README.txt").write_text(readme)
     return root
+
+
+# --- synthetic scene --------------------------------------------------------------------------
+
+
+def write_synthetic(
+    root: Path, views: Sequence[tuple[str, str, Pose]], camera: Camera
+) -> tuple[Path, Path]:
+    """The two files :mod:`descloc.datasets.synthetic` reads, as
+    :func:`descloc.synthetic.generate_scene` writes them: ``scene.json`` (the PINHOLE
+    intrinsics ``width height fx fy cx cy``) and ``poses.csv`` (``image,split,qw,...,tz``, one
+    row per image after a header line). Returns their paths (no images are written)."""
+    assert camera.model == "PINHOLE"
+    root.mkdir(parents=True, exist_ok=True)
+    fx, fy, cx, cy = camera.params
+    meta = {"width": camera.width, "height": camera.height, "fx": fx, "fy": fy, "cx": cx}
+    meta |= {"cy": cy, "depth": {"scale_m": 0.001}, "seed": 0}
+    meta_path = root / "scene.json"
+    meta_path.write_text(json.dumps(meta, indent=2))
+    lines = ["image,split,qw,qx,qy,qz,tx,ty,tz"]
+    lines += [
+        f"{name},{split},{_fmt(pose.quat).replace(' ', ',')},{_fmt(pose.t).replace(' ', ',')}"
+        for name, split, pose in views
+    ]
+    poses_path = root / "poses.csv"
+    poses_path.write_text("\n".join(lines) + "\n")
+    return meta_path, poses_path

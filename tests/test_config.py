@@ -188,3 +188,20 @@ def test_url_without_a_usable_file_name_is_refused(shipped, url):
         load_config(_web(shipped, downloads), base_dir=REPO)
     msg = str(err.value)
     assert "datasets.web.source.download.1" in msg and "filename" in msg
+
+
+def test_the_two_dense_rules_split_the_dense_section(shipped):
+    """dense_mvs and dense_map each get only the keys of section dense they read (a change of
+    the others does not re-run them); together they are the whole section."""
+    from descloc.dense import DENSE_MAP_KEYS, DENSE_MVS_KEYS, dense_options, map_options
+
+    cfg = load_config(shipped, base_dir=REPO)
+    section = cfg.params("synthetic")["dense"]
+    assert set(DENSE_MVS_KEYS) | set(DENSE_MAP_KEYS) == set(section)
+    assert not set(DENSE_MVS_KEYS) & set(DENSE_MAP_KEYS)
+    p = cfg.params("synthetic")
+    dense_options(
+        {"dense": {k: section[k] for k in DENSE_MVS_KEYS}, "deterministic": True}, threads=1
+    )
+    map_options({"dense": {k: section[k] for k in DENSE_MAP_KEYS}})
+    assert p["deterministic"] is False  # the default: multi-threaded, not bit-repeatable

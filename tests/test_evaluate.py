@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import pandas as pd
 import pytest
 from dataset_files import dataset_inputs
 
+from descloc.errors import InputError
 from descloc.evaluate import localization_errors, nearest_rank, percentile_table, run_evaluate
 from descloc.geometry import Pose
 
@@ -125,3 +127,71 @@ def test_run_evaluate_writes_three_files(tmp_path: Path) -> None:
         assert table.loc[table.error == "position", f"p{p}"].iloc[0] == pytest.approx(
             v[int(np.ceil(p / 100 * v.size)) - 1]
         )
+
+
+def _dataset(tmp_path: Path, gt: dict[str, Pose]) -> Path:
+    ds = tmp_path / "dataset"
+    ds.mkdir()
+    pd.DataFrame({"image": sorted(gt), "split": "query"}).to_csv(ds / "split.csv", index=False)
+    pd.DataFrame([{"image": n, **p.as_row()} for n, p in gt.items()]).to_csv(
+        ds / "gt_poses.csv", index=False
+    )
+    (ds / "dataset.json").write_text(json.dumps({"units": "m", "files": {"gt_poses": True}}))
+    return ds
+
+
+def _evaluate(tmp_path: Path, ds: Path, poses: Path) -> None:
+    run_evaluate(
+        **dataset_inputs(ds, "split", "gt_poses", "meta"),
+        poses={"descriptor_matcher": poses},
+        errors_out=tmp_path / "errors.csv",
+        table_out=tmp_path / "table.csv",
+        table_all_out=tmp_path / "table_all.csv",
+    )
+
+
+@pytest.mark.parametrize("column,value", [("tx", np.inf), ("qw", np.nan)])
+def test_non_finite_estimate_is_refused_naming_file_and_image(tmp_path, column, value) -> None:
+    """Before: an inf translation gave an inf median in the table."""
+    poses, gt, _ = _poses_and_gt()
+    ds = _dataset(tmp_path, gt)
+    poses.loc[poses.image == "q5.jpg", column] = value
+    poses.to_csv(tmp_path / "poses.csv", index=False)
+    with pytest.raises(InputError, match=r"poses\.csv: query 'q5\.jpg' .*non-finite"):
+        _evaluate(tmp_path, ds, tmp_path / "poses.csv")
+    assert not (tmp_path / "table.csv").exists() and not (tmp_path / "errors.csv").exists()
+
+
+def test_non_finite_ground_truth_is_refused_naming_file_and_line(tmp_path) -> None:
+    poses, gt, _ = _poses_and_gt()
+    ds = _dataset(tmp_path, gt)
+    table = pd.read_csv(ds / "gt_poses.csv")
+    table.loc[4, "ty"] = np.nan  # line 6 of the file (header, then rows 0..)
+    table.to_csv(ds / "gt_poses.csv", index=False)
+    poses.to_csv(tmp_path / "poses.csv", index=False)
+    where = re.escape(f"{ds / 'gt_poses.csv'}:6: image 'q4.jpg'")
+    with pytest.raises(InputError, match=where):
+        _evaluate(tmp_path, ds, tmp_path / "poses.csv")
+    assert not (tmp_path / "table.csv").exists()
+
+
+def test_registered_query_without_ground_truth_is_refused(tmp_path) -> None:
+    poses, gt, _ = _poses_and_gt()
+    ds = _dataset(tmp_path, gt)
+    split = pd.read_csv(ds / "split.csv")
+    pd.concat([split, pd.DataFrame({"image": ["q9.jpg"], "split": ["query"]})]).to_csv(
+        ds / "split.csv", index=False
+    )
+    extra = poses.iloc[[0]].assign(image="q9.jpg")
+    pd.concat([poses, extra]).to_csv(tmp_path / "poses.csv", index=False)
+    with pytest.raises(InputError, match="no ground-truth pose for query 'q9.jpg'"):
+        _evaluate(tmp_path, ds, tmp_path / "poses.csv")
+
+
+def test_dataset_without_ground_truth_has_nothing_to_evaluate(tmp_path) -> None:
+    poses, gt, _ = _poses_and_gt()
+    ds = _dataset(tmp_path, gt)  # a gt_poses.csv the dataset says it does not have
+    (ds / "dataset.json").write_text(json.dumps({"name": "f", "files": {"gt_poses": False}}))
+    poses.to_csv(tmp_path / "poses.csv", index=False)
+    with pytest.raises(InputError, match="has no ground truth"):
+        _evaluate(tmp_path, ds, tmp_path / "poses.csv")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import re
 import shutil
 import zipfile
 from pathlib import Path
@@ -21,6 +23,7 @@ from format_fixtures import (
     write_image,
     write_middlebury,
     write_strecha,
+    write_synthetic,
 )
 
 from descloc.datasets import (
@@ -34,7 +37,9 @@ from descloc.datasets import (
     sevenscenes,
 )
 from descloc.datasets import strecha as strecha_mod
+from descloc.datasets import synthetic as synthetic_mod
 from descloc.datasets.base import Camera
+from descloc.errors import InputError
 from descloc.geometry import Pose
 
 ATOL = 1e-9
@@ -56,6 +61,25 @@ def replace_line(path: Path, lineno: int, text: str) -> None:
     lines = path.read_text().splitlines()
     lines[lineno - 1] = text
     path.write_text("\n".join(lines) + "\n")
+
+
+def replace_field(path: Path, lineno: int, index: int, text: str, sep: str | None = None) -> None:
+    """Replace field ``index`` of line ``lineno`` (1-based; fields split on ``sep``)."""
+    lines = path.read_text().splitlines()
+    fields = lines[lineno - 1].split(sep)
+    fields[index] = text
+    lines[lineno - 1] = (sep or " ").join(fields)
+    path.write_text("\n".join(lines) + "\n")
+
+
+# every spelling of a non-finite number that Python's float() accepts is refused
+NON_FINITE = ("nan", "inf", "-Infinity")
+
+
+def non_finite(where: object, what: str) -> str:
+    """The pattern of the error for a non-finite ``what``: the message starts with ``where``
+    (``FILE:LINE``, or a model folder and image) and names the quantity."""
+    return "^" + re.escape(f"{where}: ") + ".*" + re.escape(what) + ".*not finite"
 
 
 def test_every_format_has_a_reader():
@@ -159,6 +183,59 @@ def test_cambridge_bad_nvm_names_the_file(tmp_path):
         cambridge.read(tmp_path)
 
 
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize(
+    ("fname", "lineno", "index", "what"),
+    [
+        ("dataset_train.txt", 4, 1, "camera centre"),
+        ("dataset_test.txt", 5, 3, "camera centre"),
+        ("dataset_train.txt", 6, 4, "quaternion"),
+        ("dataset_test.txt", 4, 7, "quaternion"),
+    ],
+)
+def test_cambridge_rejects_non_finite_pose(tmp_path, fname, lineno, index, what, value):
+    train, test = _cambridge_views()
+    write_cambridge(tmp_path, train, test, absurd_train=1)  # absurd rows are still skipped
+    path = tmp_path / fname
+    if fname == "dataset_train.txt":
+        lineno += 1  # after the absurd row
+    replace_field(path, lineno, index, value)
+    with pytest.raises(InputError, match=non_finite(f"{path}:{lineno}", what)):
+        cambridge.read(tmp_path)
+
+
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize(
+    ("lineno", "index", "what"),
+    [(6, 1, "focal length"), (1, 3, "FixedK calibration"), (1, 2, "FixedK calibration")],
+    ids=["focal", "FixedK-cx", "FixedK-fx"],
+)
+def test_cambridge_rejects_non_finite_nvm_intrinsics(tmp_path, lineno, index, what, value):
+    train, test = _cambridge_views()
+    write_cambridge(tmp_path, train, test, nvm_fixedk_width=128.0)
+    nvm = tmp_path / "reconstruction.nvm"
+    replace_field(nvm, lineno, index, value)
+    with pytest.raises(InputError, match=non_finite(f"{nvm}:{lineno}", what)):
+        cambridge.read(tmp_path)
+
+
+def test_cambridge_still_skips_absurd_centres(tmp_path, caplog):
+    train, test = _cambridge_views()
+    write_cambridge(tmp_path, train, test, absurd_train=2)
+    path = tmp_path / "dataset_train.txt"
+    replace_field(path, 7, 2, "-20000")  # seq1/frame00002.png: |c| > 10000
+    with caplog.at_level(logging.WARNING):
+        got = by_name(cambridge.read(tmp_path))
+    assert "skipped 3 rows" in caplog.text
+    assert sorted(got) == [
+        "seq1/frame00001.png",
+        "seq1/frame00003.png",
+        "seq2/frame00001.png",
+        "seq2/frame00002.png",
+    ]
+    assert all(r.cam_from_world is not None and r.camera is not None for r in got.values())
+
+
 # --- 7-Scenes -------------------------------------------------------------------------------
 
 
@@ -245,6 +322,30 @@ def test_7scenes_bad_input_names_the_file(tmp_path):
         sevenscenes.read(tmp_path)
 
 
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize(
+    ("lineno", "index"), [(1, 0), (2, 3), (4, 3)], ids=["rotation", "translation", "last-row"]
+)
+def test_7scenes_rejects_non_finite_pose(tmp_path, lineno, index, value):
+    write_7scenes(tmp_path, {1: ring_poses(2)}, [1], [])
+    pose_file = tmp_path / "seq-01" / "frame-000001.pose.txt"
+    replace_field(pose_file, lineno, index, value)
+    with pytest.raises(InputError, match=non_finite(f"{pose_file}:{lineno}", "pose")):
+        sevenscenes.read(tmp_path)
+
+
+def test_7scenes_missing_pose_file_means_no_ground_truth(tmp_path, caplog):
+    poses = ring_poses(2)
+    write_7scenes(tmp_path, {1: poses}, [1], [])
+    (tmp_path / "seq-01" / "frame-000001.pose.txt").unlink()
+    with caplog.at_level(logging.WARNING):
+        r0, r1 = sevenscenes.read(tmp_path).images
+    assert "1 frames without" in caplog.text
+    assert r1.name == "seq-01/frame-000001.color.png"
+    assert r1.cam_from_world is None and r1.camera is not None and r1.split == "train"
+    assert_same_pose(r0.cam_from_world, poses[0], atol=1e-8)
+
+
 # --- COLMAP model ---------------------------------------------------------------------------
 
 
@@ -317,6 +418,33 @@ def test_colmap_missing_model_names_the_folder(tmp_path):
     (tmp_path / "no_images" / "sparse").mkdir(parents=True)
     with pytest.raises(FileNotFoundError, match="no_images/images"):
         colmap_model.read(tmp_path / "no_images")
+
+
+@pytest.mark.parametrize("value", [float(v) for v in NON_FINITE])
+@pytest.mark.parametrize("where", ["rotation", "translation", "camera"])
+def test_colmap_rejects_non_finite_model(tmp_path, where, value):
+    write_colmap(tmp_path, _colmap_views())
+    model_dir = tmp_path / "sparse" / "0"
+    rec = pycolmap.Reconstruction(str(model_dir))
+    if where == "camera":  # k1 of the OPENCV camera of sub/b.jpg
+        cam = rec.cameras[2]
+        params = cam.params.copy()
+        params[4] = value
+        cam.params = params
+        pattern = non_finite(f"{model_dir}: camera 2", "OPENCV parameter")
+    else:
+        frame = rec.frames[rec.images[2].frame_id]
+        T = frame.rig_from_world
+        q, t = T.rotation.quat.copy(), T.translation.copy()  # q: x, y, z, w
+        if where == "rotation":
+            q[1] = value
+        else:
+            t[2] = value
+        frame.rig_from_world = pycolmap.Rigid3d(pycolmap.Rotation3d(q), t)
+        pattern = non_finite(f"{model_dir}: image 'sub/b.jpg'", "pose")
+    rec.write_binary(str(model_dir))
+    with pytest.raises(InputError, match=pattern):
+        colmap_model.read(tmp_path)
 
 
 # --- Bundler --------------------------------------------------------------------------------
@@ -397,6 +525,36 @@ def test_bundler_bad_input_names_the_file(tmp_path):
         bundler.read(tmp_path)
 
 
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize(
+    ("lineno", "index", "what"),
+    [
+        (3, 0, "camera 0: f k1 k2"),
+        (3, 2, "camera 0: f k1 k2"),
+        (8, 1, "camera 1: f k1 k2"),  # an unregistered camera (zeros) too
+        (5, 1, "camera 0: rotation row 2"),
+        (17, 2, "camera 2: translation"),
+        (2, 1, "<num_cameras> <num_points>"),
+    ],
+    ids=["focal", "k2", "unregistered", "rotation", "translation", "counts"],
+)
+def test_bundler_rejects_non_finite_bundle_values(tmp_path, lineno, index, what, value):
+    write_bundler(tmp_path, _bundler_cams())
+    bundle = tmp_path / "bundle.out"
+    replace_field(bundle, lineno, index, value)
+    with pytest.raises(InputError, match=non_finite(f"{bundle}:{lineno}", what)):
+        bundler.read(tmp_path)
+
+
+@pytest.mark.parametrize("value", NON_FINITE)
+def test_bundler_rejects_non_finite_list_focal(tmp_path, value):
+    write_bundler(tmp_path, _bundler_cams())
+    list_path = tmp_path / "list.txt"
+    replace_field(list_path, 2, 2, value)
+    with pytest.raises(InputError, match=non_finite(f"{list_path}:2", "focal")):
+        bundler.read(tmp_path)
+
+
 # --- Strecha --------------------------------------------------------------------------------
 
 K_OFF_CENTRE = np.array([[80.0, 0.0, 45.25], [0.0, 81.0, 30.75], [0.0, 0.0, 1.0]])
@@ -462,6 +620,36 @@ def test_strecha_bad_input_names_the_file(tmp_path):
         strecha_mod.read(tmp_path)
 
 
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize(
+    ("lineno", "index", "what"),
+    [
+        (1, 0, "K"),
+        (2, 2, "K"),
+        (4, 1, "radial distortion"),
+        (6, 1, "R"),
+        (8, 2, "camera centre"),
+        (9, 0, "image size"),
+    ],
+    ids=["focal", "principal-point", "distortion", "rotation", "centre", "size"],
+)
+def test_strecha_rejects_non_finite_camera_file(tmp_path, lineno, index, what, value):
+    write_strecha(tmp_path, ring_poses(2), K_OFF_CENTRE)
+    cam_file = tmp_path / "gt_dense_cameras" / "0001.jpg.camera"
+    replace_field(cam_file, lineno, index, value)
+    with pytest.raises(InputError, match=non_finite(f"{cam_file}:{lineno}", what)):
+        strecha_mod.read(tmp_path)
+
+
+@pytest.mark.parametrize("value", NON_FINITE)
+def test_strecha_rejects_non_finite_K_txt(tmp_path, value):
+    write_strecha(tmp_path, ring_poses(2), K_OFF_CENTRE)
+    k_path = tmp_path / "images" / "K.txt"
+    replace_field(k_path, 2, 1, value)
+    with pytest.raises(InputError, match=non_finite(f"{k_path}:2", "K")):
+        strecha_mod.read(tmp_path)
+
+
 # --- Middlebury -----------------------------------------------------------------------------
 
 
@@ -518,6 +706,20 @@ def test_middlebury_bad_input_names_the_file(tmp_path):
         middlebury.read(tmp_path)
 
 
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize(
+    ("index", "what"),
+    [(1, "K"), (3, "K"), (11, "R"), (21, "t")],
+    ids=["focal", "principal-point", "rotation", "translation"],
+)
+def test_middlebury_rejects_non_finite_values(tmp_path, index, what, value):
+    write_middlebury(tmp_path, ring_poses(3, radius=0.6), np.eye(3) * 100, prefix="dinoR")
+    par = tmp_path / "dinoR_par.txt"
+    replace_field(par, 3, index, value)
+    with pytest.raises(InputError, match=non_finite(f"{par}:3", what)):
+        middlebury.read(tmp_path)
+
+
 # --- folder ---------------------------------------------------------------------------------
 
 
@@ -548,3 +750,51 @@ def test_folder_errors_name_the_root(tmp_path):
         folder.read(tmp_path / "empty")
     with pytest.raises(FileNotFoundError, match="missing"):
         folder.read(tmp_path / "missing")
+
+
+# --- synthetic scene ------------------------------------------------------------------------
+
+SYNTHETIC_CAMERA = Camera(
+    model="PINHOLE", width=640, height=480, params=(525.0, 526.0, 320.0, 240.0)
+)
+
+
+def _synthetic_views():
+    poses = ring_poses(3, radius=8.0)
+    return [
+        ("train/0000.jpg", "train", poses[0]),
+        ("train/0001.jpg", "train", poses[1]),
+        ("query/0000.jpg", "query", poses[2]),
+    ]
+
+
+def test_synthetic_reader_on_a_small_fixture(tmp_path):
+    views = _synthetic_views()
+    write_synthetic(tmp_path, views, SYNTHETIC_CAMERA)
+    recs = synthetic_mod.read(tmp_path)
+    assert recs.units == "m" and recs.depth_scale == 0.001
+    for r, (name, split, pose) in zip(recs.images, views, strict=True):
+        assert (r.name, r.split, r.source) == (name, split, tmp_path / "images" / name)
+        assert_same_pose(r.cam_from_world, pose, atol=1e-9)
+        assert r.camera == SYNTHETIC_CAMERA
+
+
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize("column", [3, 8], ids=["quaternion", "translation"])
+def test_synthetic_rejects_non_finite_pose(tmp_path, column, value):
+    _, poses_path = write_synthetic(tmp_path, _synthetic_views(), SYNTHETIC_CAMERA)
+    replace_field(poses_path, 3, column, value, sep=",")
+    pattern = non_finite(f"{poses_path}:3", "image 'train/0001.jpg': pose")
+    with pytest.raises(InputError, match=pattern):
+        synthetic_mod.read(tmp_path)
+
+
+@pytest.mark.parametrize("value", NON_FINITE)
+@pytest.mark.parametrize("key", ["fx", "cy", "width"])
+def test_synthetic_rejects_non_finite_intrinsics(tmp_path, key, value):
+    meta_path, _ = write_synthetic(tmp_path, _synthetic_views(), SYNTHETIC_CAMERA)
+    meta = json.loads(meta_path.read_text())
+    meta[key] = float(value)
+    meta_path.write_text(json.dumps(meta))  # NaN / Infinity / -Infinity, as json writes them
+    with pytest.raises(InputError, match=non_finite(meta_path, repr(key))):
+        synthetic_mod.read(tmp_path)

@@ -218,3 +218,22 @@ def test_chain_localizes_queries_of_the_reduced_scene(
         assert len(reg) >= 3, (name, [r.reason for r in results])
         assert reg.position_error.median() < bound and reg.rotation_error_deg.median() < 2.0
         assert (reg.position_error < 1.0).all()  # no false registration
+
+
+def test_the_matcher_needs_the_pairs_report(tmp_path: Path) -> None:
+    """α and β come from pairs.json (the matcher's hard negatives must be farther than β);
+    a missing report, or one without them, is an error, never a default of 0 (before: both
+    silently 0, so hard negatives could be near-duplicates of the positive)."""
+    from descloc.errors import InputError, MissingInputError
+    from descloc.pairs import read_pairs_report
+
+    with pytest.raises(MissingInputError, match="No training-pair report"):
+        read_pairs_report(tmp_path / "pairs.json")
+    (tmp_path / "pairs.json").write_text(json.dumps({"alpha": 0.05, "positives": 10}))
+    with pytest.raises(InputError, match="beta must be a positive number, got None"):
+        read_pairs_report(tmp_path / "pairs.json")
+    (tmp_path / "pairs.json").write_text('{"alpha": 0.05, "beta": NaN}')
+    with pytest.raises(InputError, match="beta must be a positive number"):
+        read_pairs_report(tmp_path / "pairs.json")
+    (tmp_path / "pairs.json").write_text(json.dumps({"alpha": 0.05, "beta": 1.2}))
+    assert read_pairs_report(tmp_path / "pairs.json")["beta"] == 1.2

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,28 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-
-REPO = Path(__file__).resolve().parents[1]
-SNAKEMAKE = Path(sys.executable).parent / "snakemake"
-
-
-def snakemake(
-    *args: str, configfile: Path | None = None, workdir: Path | None = None
-) -> subprocess.CompletedProcess[str]:
-    """Run the workflow; a user ``configfile`` is merged over the shipped one."""
-    cmd = [str(SNAKEMAKE), "--snakefile", str(REPO / "Snakefile"), "--cores", "1", *args]
-    if configfile is not None:
-        cmd += ["--configfile", str(REPO / "config/datasets.yaml"), str(configfile)]
-    if workdir is not None:
-        cmd += ["--directory", str(workdir)]
-    env = {**os.environ, "PATH": f"{SNAKEMAKE.parent}:{os.environ.get('PATH', '')}"}
-    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=env, check=False)
-
-
-def write_user_config(tmp_path: Path, datasets: dict) -> Path:
-    path = tmp_path / "my.yaml"
-    path.write_text(yaml.safe_dump({"datasets": datasets}))
-    return path
+from workflow_helpers import REPO, SNAKEMAKE, snakemake, write_user_config
 
 
 def image_folder(root: Path, n: int) -> Path:
@@ -206,3 +184,92 @@ def test_offline_download_names_url_and_path(tmp_path):
     log = (work / "logs/download/web/data.zip.log").read_text()
     assert f"http://127.0.0.1:{port}/data.zip" in log
     assert str(work / "resources/web/downloads/data.zip") in log
+
+
+# what each step reads, by rule: every one must be a declared input (so that the DAG, dry
+# runs and re-run triggers see it); paths relative to results/synthetic_ci/
+READS = {
+    "ingest": ["scene"],
+    "sparse": ["dataset/split.csv", "dataset/cameras.csv", "dataset/gt_poses.csv",
+               "dataset/images", "dataset/dataset.json"],
+    "dense_mvs": ["sparse/model", "dataset/split.csv", "dataset/images"],
+    "dense_map": ["dense/fused.ply", "dense/fused.ply.vis", "dense/fused.ply.images.txt",
+                  "dataset/split.csv"],
+    "train_pairs": ["features3d/sift3d_rift.npz", "sparse/model", "sparse/database.db",
+                    "dataset/split.csv"],
+    "train_matcher": ["features3d/sift3d_rift.npz", "train/pairs.npz", "train/pairs.json"],
+    "localize_chunk": ["dataset/split.csv", "dataset/cameras.csv", "dataset/images",
+                       "dataset/dataset.json", "sparse/model"],
+    "evaluate": ["dataset/split.csv", "dataset/gt_poses.csv", "dataset/dataset.json"],
+    "plots": ["errors.csv", "dense/map.ply", "dataset/split.csv", "dataset/gt_poses.csv",
+              "dataset/dataset.json"],
+    "localization_figure": ["dense/map.ply", "errors.csv", "dataset/cameras.csv",
+                            "dataset/images", "dataset/dataset.json", "sparse/model"],
+}  # fmt: skip
+
+
+def test_every_file_a_step_reads_is_a_declared_input(tmp_path):
+    proc = snakemake(
+        "-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
+        str(REPO / "config/ci.yaml"), "--directory", str(tmp_path), "--",
+        "results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
+        "results/synthetic_ci/plots/top_view.png",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    inputs: dict[str, set[str]] = {}
+    rule = None
+    for line in proc.stdout.splitlines():
+        if line.startswith(("rule ", "localrule ")):
+            rule = line.split()[1].rstrip(":")
+        elif line.strip().startswith("input:") and rule:
+            inputs.setdefault(rule, set()).update(line.split(":", 1)[1].strip().split(", "))
+    for rule, files in READS.items():
+        declared = inputs.get(rule, set())
+        missing = [f for f in files if f"results/synthetic_ci/{f}" not in declared]
+        assert not missing, (rule, missing)
+
+
+def _readme_command(prefix: str) -> list[str]:
+    """The README's command line that starts with ``prefix`` (inside a code block)."""
+    lines = [ln.strip() for ln in (REPO / "README.md").read_text().splitlines()]
+    found = [ln for ln in lines if ln.startswith(prefix)]
+    assert len(found) == 1, (prefix, found)
+    return found[0].split()
+
+
+def test_readme_own_data_command_works_as_written(tmp_path):
+    """Run the README's own-data command word for word, from a checkout (here: a folder of
+    links to this one) with the my.yaml of the README beside it (before: --configfile took
+    the target for a second configuration file and the run failed)."""
+    cmd = _readme_command("snakemake --cores 2 --configfile my.yaml")
+    checkout = tmp_path / "checkout"
+    checkout.mkdir()
+    for name in ("Snakefile", "workflow", "config", "src"):
+        (checkout / name).symlink_to(REPO / name)
+    photos = image_folder(tmp_path / "office_photos", 10)
+    entry = {
+        "format": "folder",
+        "source": {"path": str(photos)},
+        "split": {"method": "every_nth", "step": 10},
+    }
+    (checkout / "my.yaml").write_text(yaml.safe_dump({"datasets": {"office": entry}}))
+    proc = subprocess.run(
+        [str(SNAKEMAKE), *cmd[1:]], cwd=checkout, capture_output=True, text=True, check=False
+    )
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    split = pd.read_csv(checkout / "results/office/dataset/split.csv")
+    assert split.loc[split.split == "query", "image"].tolist() == ["img00.jpg"]
+
+
+def test_summary_of_a_missing_root_is_one_message(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "descloc.cli", "summary", "--root", str(tmp_path / "nonexistent")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert f"no configuration at {tmp_path / 'nonexistent' / 'config' / 'datasets.yaml'}" in (
+        proc.stderr
+    )

@@ -321,6 +321,12 @@ def scanner_cloud(meta_path: Path, scanner_path: Path) -> Path:
     return Path(scanner_path)
 
 
+# the keys of the config section dense that each of its two rules reads (a change of the
+# others does not re-run it)
+DENSE_MVS_KEYS = ("backend", "mode", "max_image_size", "fusion", "stereo")
+DENSE_MAP_KEYS = ("map_source", "sor_neighbors", "sor_std_ratio")
+
+
 def dense_options(params: Mapping[str, Any], *, threads: int) -> DenseOptions:
     """DenseOptions from a dataset's validated ``params`` (section dense and the switch
     deterministic)."""

@@ -9,6 +9,7 @@ sys.path.insert(
 
 from descloc import paper
 from descloc.config import ConfigError, load_config, missing_source
+from descloc.dense import DENSE_MAP_KEYS, DENSE_MVS_KEYS
 
 try:
     CFG = load_config(
@@ -31,10 +32,19 @@ wildcard_constraints:
     chunk=r"\d+",
 
 
-def stage_params(*sections):
-    """A params function giving a rule only its config sections, so that a change elsewhere
-    in the configuration does not re-run it."""
-    return lambda wc: {s: CFG.params(wc.dataset)[s] for s in sections}
+def stage_params(*sections, keys=None):
+    """A params function giving a rule only its config sections (and, for a section named
+    in ``keys``, only those of its keys), so that a change elsewhere in the configuration
+    does not re-run it."""
+
+    def params(wc):
+        p = CFG.params(wc.dataset)
+        out = {s: p[s] for s in sections}
+        for s, wanted in (keys or {}).items():
+            out[s] = {k: v for k, v in out[s].items() if k in wanted}
+        return out
+
+    return params
 
 
 def download_item(wildcards):

@@ -16,7 +16,7 @@ rule dense_mvs:
     resources:
         mem_mb=12000,
     params:
-        params=stage_params("dense", "deterministic"),
+        params=stage_params("dense", "deterministic", keys={"dense": DENSE_MVS_KEYS}),
         # undistorted images and depth/normal maps, kept between runs so that a killed run
         # resumes; stamped with what they were made from and rebuilt when that changes
         workspace="results/{dataset}/dense/workspace",
@@ -35,6 +35,6 @@ rule dense_map:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("dense"),
+        params=stage_params("dense", keys={"dense": DENSE_MAP_KEYS}),
     script:
         "../scripts/dense_map.py"

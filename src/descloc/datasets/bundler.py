@@ -14,6 +14,9 @@ camera 5 lines: ``f k1 k2``, three rows of R, one row t (points follow and are n
 Conventions:
 
 - A camera with f == 0 is unregistered: its image gets no pose and no intrinsics.
+- Every number read must be finite: a NaN or infinity (in any spelling ``float()`` accepts)
+  in the bundle file's counts or camera lines, or in list.txt's focal column, is an error
+  naming the file, the line and the quantity.
 - Bundler: P = R X + t, projection p = -P / P_z, the camera looks down -z with y up;
   pixel (origin at the image centre, y up) = f r(p) p with r(p) = 1 + k1 |p|^2 + k2 |p|^4.
   COLMAP looks down +z with y down, so cam_from_world = (D R, D t) with D = diag(1, -1, -1)
@@ -34,7 +37,8 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord
-from descloc.datasets.folder import image_size, require_dir, require_file
+from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
+from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose, nearest_rotation
 
 logger = logging.getLogger(__name__)
@@ -50,10 +54,10 @@ def find_bundle_file(root: Path) -> Path:
     if len(outs) == 1:
         return outs[0]
     if outs:
-        raise ValueError(
+        raise InputError(
             f"Several bundle files in {root}: {[p.name for p in outs]}; name one bundle.out"
         )
-    raise FileNotFoundError(
+    raise MissingInputError(
         f"No bundle file at {root / 'bundle.out'}, {root / 'bundle' / 'bundle.out'} "
         f"or {root / '*.out'}"
     )
@@ -69,16 +73,17 @@ def read_list(path: Path) -> list[tuple[str, int]]:
             if not tok:
                 continue
             if len(tok) not in (1, 3):
-                raise ValueError(
+                raise InputError(
                     f"{path}:{lineno}: expected 'image [0 focal]', got {line.strip()!r}"
                 )
             if len(tok) == 3:
                 try:
-                    float(tok[1]), float(tok[2])
+                    vals = [float(tok[1]), float(tok[2])]
                 except ValueError:
-                    raise ValueError(
+                    raise InputError(
                         f"{path}:{lineno}: non-numeric focal in {line.strip()!r}"
                     ) from None
+                require_finite(vals, f"{path}:{lineno}", "'0 focal' (focal length column)")
             out.append((tok[0], lineno))
     return out
 
@@ -96,7 +101,7 @@ class _Lines:
         while self.i < len(self.lines) and not self.lines[self.i].strip():
             self.i += 1
         if self.i >= len(self.lines):
-            raise ValueError(f"{self.path}: unexpected end of file while reading {what}")
+            raise InputError(f"{self.path}: unexpected end of file while reading {what}")
         self.i += 1
         line = self.lines[self.i - 1]
         tok = line.split()
@@ -105,9 +110,10 @@ class _Lines:
         except ValueError:
             vals = []
         if len(vals) != n or len(tok) != n:
-            raise ValueError(
+            raise InputError(
                 f"{self.path}:{self.i}: expected {n} numbers ({what}), got {line.strip()!r}"
             )
+        require_finite(vals, f"{self.path}:{self.i}", what)
         return vals
 
 
@@ -120,7 +126,7 @@ def read_bundle_cameras(path: Path) -> list[tuple[float, float, float, np.ndarra
         lines.i = 1
     n_cams, n_points = lines.numbers(2, "<num_cameras> <num_points>")
     if n_cams != int(n_cams) or n_cams < 0:
-        raise ValueError(f"{path}:{lines.i}: invalid camera count {n_cams}")
+        raise InputError(f"{path}:{lines.i}: invalid camera count {n_cams}")
     cams = []
     for k in range(int(n_cams)):
         f, k1, k2 = lines.numbers(3, f"camera {k}: f k1 k2")
@@ -143,14 +149,14 @@ def read(root: Path) -> DatasetRecords:
     bundle = find_bundle_file(root)
     cams = read_bundle_cameras(bundle)
     if len(cams) != len(entries):
-        raise ValueError(
+        raise InputError(
             f"{bundle} has {len(cams)} cameras but {list_path} lists {len(entries)} images"
         )
     images: list[ImageRecord] = []
     for (listed, lineno), (f, k1, k2, R, t) in zip(entries, cams, strict=True):
         src = root / listed
         if not src.is_file():
-            raise FileNotFoundError(f"No image at {src} (listed in {list_path}:{lineno})")
+            raise MissingInputError(f"No image at {src} (listed in {list_path}:{lineno})")
         rel = PurePosixPath(listed.replace("\\", "/"))
         if rel.parts and rel.parts[0] == "images" and len(rel.parts) > 1:
             rel = PurePosixPath(*rel.parts[1:])
@@ -158,7 +164,7 @@ def read(root: Path) -> DatasetRecords:
         if f != 0.0:
             err = np.abs(R @ R.T - np.eye(3)).max()
             if err > 1e-3 or np.linalg.det(R) < 0:
-                raise ValueError(
+                raise InputError(
                     f"{bundle}: camera {len(images)} ({listed}) has a rotation that is not "
                     f"orthonormal (|R R^T - I| = {err:.2g}, det {np.linalg.det(R):.3g})"
                 )

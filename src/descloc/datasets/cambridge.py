@@ -12,7 +12,10 @@ Conventions:
 - ``X Y Z`` is the camera centre c in world coordinates (metres, approximately);
   ``W P Q R`` is the w-first unit quaternion of the **world-to-camera** rotation R, so
   ``t = -R c``.
-- Rows whose centre is absurd (``|c| > 10000``, or not finite) are skipped and counted.
+- Rows whose centre is absurd (``|c| > 10000``, a quirk of the released lists) are skipped
+  and counted. A centre or quaternion that is not finite (NaN or infinity, in any spelling
+  ``float()`` accepts) is an error naming the file and line, as is a non-finite NVM focal
+  length or ``FixedK`` calibration.
 - Train rows get split "train", test rows split "query"; only listed images are returned.
 - Intrinsics: SIMPLE_PINHOLE (f, w/2, h/2) with f the per-image NVM focal length, matched
   by the path without its extension (the NVM may say ``.jpg`` where the lists say ``.png``).
@@ -32,7 +35,8 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split
-from descloc.datasets.folder import image_size, require_dir, require_file
+from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
+from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose, rotmat_from_quat
 
 logger = logging.getLogger(__name__)
@@ -66,7 +70,8 @@ def _suffix_key(key: str, n: int) -> str:
 
 
 def _read_split_file(path: Path) -> tuple[list[_Row], int]:
-    """Rows of a ``dataset_*.txt`` file, and the number skipped for absurd positions."""
+    """Rows of a ``dataset_*.txt`` file, and the number skipped for absurd (but finite)
+    positions."""
     require_file(path, "Cambridge split file")
     rows: list[_Row] = []
     skipped = 0
@@ -76,22 +81,23 @@ def _read_split_file(path: Path) -> tuple[list[_Row], int]:
                 continue
             tok = line.split()
             if len(tok) != 8:
-                raise ValueError(
+                raise InputError(
                     f"{path}:{lineno}: expected 'path X Y Z W P Q R' (8 fields), "
                     f"got {len(tok)}: {line.strip()!r}"
                 )
             try:
                 vals = np.array([float(v) for v in tok[1:]])
             except ValueError:
-                raise ValueError(f"{path}:{lineno}: non-numeric pose {line.strip()!r}") from None
-            c, q = vals[:3], vals[3:]
-            if not np.all(np.isfinite(c)) or np.linalg.norm(c) > MAX_ABS_POSITION:
+                raise InputError(f"{path}:{lineno}: non-numeric pose {line.strip()!r}") from None
+            c = require_finite(vals[:3], f"{path}:{lineno}", "camera centre (X Y Z)")
+            q = require_finite(vals[3:], f"{path}:{lineno}", "quaternion (W P Q R)")
+            if np.linalg.norm(c) > MAX_ABS_POSITION:
                 skipped += 1
                 continue
             try:
                 R = rotmat_from_quat(q)
             except ValueError as e:
-                raise ValueError(f"{path}:{lineno}: {e}") from None
+                raise InputError(f"{path}:{lineno}: {e}") from None
             rows.append(_Row(tok[0], Pose.from_center(R, c), lineno))
     return rows, skipped
 
@@ -119,35 +125,40 @@ def read_nvm_focals(path: Path) -> tuple[dict[str, float], float | None]:
         while i < len(lines) and not lines[i].strip():
             i += 1
         if i >= len(lines):
-            raise ValueError(f"{path}: unexpected end of file")
+            raise InputError(f"{path}: unexpected end of file")
         i += 1
         return i, lines[i - 1].split()
 
     lineno, header = next_content()
     if not header[0].startswith("NVM_V3"):
-        raise ValueError(f"{path}:{lineno}: not an NVM_V3 file (header {header[0]!r})")
+        raise InputError(f"{path}:{lineno}: not an NVM_V3 file (header {header[0]!r})")
     nvm_width: float | None = None
     if "FixedK" in header:
         k = header.index("FixedK")
         try:
-            nvm_width = 2.0 * float(header[k + 2])  # FixedK fx cx fy cy r
-        except (IndexError, ValueError):
-            raise ValueError(f"{path}:{lineno}: malformed FixedK calibration") from None
+            fixed_k = [float(v) for v in header[k + 1 : k + 6]]  # FixedK fx cx fy cy r
+        except ValueError:
+            raise InputError(f"{path}:{lineno}: malformed FixedK calibration") from None
+        if len(fixed_k) < 2:
+            raise InputError(f"{path}:{lineno}: malformed FixedK calibration")
+        require_finite(fixed_k, f"{path}:{lineno}", "FixedK calibration (fx cx fy cy r)")
+        nvm_width = 2.0 * fixed_k[1]
     lineno, tok = next_content()
     try:
         n = int(tok[0])
     except ValueError:
-        raise ValueError(f"{path}:{lineno}: expected the number of cameras, got {tok}") from None
+        raise InputError(f"{path}:{lineno}: expected the number of cameras, got {tok}") from None
     focals: dict[str, float] = {}
     for _ in range(n):
         lineno, tok = next_content()
         # <file> <focal> <qw qx qy qz> <cx cy cz> <radial> 0
         if len(tok) < 10:
-            raise ValueError(f"{path}:{lineno}: malformed NVM camera line {' '.join(tok)!r}")
+            raise InputError(f"{path}:{lineno}: malformed NVM camera line {' '.join(tok)!r}")
         try:
             focal = float(tok[1])
         except ValueError:
-            raise ValueError(f"{path}:{lineno}: non-numeric focal length {tok[1]!r}") from None
+            raise InputError(f"{path}:{lineno}: non-numeric focal length {tok[1]!r}") from None
+        require_finite(focal, f"{path}:{lineno}", "focal length")
         focals[_stem_key(tok[0])] = focal
     return focals, nvm_width
 
@@ -168,7 +179,7 @@ def read(root: Path) -> DatasetRecords:
         for row in rows:
             src = _resolve_image(root, row.path)
             if src is None:
-                raise FileNotFoundError(
+                raise MissingInputError(
                     f"No image at {root / row.path} (listed in {root / fname}:{row.line})"
                 )
             name = src.relative_to(root).as_posix()

@@ -14,6 +14,9 @@ Conventions:
   parameters, COLMAP pixel convention) where the model is one this project writes
   (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV); other models get no intrinsics
   (a warning).
+- Every camera's parameters and every registered image's pose must be finite: a NaN or
+  infinity is an error naming the model folder and the camera id or image name (the binary
+  files have no lines to point at).
 - No official split. Model images missing from images/ are skipped with a warning.
 """
 
@@ -25,7 +28,8 @@ from pathlib import Path
 import pycolmap
 
 from descloc.datasets.base import CAMERA_MODELS, Camera, DatasetRecords, ImageRecord
-from descloc.datasets.folder import list_images, require_dir
+from descloc.datasets.folder import list_images, require_dir, require_finite
+from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose
 
 logger = logging.getLogger(__name__)
@@ -46,7 +50,7 @@ def find_model(root: Path) -> Path:
             if d != sparse and others:
                 logger.warning("colmap %s: using model 0; ignoring models %s", sparse, others)
             return d
-    raise FileNotFoundError(
+    raise MissingInputError(
         f"No COLMAP model (cameras.bin or cameras.txt) in {sparse} or {sparse / '0'}"
     )
 
@@ -71,10 +75,11 @@ def read(root: Path) -> DatasetRecords:
     try:
         rec = pycolmap.Reconstruction(str(model_dir))
     except Exception as e:  # pycolmap raises plain RuntimeError/ValueError on bad files
-        raise ValueError(f"Cannot read the COLMAP model in {model_dir}: {e}") from e
+        raise InputError(f"Cannot read the COLMAP model in {model_dir}: {e}") from e
 
     cameras: dict[int, Camera | None] = {}
     for cid, cam in rec.cameras.items():
+        require_finite(cam.params, f"{model_dir}: camera {cid}", f"a {cam.model.name} parameter")
         cameras[cid] = camera_from_colmap(cam)
         if cameras[cid] is None:
             logger.warning(
@@ -89,7 +94,10 @@ def read(root: Path) -> DatasetRecords:
         pose = None
         if im.has_pose:
             T = im.cam_from_world()
-            pose = Pose(T.rotation.matrix(), T.translation.copy())
+            where = f"{model_dir}: image {im.name!r}"
+            R = require_finite(T.rotation.matrix(), where, "pose (cam_from_world rotation)")
+            t = require_finite(T.translation, where, "pose (cam_from_world translation)")
+            pose = Pose(R, t.copy())
         by_name[im.name.replace("\\", "/")] = (pose, cameras.get(im.camera_id))
 
     images: list[ImageRecord] = []
@@ -98,7 +106,7 @@ def read(root: Path) -> DatasetRecords:
         pose, cam = by_name.pop(name, (None, None))
         images.append(ImageRecord(name=name, source=p, cam_from_world=pose, camera=cam))
     if not images:
-        raise ValueError(f"No images under {image_dir}")
+        raise InputError(f"No images under {image_dir}")
     if by_name:
         logger.warning(
             "colmap %s: %d model images not found in %s (e.g. %s); skipped",

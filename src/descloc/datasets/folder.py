@@ -4,8 +4,10 @@ Every image file (jpg, jpeg, png, tif, tiff, bmp; case-insensitive) under ``root
 sorted by its relative path; files and folders whose name starts with '.' are skipped. The
 image name is the path relative to ``root`` (subfolders kept, '/' separated).
 
-This module also holds the small helpers the other readers share (image listing and image
-size from the file header).
+This module also holds the small helpers the other readers share (image listing, image
+size from the file header, required files and folders, and the check that parsed numbers are
+finite: ``float()`` accepts ``nan`` and ``inf``, so every reader refuses them through
+:func:`require_finite`, naming the file and line).
 """
 
 from __future__ import annotations
@@ -13,9 +15,12 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from PIL import Image
 
 from descloc.datasets.base import DatasetRecords, ImageRecord
+from descloc.errors import InputError, MissingInputError
 
 logger = logging.getLogger(__name__)
 
@@ -45,29 +50,42 @@ def image_size(path: Path) -> tuple[int, int]:
         with Image.open(path) as im:
             w, h = im.size
     except FileNotFoundError:
-        raise FileNotFoundError(f"No image at {path}") from None
+        raise MissingInputError(f"No image at {path}") from None
     except OSError as e:
-        raise ValueError(f"Cannot read the image header of {path}: {e}") from e
+        raise InputError(f"Cannot read the image header of {path}: {e}") from e
     return int(w), int(h)
 
 
 def require_dir(path: Path, what: str = "dataset folder") -> Path:
     if not path.is_dir():
-        raise FileNotFoundError(f"No {what} at {path}")
+        raise MissingInputError(f"No {what} at {path}")
     return path
 
 
 def require_file(path: Path, what: str = "file") -> Path:
     if not path.is_file():
-        raise FileNotFoundError(f"No {what} at {path}")
+        raise MissingInputError(f"No {what} at {path}")
     return path
+
+
+def require_finite(values: ArrayLike, where: object, what: str) -> NDArray[np.float64]:
+    """``values`` (numbers already parsed) as a float array; an :class:`InputError`
+    ``"{where}: {what} is not finite (...)"`` if any of them is NaN or infinite.
+
+    ``where`` says where the values come from: ``f"{path}:{lineno}"`` for a text file (the
+    1-based line of the values), else the file or model folder and the image or key."""
+    arr = np.asarray(values, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        shown = " ".join(f"{v:g}" for v in arr.ravel())
+        raise InputError(f"{where}: {what} is not finite ({shown})")
+    return arr
 
 
 def read(root: Path) -> DatasetRecords:
     root = require_dir(Path(root))
     paths = list_images(root)
     if not paths:
-        raise ValueError(
+        raise InputError(
             f"No images (.{', .'.join(sorted(e[1:] for e in IMAGE_EXTENSIONS))}) under {root}"
         )
     images = [ImageRecord(name=p.relative_to(root).as_posix(), source=p) for p in paths]

@@ -19,6 +19,8 @@ Conventions:
   so 0.5 is added to the principal point (``pixel_offset=0.5``).
 - The bounding box, where README.txt gives one, goes to
   ``extra["bounding_box"] = [[xmin, ymin, zmin], [xmax, ymax, zmax]]``.
+- Every number of the par file must be finite: a NaN or infinity in K, R or t is an error
+  naming the file, the line and the quantity.
 - Image files in the folder that the par file does not list get no pose (a warning).
   Units: metres. No official split.
 """
@@ -32,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord
-from descloc.datasets.folder import image_size, is_image, require_dir
+from descloc.datasets.folder import image_size, is_image, require_dir, require_finite
+from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose, nearest_rotation
 
 logger = logging.getLogger(__name__)
@@ -46,9 +49,9 @@ _BBOX_INTRO = re.compile(r"bounding\s+box", re.IGNORECASE)
 def find_par_file(root: Path) -> Path:
     pars = sorted(p for p in root.glob("*_par.txt") if p.is_file())
     if not pars:
-        raise FileNotFoundError(f"No Middlebury camera file at {root / '*_par.txt'}")
+        raise MissingInputError(f"No Middlebury camera file at {root / '*_par.txt'}")
     if len(pars) > 1:
-        raise ValueError(f"Several *_par.txt in {root}: {[p.name for p in pars]}")
+        raise InputError(f"Several *_par.txt in {root}: {[p.name for p in pars]}")
     return pars[0]
 
 
@@ -58,31 +61,34 @@ def read_par_file(path: Path) -> list[tuple[str, np.ndarray, Pose, int]]:
         lines = f.readlines()
     content = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip()]
     if not content:
-        raise ValueError(f"{path}: empty file")
+        raise InputError(f"{path}: empty file")
     lineno, first = content[0]
     try:
         n = int(first.split()[0])
     except ValueError:
-        raise ValueError(f"{path}:{lineno}: expected the number of images, got {first!r}") from None
+        raise InputError(f"{path}:{lineno}: expected the number of images, got {first!r}") from None
     rows = []
     for lineno, line in content[1:]:
         tok = line.split()
         if len(tok) != 22:
-            raise ValueError(
+            raise InputError(
                 f"{path}:{lineno}: expected 'name k11..k33 r11..r33 t1 t2 t3' (22 fields), "
                 f"got {len(tok)}"
             )
         try:
             vals = np.array([float(v) for v in tok[1:]])
         except ValueError:
-            raise ValueError(f"{path}:{lineno}: non-numeric field in {line.strip()!r}") from None
-        K, R, t = vals[0:9].reshape(3, 3), vals[9:18].reshape(3, 3), vals[18:21]
+            raise InputError(f"{path}:{lineno}: non-numeric field in {line.strip()!r}") from None
+        where = f"{path}:{lineno}"
+        K = require_finite(vals[0:9], where, "K (intrinsics, fields 2-10)").reshape(3, 3)
+        R = require_finite(vals[9:18], where, "R (rotation, fields 11-19)").reshape(3, 3)
+        t = require_finite(vals[18:21], where, "t (translation, fields 20-22)")
         err = np.abs(R @ R.T - np.eye(3)).max()
         if err > 1e-3 or np.linalg.det(R) < 0:
-            raise ValueError(f"{path}:{lineno}: R is not a rotation (|R R^T - I| = {err:.2g})")
+            raise InputError(f"{path}:{lineno}: R is not a rotation (|R R^T - I| = {err:.2g})")
         rows.append((tok[0], K, Pose(nearest_rotation(R), t), lineno))
     if len(rows) != n:
-        raise ValueError(f"{path}: the first line says {n} images, the file has {len(rows)}")
+        raise InputError(f"{path}: the first line says {n} images, the file has {len(rows)}")
     return rows
 
 
@@ -107,7 +113,7 @@ def read(root: Path) -> DatasetRecords:
     for name, K, pose, lineno in read_par_file(par):
         src = root / name
         if not src.is_file():
-            raise FileNotFoundError(f"No image at {src} (listed in {par}:{lineno})")
+            raise MissingInputError(f"No image at {src} (listed in {par}:{lineno})")
         w, h = image_size(src)
         images.append(
             ImageRecord(

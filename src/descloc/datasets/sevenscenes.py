@@ -12,7 +12,9 @@ Conventions:
 
 - cam_from_world is the inverse of the pose file's matrix (its rotation block projected to
   the nearest rotation first: the released matrices are orthonormal to about 1e-4 only).
-  Frames whose pose is not finite get no ground truth (counted in the log).
+  Frames without a pose file get no ground truth (counted in the log); a pose file with a
+  value that is not finite (NaN or infinity, in any spelling ``float()`` accepts) is an
+  error naming the file and line.
 - TrainSplit sequences get split "train", TestSplit sequences split "query"; sequences on
   disk that neither lists get no split (a warning).
 - Intrinsics: PINHOLE (525, 525, 320, 240), the nominal Kinect RGB calibration the dataset
@@ -36,7 +38,8 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split
-from descloc.datasets.folder import image_size, require_dir, require_file
+from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
+from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose
 
 logger = logging.getLogger(__name__)
@@ -69,13 +72,13 @@ def read_split_file(path: Path) -> list[str]:
                 continue
             m = _SEQ_LINE.match(s)
             if not m:
-                raise ValueError(f"{path}:{lineno}: expected 'sequenceN', got {s!r}")
+                raise InputError(f"{path}:{lineno}: expected 'sequenceN', got {s!r}")
             seqs.append(seq_folder(int(m.group(1))))
     return seqs
 
 
 def read_pose_file(path: Path) -> np.ndarray:
-    """The 4x4 camera-to-world matrix of a ``.pose.txt``."""
+    """The 4x4 camera-to-world matrix of a ``.pose.txt`` (every entry finite)."""
     rows = []
     with open(path) as f:
         for lineno, line in enumerate(f, start=1):
@@ -84,14 +87,16 @@ def read_pose_file(path: Path) -> np.ndarray:
             try:
                 vals = [float(v) for v in line.split()]
             except ValueError:
-                raise ValueError(
+                raise InputError(
                     f"{path}:{lineno}: non-numeric pose row {line.strip()!r}"
                 ) from None
             if len(vals) != 4:
-                raise ValueError(f"{path}:{lineno}: expected 4 numbers, got {len(vals)}")
+                raise InputError(f"{path}:{lineno}: expected 4 numbers, got {len(vals)}")
+            what = f"pose row {len(rows) + 1} (camera-to-world matrix)"
+            require_finite(vals, f"{path}:{lineno}", what)
             rows.append(vals)
     if len(rows) != 4:
-        raise ValueError(f"{path}: expected a 4x4 matrix, got {len(rows)} rows")
+        raise InputError(f"{path}: expected a 4x4 matrix, got {len(rows)} rows")
     return np.array(rows, dtype=np.float64)
 
 
@@ -102,7 +107,7 @@ def _safe_members(zf: zipfile.ZipFile, zpath: Path) -> list[zipfile.ZipInfo]:
         p = PurePosixPath(name)
         drive = re.match(r"^[A-Za-z]:", name)
         if name.startswith("/") or p.is_absolute() or ".." in p.parts or drive:
-            raise ValueError(f"{zpath}: refusing unsafe member path {m.filename!r}")
+            raise InputError(f"{zpath}: refusing unsafe member path {m.filename!r}")
     return members
 
 
@@ -146,7 +151,7 @@ def read(root: Path) -> DatasetRecords:
     for fname, split in SPLIT_FILES:
         for seq in read_split_file(root / fname):
             if seq in split_of and split_of[seq] != split:
-                raise ValueError(f"{root / fname}: {seq} is in both the train and the test split")
+                raise InputError(f"{root / fname}: {seq} is in both the train and the test split")
             split_of[seq] = split
     on_disk: set[str] = set()
     for p in root.iterdir():
@@ -161,31 +166,27 @@ def read(root: Path) -> DatasetRecords:
 
     missing = [s for s in seqs if not (root / s).is_dir() and not (root / f"{s}.zip").is_file()]
     if missing:
-        raise FileNotFoundError(
+        raise MissingInputError(
             f"No sequence folder or zip at {root / missing[0]} (or {missing[0]}.zip); "
             f"missing: {missing}"
         )
 
     images: list[ImageRecord] = []
-    bad_pose = 0
+    no_pose = 0
     for seq in seqs:
         d = _sequence_dir(root, seq)
         assert d is not None  # checked above
         frames = sorted(p for p in d.iterdir() if p.name.endswith(_COLOR_SUFFIX))
         if not frames:
-            raise ValueError(f"No *{_COLOR_SUFFIX} frames in {d}")
+            raise InputError(f"No *{_COLOR_SUFFIX} frames in {d}")
         for color in frames:
             stem = color.name[: -len(_COLOR_SUFFIX)]
             pose_file = d / f"{stem}.pose.txt"
             pose = None
             if pose_file.is_file():
-                M = read_pose_file(pose_file)
-                if np.all(np.isfinite(M)):
-                    pose = Pose.from_world_from_cam(M)
-                else:
-                    bad_pose += 1
+                pose = Pose.from_world_from_cam(read_pose_file(pose_file))
             else:
-                bad_pose += 1
+                no_pose += 1
             depth = d / f"{stem}.depth.png"
             w, h = image_size(color)
             images.append(
@@ -200,8 +201,8 @@ def read(root: Path) -> DatasetRecords:
                     depth=depth if depth.is_file() else None,
                 )
             )
-    if bad_pose:
-        logger.warning("7scenes %s: %d frames without a valid pose file", root, bad_pose)
+    if no_pose:
+        logger.warning("7scenes %s: %d frames without a pose file (no ground truth)", root, no_pose)
     n_train = sum(r.split == "train" for r in images)
     logger.info(
         "7scenes %s: %d frames in %d sequences (%d train, %d query), %d with depth",

@@ -20,6 +20,8 @@ Conventions:
   (origin = centre of the top-left pixel), while COLMAP puts the top-left pixel's centre at
   (0.5, 0.5); so 0.5 is added to the principal point (``pixel_offset=0.5``).
 - The image size comes from the image header and must agree with the camera file's.
+- Every number must be finite: a NaN or infinity (in any spelling ``float()`` accepts) in a
+  camera file or in K.txt is an error naming the file, the line and the quantity.
 - Images without a camera file get no pose (a warning). Units: metres. No official split.
 """
 
@@ -31,47 +33,57 @@ from pathlib import Path
 import numpy as np
 
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord
-from descloc.datasets.folder import image_size, list_images, require_dir
+from descloc.datasets.folder import image_size, list_images, require_dir, require_finite
+from descloc.errors import InputError
 from descloc.geometry import Pose, nearest_rotation
 
 logger = logging.getLogger(__name__)
 
 PIXEL_OFFSET = 0.5  # Strecha K: integer pixel centres -> COLMAP: centres at +0.5
 CAMERA_DIR = "gt_dense_cameras"
-_ROW_SIZES = (3, 3, 3, 3, 3, 3, 3, 3, 2)
+# (numbers on the line, what they are) of each line of a .camera file, and of K.txt
+_K_ROWS = ((3, "K (intrinsics)"),) * 3
+_CAMERA_ROWS = (
+    *_K_ROWS,
+    (3, "radial distortion"),
+    *((3, "R (camera-to-world rotation)"),) * 3,
+    (3, "camera centre"),
+    (2, "image size"),
+)
 
 
-def _numeric_lines(path: Path, sizes: tuple[int, ...]) -> list[list[float]]:
+def _numeric_lines(path: Path, rows_spec: tuple[tuple[int, str], ...]) -> list[list[float]]:
+    """The non-blank lines of ``path``, each ``rows_spec[i][0]`` finite numbers."""
     rows: list[list[float]] = []
     with open(path) as f:
         for lineno, line in enumerate(f, start=1):
             tok = line.split()
             if not tok:
                 continue
-            if len(rows) >= len(sizes):
-                raise ValueError(f"{path}:{lineno}: unexpected extra line {line.strip()!r}")
+            if len(rows) >= len(rows_spec):
+                raise InputError(f"{path}:{lineno}: unexpected extra line {line.strip()!r}")
+            size, what = rows_spec[len(rows)]
             try:
                 vals = [float(v) for v in tok]
             except ValueError:
-                raise ValueError(f"{path}:{lineno}: non-numeric line {line.strip()!r}") from None
-            if len(vals) != sizes[len(rows)]:
-                raise ValueError(
-                    f"{path}:{lineno}: expected {sizes[len(rows)]} numbers, got {len(vals)}"
-                )
+                raise InputError(f"{path}:{lineno}: non-numeric line {line.strip()!r}") from None
+            if len(vals) != size:
+                raise InputError(f"{path}:{lineno}: expected {size} numbers, got {len(vals)}")
+            require_finite(vals, f"{path}:{lineno}", what)
             rows.append(vals)
-    if len(rows) != len(sizes):
-        raise ValueError(f"{path}: expected {len(sizes)} lines of numbers, got {len(rows)}")
+    if len(rows) != len(rows_spec):
+        raise InputError(f"{path}: expected {len(rows_spec)} lines of numbers, got {len(rows)}")
     return rows
 
 
 def read_K(path: Path) -> np.ndarray:
     """A 3x3 matrix file such as ``images/K.txt``."""
-    return np.array(_numeric_lines(path, (3, 3, 3)))
+    return np.array(_numeric_lines(path, _K_ROWS))
 
 
 def read_camera_file(path: Path) -> tuple[np.ndarray, Pose, tuple[int, int]]:
     """``(K, cam_from_world, (width, height))`` of a ``.camera`` file."""
-    rows = _numeric_lines(path, _ROW_SIZES)
+    rows = _numeric_lines(path, _CAMERA_ROWS)
     K = np.array(rows[0:3])
     radial = np.array(rows[3])
     R_world_from_cam = np.array(rows[4:7])
@@ -81,7 +93,7 @@ def read_camera_file(path: Path) -> tuple[np.ndarray, Pose, tuple[int, int]]:
         logger.warning("strecha %s: non-zero radial distortion %s ignored", path, radial)
     err = np.abs(R_world_from_cam @ R_world_from_cam.T - np.eye(3)).max()
     if err > 1e-3 or np.linalg.det(R_world_from_cam) < 0:
-        raise ValueError(f"{path}: lines 5-7 are not a rotation (|R R^T - I| = {err:.2g})")
+        raise InputError(f"{path}: lines 5-7 are not a rotation (|R R^T - I| = {err:.2g})")
     R_wc = nearest_rotation(R_world_from_cam)
     return K, Pose.from_center(R_wc.T, C), (int(w), int(h))
 
@@ -94,7 +106,7 @@ def read(root: Path) -> DatasetRecords:
     K_shared = read_K(k_path) if k_path.is_file() else None
     paths = list_images(image_dir)
     if not paths:
-        raise ValueError(f"No images under {image_dir}")
+        raise InputError(f"No images under {image_dir}")
     images: list[ImageRecord] = []
     no_camera = []
     for p in paths:
@@ -105,7 +117,7 @@ def read(root: Path) -> DatasetRecords:
         if cam_file.is_file():
             K, pose, size = read_camera_file(cam_file)
             if size != (w, h):
-                raise ValueError(
+                raise InputError(
                     f"{cam_file}: camera is for {size[0]}x{size[1]} but {p} is {w}x{h}"
                 )
             if K_shared is not None and not np.allclose(K, K_shared, rtol=1e-4, atol=1e-3):

@@ -1,0 +1,185 @@
+"""Fault suite on CI's reduced synthetic scene (config/ci.yaml, deterministic setting on).
+
+Given a finished reference run (``--reference``, the repository root after `.ci/run`'s
+reduced-scene run), it runs the same target again in a scratch folder and checks:
+
+1. a SIGKILL of the whole run in the middle of the dense stage's stereo, then a rerun with
+   ``--rerun-incomplete``, gives the reference run's outputs (errors.csv, the tables, the
+   sparse model, the fused cloud and the map byte for byte; poses.csv but for its timing
+   column); the rerun kept the depth maps the killed run had written;
+2. a second run of the finished target has nothing to do;
+3. changing a parameter of one stage re-runs that stage and those after it, and only those
+   (a dry run for a mid-pipeline parameter, dense.sor_std_ratio), and a real run of a
+   localization parameter changes errors.csv and leaves the earlier outputs untouched.
+
+Each check prints PASS or FAIL; the exit status is the number of failures. Usage:
+
+    python tools/fault_suite.py --reference . --work /tmp/fault_suite
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+DATASET = "synthetic_ci"
+TARGETS = [
+    f"results/{DATASET}/table.csv",
+    f"results/{DATASET}/plots/top_view.png",
+    f"results/{DATASET}/plots/localization.png",
+]
+# outputs that must be identical, byte for byte, between two deterministic runs
+IDENTICAL = [
+    "errors.csv",
+    "table.csv",
+    "table_all.csv",
+    "sparse/model/cameras.bin",
+    "sparse/model/images.bin",
+    "sparse/model/points3D.bin",
+    "dense/fused.ply",
+    "dense/fused.ply.vis",
+    "dense/map.ply",
+]
+failures: list[str] = []
+
+
+def check(ok: bool, what: str, detail: str = "") -> None:
+    print(f"{'PASS' if ok else 'FAIL'}: {what}" + (f" ({detail})" if detail else ""), flush=True)
+    if not ok:
+        failures.append(what)
+
+
+def snakemake_cmd(work: Path, *args: str, extra_config: Path | None = None) -> list[str]:
+    configs = [str(REPO / "config/datasets.yaml"), str(REPO / "config/ci.yaml")]
+    if extra_config is not None:
+        configs.append(str(extra_config))
+    return [
+        sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"),
+        "--directory", str(work), "--cores", "2", *args, "--configfile", *configs, "--",
+        *TARGETS,
+    ]  # fmt: skip
+
+
+def run(work: Path, *args: str, extra_config: Path | None = None) -> subprocess.CompletedProcess:
+    cmd = snakemake_cmd(work, *args, extra_config=extra_config)
+    return subprocess.run(cmd, capture_output=True, text=True, check=False)
+
+
+def override(path: Path, section: str, key: str, value: float) -> None:
+    """A configuration file that sets one stage parameter of the dataset."""
+    path.write_text(json.dumps({"datasets": {DATASET: {"overrides": {section: {key: value}}}}}))
+
+
+def jobs_of_dry_run(text: str) -> dict[str, int]:
+    """The 'Job stats' table of a dry run: rule -> count."""
+    jobs: dict[str, int] = {}
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() == "Job stats:":
+            for row in lines[i + 3 :]:
+                parts = row.split()
+                if len(parts) != 2 or parts[0] == "total":
+                    break
+                jobs[parts[0]] = int(parts[1])
+            break
+    return jobs
+
+
+def kill_in_stereo(work: Path, log: Path, min_maps: int = 6, timeout: float = 3600) -> int:
+    """Start the run; SIGKILL its whole process group once the stereo has written
+    ``min_maps`` photometric depth maps (and not finished). Returns the maps written."""
+    maps = work / "results" / DATASET / "dense" / "workspace" / "stereo" / "depth_maps"
+    stamp = maps.parent / "descloc_stereo.json"
+    with open(log, "w") as out:
+        proc = subprocess.Popen(
+            snakemake_cmd(work), stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        t0 = time.time()
+        while proc.poll() is None and time.time() - t0 < timeout:
+            n = len(list(maps.glob("*.photometric.bin"))) if maps.is_dir() else 0
+            done = stamp.is_file() and json.loads(stamp.read_text() or "{}").get("complete")
+            if n >= min_maps and not done:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+                return n
+            time.sleep(0.2)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    raise RuntimeError(f"the run ended before the stereo wrote {min_maps} maps (see {log})")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--reference", type=Path, default=REPO, help="folder of a finished run")
+    ap.add_argument("--work", type=Path, required=True, help="scratch folder (emptied first)")
+    args = ap.parse_args()
+    ref = args.reference.resolve() / "results" / DATASET
+    work = args.work.resolve()
+    if not (ref / "table.csv").is_file():
+        print(f"no finished reference run at {ref} (run the reduced scene first)")
+        return 1
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    res = work / "results" / DATASET
+
+    # 1. SIGKILL in the middle of the stereo, then resume
+    t0 = time.time()
+    n = kill_in_stereo(work, work / "killed_run.log")
+    print(f"killed the run with {n} photometric depth maps written ({time.time() - t0:.0f} s)")
+    check(not (res / "dense" / "fused.ply").exists(), "the killed stage left no final output")
+    proc = run(work, "--rerun-incomplete")
+    check(proc.returncode == 0, "the rerun after the kill completes", proc.stderr[-2000:])
+    if proc.returncode != 0:
+        return len(failures)
+    mvs = json.loads((res / "dense" / "mvs.json").read_text())
+    check(mvs["maps"] == "resumed", "the rerun resumed the killed run's depth maps", mvs["maps"])
+    for rel in IDENTICAL:
+        same = (res / rel).read_bytes() == (ref / rel).read_bytes()
+        check(same, f"{rel} is identical to the uninterrupted run's")
+    for method in ("descriptor_matcher", "sfm_baseline"):
+        a = pd.read_csv(res / "localize" / method / "poses.csv").drop(columns="seconds")
+        b = pd.read_csv(ref / "localize" / method / "poses.csv").drop(columns="seconds")
+        check(a.equals(b), f"localize/{method}/poses.csv is identical (but for its timings)")
+
+    # 2. a finished target: nothing to do
+    proc = run(work, "-n")
+    check("Nothing to be done" in proc.stdout + proc.stderr, "a second run has nothing to do")
+
+    # 3. a parameter of one stage re-runs that stage and those after it, and only those
+    over = work / "override.yaml"
+    override(over, "dense", "sor_std_ratio", 1.5)
+    jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
+    want = {"dense_map", "features3d", "train_pairs", "train_matcher", "localize_chunk",
+            "localize", "evaluate", "plots", "localization_figure"}  # fmt: skip
+    # the baseline's chunks re-run too (they share rule localize_chunk), its index does not
+    check(set(jobs) == want, "dense.sor_std_ratio re-runs dense_map and what follows", str(jobs))
+    override(over, "localize", "inlier_threshold_rel", 0.004)
+    jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
+    want = {"localize_chunk", "localize", "evaluate", "plots", "localization_figure"}
+    check(set(jobs) == want, "localize.inlier_threshold_rel re-runs localization on", str(jobs))
+    upstream = [rel for rel in IDENTICAL if rel.startswith(("sparse/", "dense/"))]
+    before = {rel: (res / rel).stat().st_mtime_ns for rel in upstream}
+    errors_before = (res / "errors.csv").read_bytes()
+    proc = run(work, extra_config=over)
+    check(proc.returncode == 0, "the run with the new parameter completes", proc.stderr[-2000:])
+    check((res / "errors.csv").read_bytes() != errors_before, "... and changes errors.csv")
+    after = {rel: (res / rel).stat().st_mtime_ns for rel in before}
+    check(after == before, "... and leaves the sparse and dense outputs untouched")
+
+    print(f"fault suite: {len(failures)} failure(s)" + (f": {failures}" if failures else ""))
+    return len(failures)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
