@@ -52,6 +52,16 @@ def main() -> None:
         cfg = load_config(yaml.safe_load(f), base_dir=REPO)
     name = args.dataset
     entry, params = cfg.dataset(name), cfg.params(name)
+
+    def inputs(ds: Path) -> dict[str, Path]:
+        """The normalised dataset's files, as the sparse stage takes them."""
+        names = {"split": "split.csv", "cameras": "cameras.csv", "gt_poses": "gt_poses.csv"}
+        return {
+            **{k: ds / v for k, v in names.items()},
+            "meta": ds / "dataset.json",
+            "images": ds / "images",
+        }
+
     times: dict[str, list[float]] = {}
     for rep in range(args.repeats):
         with tempfile.TemporaryDirectory(prefix=f"bench_{name}_") as tmp:
@@ -70,14 +80,12 @@ def main() -> None:
             )
             opts = stage_options(params, seed=cfg.seed, threads=args.threads)
             times.setdefault("sparse", []).append(
-                timed(
-                    run_sparse, dataset=name, dataset_dir=ds, out_dir=tmp / "sparse", options=opts
-                )
+                timed(run_sparse, dataset=name, **inputs(ds), out_dir=tmp / "sparse", options=opts)
             )
             opts.sfm.max_num_features = args.baseline_features
             times.setdefault(f"sparse@{args.baseline_features}feat (baseline)", []).append(
                 timed(
-                    run_sparse, dataset=name, dataset_dir=ds, out_dir=tmp / "sparse_b", options=opts
+                    run_sparse, dataset=name, **inputs(ds), out_dir=tmp / "sparse_b", options=opts
                 )
             )
             dense_repeats = args.repeats if args.dense_repeats is None else args.dense_repeats
@@ -107,6 +115,8 @@ def main() -> None:
                 timed(
                     build_map,
                     cloud_path=tmp / "dense" / "fused.ply",
+                    vis_path=tmp / "dense" / "fused.ply.vis",
+                    images_path=tmp / "dense" / "fused.ply.images.txt",
                     out=tmp / "dense" / "map.ply",
                     options=map_options(params),
                     train=train,

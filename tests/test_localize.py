@@ -209,3 +209,33 @@ def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
         assert r.matches == expected and r.registered, (limit, r.reason)
         assert np.linalg.norm(-r.R.T @ r.t - C_TRUE) < 0.02
         assert rotation_error_deg(R_TRUE, r.R) < 0.1
+
+
+def test_each_method_gets_only_its_own_parameters() -> None:
+    """A Descriptor-Matcher setting does not re-run the SfM baseline's chunks, nor the other
+    way round (each job's params are only what it reads)."""
+    from pathlib import Path as P
+
+    import yaml
+
+    from descloc.config import load_config
+    from descloc.localize import localize_options, localize_params
+
+    repo = P(__file__).resolve().parents[1]
+    cfg = load_config(yaml.safe_load((repo / "config/datasets.yaml").read_text()), base_dir=repo)
+    params = cfg.params("synthetic")
+    dm = localize_params(params, "descriptor_matcher")
+    base = localize_params(params, "sfm_baseline")
+    assert base["localize"] == {"baseline": params["localize"]["baseline"]}
+    assert "baseline" not in dm["localize"] and "chunks" not in dm["localize"]
+    assert (
+        dm["sparse"]
+        == base["sparse"]
+        == {
+            "max_image_size": params["sparse"]["max_image_size"],
+            "max_num_features": params["sparse"]["max_num_features"],
+        }
+    )
+    assert localize_options(dm, threads=1, seed=0).pair_budget == params["localize"]["pair_budget"]
+    with pytest.raises(ValueError, match="Unknown localization method"):
+        localize_params(params, "other")

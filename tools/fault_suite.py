@@ -3,14 +3,16 @@
 Given a finished reference run (``--reference``, the repository root after `.ci/run`'s
 reduced-scene run), it runs the same target again in a scratch folder and checks:
 
-1. a SIGKILL of the whole run in the middle of the dense stage's stereo, then a rerun with
-   ``--rerun-incomplete``, gives the reference run's outputs (errors.csv, the tables, the
-   sparse model, the fused cloud and the map byte for byte; poses.csv but for its timing
-   column); the rerun kept the depth maps the killed run had written;
+1. a SIGKILL of the whole run in the middle of the dense stage's stereo, then (after
+   ``snakemake --unlock``) a rerun with ``--rerun-incomplete``, gives the reference run's
+   outputs (errors.csv, the tables, the sparse model, the fused cloud and the map byte for
+   byte; poses.csv but for its timing column); the rerun kept the depth maps the killed run
+   had written;
 2. a second run of the finished target has nothing to do;
 3. changing a parameter of one stage re-runs that stage and those after it, and only those
    (a dry run for a mid-pipeline parameter, dense.sor_std_ratio), and a real run of a
-   localization parameter changes errors.csv and leaves the earlier outputs untouched.
+   Descriptor-Matcher localization parameter changes errors.csv and leaves the earlier
+   outputs untouched.
 
 Each check prints PASS or FAIL; the exit status is the number of failures. Usage:
 
@@ -106,7 +108,7 @@ def kill_in_stereo(work: Path, log: Path, min_maps: int = 6, timeout: float = 36
         )
         t0 = time.time()
         while proc.poll() is None and time.time() - t0 < timeout:
-            n = len(list(maps.glob("*.photometric.bin"))) if maps.is_dir() else 0
+            n = len(list(maps.rglob("*.photometric.bin"))) if maps.is_dir() else 0
             done = stamp.is_file() and json.loads(stamp.read_text() or "{}").get("complete")
             if n >= min_maps and not done:
                 os.killpg(proc.pid, signal.SIGKILL)
@@ -138,6 +140,9 @@ def main() -> int:
     n = kill_in_stereo(work, work / "killed_run.log")
     print(f"killed the run with {n} photometric depth maps written ({time.time() - t0:.0f} s)")
     check(not (res / "dense" / "fused.ply").exists(), "the killed stage left no final output")
+    # as a user does after a kill: Snakemake's lock is left behind, so unlock, then rerun
+    proc = run(work, "--unlock")
+    check(proc.returncode == 0, "snakemake --unlock after the kill", proc.stderr[-2000:])
     proc = run(work, "--rerun-incomplete")
     check(proc.returncode == 0, "the rerun after the kill completes", proc.stderr[-2000:])
     if proc.returncode != 0:
@@ -162,12 +167,15 @@ def main() -> int:
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
     want = {"dense_map", "features3d", "train_pairs", "train_matcher", "localize_chunk",
             "localize", "evaluate", "plots", "localization_figure"}  # fmt: skip
-    # the baseline's chunks re-run too (they share rule localize_chunk), its index does not
+    # the SfM baseline's index and chunks do not depend on the map
     check(set(jobs) == want, "dense.sor_std_ratio re-runs dense_map and what follows", str(jobs))
-    override(over, "localize", "inlier_threshold_rel", 0.004)
+    check(jobs.get("localize_chunk") == 2, "... of the Descriptor-Matcher only", str(jobs))
+    override(over, "localize", "inlier_threshold_min_px", 2.5)  # the 640-px images: 4 px
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
-    want = {"localize_chunk", "localize", "evaluate", "plots", "localization_figure"}
-    check(set(jobs) == want, "localize.inlier_threshold_rel re-runs localization on", str(jobs))
+    want = {"localize_chunk": 2, "localize": 1, "evaluate": 1, "plots": 1, "localization_figure": 1}
+    check(
+        jobs == want, "localize.inlier_threshold_min_px re-runs the DM's localization on", str(jobs)
+    )
     upstream = [rel for rel in IDENTICAL if rel.startswith(("sparse/", "dense/"))]
     before = {rel: (res / rel).stat().st_mtime_ns for rel in upstream}
     errors_before = (res / "errors.csv").read_bytes()

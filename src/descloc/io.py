@@ -37,6 +37,23 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             tmp_path.unlink()
 
 
+def read_json(path: str | os.PathLike[str], what: str) -> dict[str, Any]:
+    """A JSON object from ``path``; a missing file or bad JSON is an InputError naming it
+    (``what`` says what the file is: "dataset description", ...)."""
+    from descloc.errors import InputError, MissingInputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInputError(f"No {what} at {path}")
+    try:
+        obj = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(obj, dict):
+        raise InputError(f"{path}: expected a JSON object, got {type(obj).__name__}")
+    return obj
+
+
 def write_text(path: str | os.PathLike[str], text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

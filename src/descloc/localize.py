@@ -374,19 +374,45 @@ def merge_chunks(chunk_files: list[Path], out: Path, details_out: Path) -> pd.Da
     return df
 
 
+# the keys of the config sections each localization rule reads (a change of the others
+# does not re-run it): both methods extract the query's SIFT as the sparse stage does
+SIFT_KEYS = ("max_image_size", "max_num_features")
+
+
+def localize_params(params: Mapping[str, Any], method: str) -> dict[str, Any]:
+    """What the localize_chunk job of ``method`` reads of a dataset's ``params``: the SIFT
+    settings of section sparse and, of section localize, the baseline's subsection for the
+    SfM baseline and everything else (but the chunk count) for the Descriptor-Matcher."""
+    if method not in METHODS:
+        raise ValueError(f"Unknown localization method: {method!r} (one of {METHODS})")
+    lo = {k: v for k, v in params["localize"].items() if k != "chunks"}
+    if method == "sfm_baseline":
+        lo = {"baseline": lo["baseline"]}
+    else:
+        lo.pop("baseline")
+    return {"sparse": {k: params["sparse"][k] for k in SIFT_KEYS}, "localize": lo}
+
+
+def sift_options(params: Mapping[str, Any], *, threads: int, seed: int) -> SparseOptions:
+    """The query SIFT settings (the sparse stage's) from ``params`` (section sparse)."""
+    sp = params["sparse"]
+    return SparseOptions(
+        max_image_size=sp["max_image_size"],
+        max_num_features=sp["max_num_features"],
+        num_threads=threads,
+        seed=seed,
+    )
+
+
 def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> LocalizeOptions:
-    """LocalizeOptions from a dataset's validated ``params`` (sections sparse and localize)."""
-    sp, lo = params["sparse"], dict(params["localize"])
+    """LocalizeOptions of the Descriptor-Matcher from a dataset's validated ``params``
+    (sections sparse and localize)."""
+    lo = dict(params["localize"])
     pose = PoseOptions(**lo.pop("pose"), seed=seed)
     lo.pop("chunks", None)
     lo.pop("baseline", None)
     return LocalizeOptions(
-        sift=SparseOptions(
-            max_image_size=sp["max_image_size"],
-            max_num_features=sp["max_num_features"],
-            num_threads=threads,
-            seed=seed,
-        ),
+        sift=sift_options(params, threads=threads, seed=seed),
         pose=pose,
         num_threads=threads,
         **lo,
@@ -411,6 +437,8 @@ __all__ = [
     "QueryResult",
     "chunk_queries",
     "localize_options",
+    "localize_params",
+    "sift_options",
     "localize_queries",
     "merge_chunks",
     "pinhole_view",

@@ -7,7 +7,6 @@ positions come from the joint bundle adjustment (the queries only add constraint
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections.abc import Mapping
@@ -22,7 +21,7 @@ from scipy.spatial import cKDTree
 from descloc.errors import InputError, MissingInputError
 from descloc.features import Features3D
 from descloc.features2d import read_database_features
-from descloc.io import write_json, write_npz
+from descloc.io import read_json, write_json, write_npz
 
 logger = logging.getLogger(__name__)
 
@@ -274,13 +273,7 @@ def pairs_options(params: Mapping[str, Any], *, seed: int) -> PairsOptions:
 
 def read_pairs_report(path: Path) -> dict[str, Any]:
     """``pairs.json``; its ``alpha`` and ``beta`` (map units) must be there and finite."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingInputError(f"No training-pair report at {path}")
-    try:
-        report: dict[str, Any] = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: not valid JSON ({e})") from None
+    report = read_json(path, "training-pair report")
     for key in ("alpha", "beta"):
         value = report.get(key)
         if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:

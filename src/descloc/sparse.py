@@ -40,12 +40,13 @@ class SparseOptions:
     sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
     num_threads: int = 2
     seed: int = 0
-    deterministic: bool = False  # match and map on one thread: the same model bit for bit
-    # (COLMAP's RANSAC and bundle adjustment on several threads are not repeatable)
+    deterministic: bool = False  # extract, match and map on one thread: the same model bit
+    # for bit (on several, COLMAP numbers the images in the order their extraction finishes,
+    # and its RANSAC and bundle adjustment are not repeatable)
 
     @property
     def sfm_threads(self) -> int:
-        """Threads of matching and mapping (extraction is repeatable on any number)."""
+        """Threads of COLMAP's extraction, matching and mapping."""
         return 1 if self.deterministic else self.num_threads
 
 
@@ -53,7 +54,7 @@ def sift_extraction_options(options: SparseOptions) -> pycolmap.FeatureExtractio
     """The one SIFT configuration of the project: SfM, training pairs and queries all use it."""
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.max_image_size = options.max_image_size
-    extraction.num_threads = options.num_threads
+    extraction.num_threads = options.sfm_threads
     extraction.sift.max_num_features = options.max_num_features
     return extraction
 

@@ -10,6 +10,7 @@ sys.path.insert(
 from descloc import paper
 from descloc.config import ConfigError, load_config, missing_source
 from descloc.dense import DENSE_MAP_KEYS, DENSE_MVS_KEYS
+from descloc.localize import localize_params
 
 try:
     CFG = load_config(

@@ -8,7 +8,7 @@ rule baseline_index:
     log:
         "logs/baseline_index/{dataset}.log",
     params:
-        params=stage_params("localize"),
+        params=stage_params("localize", keys={"localize": ("baseline",)}),
         seed=CFG.seed,
     script:
         "../scripts/baseline_index.py"
@@ -28,7 +28,7 @@ rule localize_chunk:
     resources:
         mem_mb=6000,
     params:
-        params=stage_params("sparse", "localize"),
+        params=lambda wc: localize_params(CFG.params(wc.dataset), wc.method),
         chunks=lambda wc: CFG.params(wc.dataset)["localize"]["chunks"],
         seed=CFG.seed,
     script:

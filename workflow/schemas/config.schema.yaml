@@ -41,10 +41,11 @@ $defs:
         default: false
         description: >
           Make the whole chain repeatable bit for bit (the same config gives the same
-          errors.csv and tables): COLMAP's feature matching, incremental mapping and stereo
-          fusion run on one thread (on several, their RANSAC and bundle adjustment are not
-          repeatable); every other step is repeatable on any number of threads with the seed.
-          Costs time in the sparse and dense stages.
+          errors.csv and tables): COLMAP's feature extraction, matching, incremental mapping
+          and stereo fusion run on one thread (on several, COLMAP numbers the images in the
+          order their extraction finishes, and its RANSAC and bundle adjustment are not
+          repeatable); every other step is repeatable on any number of threads with the
+          seed. Costs time in the sparse and dense stages.
       ingest:
         type: object
         default: {}

@@ -2,14 +2,21 @@
 
 from pathlib import Path
 
-from descloc.localize import baseline_options, localize_options, run_localize_chunk
+from descloc.localize import (
+    LocalizeOptions,
+    baseline_options,
+    localize_options,
+    run_localize_chunk,
+    sift_options,
+)
 from descloc.logutil import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 
 wc, inp = snakemake.wildcards, snakemake.input
 with step_logging(snakemake.log[0], step=f"localize {wc.method} {wc.chunk}", dataset=wc.dataset):
-    params = snakemake.params.params
+    params, threads, seed = snakemake.params.params, snakemake.threads, snakemake.params.seed
+    dm = wc.method == "descriptor_matcher"  # each method gets only its own parameters
     run_localize_chunk(
         method=wc.method,
         split=Path(inp.split),
@@ -20,12 +27,12 @@ with step_logging(snakemake.log[0], step=f"localize {wc.method} {wc.chunk}", dat
         chunks=int(snakemake.params.chunks),
         out=Path(snakemake.output.chunk),
         inliers_out=Path(snakemake.output.inliers),
-        options=localize_options(params, threads=snakemake.threads, seed=snakemake.params.seed),
-        matcher_path=Path(inp.matcher) if "matcher" in inp.keys() else None,
-        features_path=Path(inp.features) if "features" in inp.keys() else None,
-        index_path=Path(inp.index) if "index" in inp.keys() else None,
+        options=localize_options(params, threads=threads, seed=seed)
+        if dm
+        else LocalizeOptions(sift=sift_options(params, threads=threads, seed=seed)),
+        matcher_path=Path(inp.matcher) if dm else None,
+        features_path=Path(inp.features) if dm else None,
+        index_path=None if dm else Path(inp.index),
         model_dir=Path(inp.model),
-        baseline_options=baseline_options(
-            params, threads=snakemake.threads, seed=snakemake.params.seed
-        ),
+        baseline_options=None if dm else baseline_options(params, threads=threads, seed=seed),
     )

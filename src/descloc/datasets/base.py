@@ -23,7 +23,6 @@ finite: readers refuse anything else naming the file, line and image.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -38,7 +37,7 @@ import pandas as pd
 
 from descloc.errors import InputError, MissingInputError
 from descloc.geometry import Pose
-from descloc.io import write_csv, write_json
+from descloc.io import read_json, write_csv, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -269,13 +268,7 @@ def write_normalized(
 
 def read_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
     """``dataset.json`` of a normalised dataset."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingInputError(f"No dataset description at {path}")
-    try:
-        meta: dict[str, Any] = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: not valid JSON ({e})") from None
+    meta = read_json(path, "dataset description")
     if not isinstance(meta.get("files"), dict):
         raise InputError(f"{path}: no 'files' entry (ingested by an older version: re-ingest)")
     return meta
