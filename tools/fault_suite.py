@@ -56,8 +56,11 @@ failures: list[str] = []
 
 
 def check(ok: bool, what: str, detail: str = "") -> None:
-    print(f"{'PASS' if ok else 'FAIL'}: {what}" + (f" ({detail})" if detail else ""), flush=True)
+    """Print PASS or FAIL; ``detail`` (short, or the end of a log) is printed on failure."""
+    print(f"{'PASS' if ok else 'FAIL'}: {what}", flush=True)
     if not ok:
+        if detail:
+            print(detail, flush=True)
         failures.append(what)
 
 
@@ -165,17 +168,15 @@ def main() -> int:
     over = work / "override.yaml"
     override(over, "dense", "sor_std_ratio", 1.5)
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
-    want = {"dense_map", "features3d", "train_pairs", "train_matcher", "localize_chunk",
-            "localize", "evaluate", "plots", "localization_figure"}  # fmt: skip
-    # the SfM baseline's index and chunks do not depend on the map
-    check(set(jobs) == want, "dense.sor_std_ratio re-runs dense_map and what follows", str(jobs))
-    check(jobs.get("localize_chunk") == 2, "... of the Descriptor-Matcher only", str(jobs))
+    # the SfM baseline's index and chunks do not depend on the map: 2 chunks, the DM's
+    want = {"dense_map": 1, "features3d": 1, "train_pairs": 1, "train_matcher": 1,
+            "localize_chunk": 2, "localize": 1, "evaluate": 1, "plots": 1,
+            "localization_figure": 1}  # fmt: skip
+    check(jobs == want, f"dense.sor_std_ratio re-runs dense_map and what follows: {jobs}")
     override(over, "localize", "inlier_threshold_min_px", 2.5)  # the 640-px images: 4 px
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
     want = {"localize_chunk": 2, "localize": 1, "evaluate": 1, "plots": 1, "localization_figure": 1}
-    check(
-        jobs == want, "localize.inlier_threshold_min_px re-runs the DM's localization on", str(jobs)
-    )
+    check(jobs == want, f"localize.inlier_threshold_min_px re-runs the DM's chunks on: {jobs}")
     upstream = [rel for rel in IDENTICAL if rel.startswith(("sparse/", "dense/"))]
     before = {rel: (res / rel).stat().st_mtime_ns for rel in upstream}
     errors_before = (res / "errors.csv").read_bytes()
