@@ -196,7 +196,7 @@ $defs:
         additionalProperties: false
         description: Query localization (descloc.localize.LocalizeOptions, descloc.pose.PoseOptions, descloc.baseline.BaselineOptions).
         properties:
-          chunks: {type: integer, minimum: 1, default: 2, description: Independent jobs the query list is split into.}
+          chunks: {type: integer, minimum: 1, default: 2, description: "Independent jobs the query list is split into (with more chunks than queries, the extra ones are empty and valid)."}
           max_query_features: {type: [integer, "null"], minimum: 1, default: null, description: Descriptor-Matcher uses at most this many (largest-scale) query features.}
           shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null derives it from pair_budget.}
           pair_budget: {type: [integer, "null"], minimum: 1, default: 500000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
