@@ -20,6 +20,18 @@ def shared_data_root() -> Path:
     return Path(env) if env else (REPO.parent / "shared" / "data")
 
 
+def shared_root() -> Path:
+    """The project's shared folder (paper, SPEC.md, data): $DESCLOC_SHARED, or ../shared
+    beside the repository."""
+    env = os.environ.get("DESCLOC_SHARED")
+    return Path(env) if env else (REPO.parent / "shared")
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    return shared_root()
+
+
 @pytest.fixture(scope="session")
 def repo() -> Path:
     return REPO

@@ -77,6 +77,12 @@ def _maps(ws: Path, kind: str) -> dict[str, float]:
     return {p.name: p.stat().st_mtime_ns for p in sorted(d.glob(f"*.{kind}.bin"))}
 
 
+def _assert_same_cloud(a: Path, b: Path) -> None:
+    pa, pb = read_point_cloud(a).points, read_point_cloud(b).points
+    assert pa.shape == pb.shape
+    np.testing.assert_allclose(pa, pb, atol=1e-6)
+
+
 @pytest.fixture(scope="module")
 def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("paper_run")
@@ -152,10 +158,7 @@ def test_same_inputs_reuse_everything_and_give_the_same_cloud(
     report = _run(tiny, out)
     assert report["workspace"] == "reused" and report["maps"] == "complete"
     assert _maps(out / "workspace", "geometric") == before  # nothing recomputed
-    a = read_point_cloud(paper_run["out"] / "fused.ply").points
-    b = read_point_cloud(out / "fused.ply").points
-    assert a.shape == b.shape
-    np.testing.assert_allclose(a, b, atol=1e-6)
+    _assert_same_cloud(paper_run["out"] / "fused.ply", out / "fused.ply")
 
 
 def test_killed_run_resumes_its_photometric_maps(
@@ -183,10 +186,7 @@ def test_killed_run_resumes_its_photometric_maps(
     after = _maps(ws, "photometric")
     assert set(after) == set(photometric)
     assert {k: after[k] for k in kept} == kept  # not matched again
-    a = read_point_cloud(paper_run["out"] / "fused.ply").points
-    b = read_point_cloud(out / "fused.ply").points
-    assert a.shape == b.shape
-    np.testing.assert_allclose(a, b, atol=1e-6)
+    _assert_same_cloud(paper_run["out"] / "fused.ply", out / "fused.ply")
 
 
 def test_changed_stereo_options_recompute_every_map(

@@ -138,10 +138,9 @@ def test_body_cut_short_without_content_length(tmp_path: Path, server) -> None:
     srv, base = server
     with zipfile.ZipFile(srv / "data.zip", "w") as zf:
         zf.writestr("top/a.bin", np.random.default_rng(0).bytes(50_000))
-    digest = None  # no sha256 given: the archive itself must be whole
+    # no sha256 given: the archive itself must be whole
     entry = {"format": "folder", "source": {"download": [{"url": f"{base}/cut/data.zip"}]}}
     proc, work = _ingest(tmp_path, entry)
-    assert digest is None
     _assert_one_clear_line(proc, work, "download", f"{base}/cut/data.zip")
     assert not (work / "resources/bad/downloads/data.zip").exists()
 

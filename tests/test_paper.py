@@ -21,8 +21,6 @@ from descloc.paper import (
     write_paper_tables,
 )
 
-SPEC_FILE = Path("/work/shared/SPEC.md")
-
 # SPEC.md section 4, "paper median (m / deg)".
 SPEC_MEDIANS = {
     "southbuilding": (0.12, 0.61),
@@ -78,12 +76,13 @@ def test_transcribed_medians_match_spec() -> None:
         assert set(m["medians"]) == set(PAPER_TABLE8["datasets"])
 
 
-def test_transcribed_medians_match_spec_file() -> None:
+def test_transcribed_medians_match_spec_file(shared: Path) -> None:
     """The same medians read from SPEC.md's section 4 table itself (where it is present)."""
-    if not SPEC_FILE.is_file():
-        pytest.skip(f"{SPEC_FILE} not found")
+    spec = shared / "SPEC.md"
+    if not spec.is_file():
+        pytest.skip(f"{spec} not found: SPEC.md lives in the shared folder beside the project")
     found = {}
-    for line in SPEC_FILE.read_text().splitlines():
+    for line in spec.read_text().splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) != 3:
             continue
@@ -103,11 +102,11 @@ def _numbers(line: str) -> list[float]:
     return [float(s.replace(" ", "")) for s in re.findall(r"\d+ ?\.\d+|\d+", body)]
 
 
-def test_transcription_matches_paper_source_lines() -> None:
+def test_transcription_matches_paper_source_lines(shared: Path) -> None:
     """Every transcribed row equals the numbers on the paper line its comment names."""
-    paper = Path(PAPER_FILE)
+    paper = shared / PAPER_FILE
     if not paper.is_file():
-        pytest.skip(f"{paper} not found")
+        pytest.skip(f"{paper} not found: the paper lives in the shared folder beside the project")
     lines = paper.read_text().splitlines()
     for dataset, t in PAPER_TABLES.items():
         lo, hi = t["lines"]["table"]

@@ -210,7 +210,8 @@ def reconstruct_dense(
     want = _stereo_stamp(fingerprint, options)
     old = _read_stamp(stamp_path)
     same = old is not None and {k: v for k, v in old.items() if k != "complete"} == want
-    if same and old is not None and old.get("complete"):
+    complete = same and old is not None and bool(old.get("complete"))
+    if complete:
         logger.info("dense: the depth maps in %s are complete for these inputs", workspace)
         backend = want["backend"]
     else:
@@ -236,9 +237,7 @@ def reconstruct_dense(
         "images": len(order),
         "fused_points": n_points,
         "workspace": "reused" if reused else "built",
-        "maps": "complete"
-        if same and old and old.get("complete")
-        else ("resumed" if same else "new"),
+        "maps": "complete" if complete else ("resumed" if same else "new"),
         "seconds": {"undistort": t1 - t0, "stereo": t2 - t1, "fusion": t3 - t2},
     }
     logger.info(

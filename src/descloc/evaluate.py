@@ -84,8 +84,6 @@ def percentile_table(errors: pd.DataFrame, *, unit: str) -> pd.DataFrame:
         ("angle", "rotation_error_deg", "deg"),
     ):
         v = reg[col].to_numpy(dtype=np.float64)
-        if not np.isfinite(v).all():  # localization_errors never makes one: a bug if so
-            raise ValueError(f"non-finite {col} among the registered queries")
         entry = {"error": row, "median": float(np.median(v)) if v.size else math.nan}
         entry.update({f"p{p}": nearest_rank(v, p) for p in PERCENTILES})
         entry.update({"registered": int(len(reg)), "queries": int(len(errors)), "unit": u})

@@ -1,9 +1,10 @@
 """The paper's published numbers (tables 1-8, transcribed as printed) and the comparison tables
 that set our results beside them (SPEC.md section 4).
 
-Source: /work/shared/paper/000_78659839a2ad300c.txt (the paper's LaTeX). Line numbers below are
-1-based lines of that file. Values are transcribed exactly as printed; floats drop only trailing
-zeros (``4.10`` is stored as ``4.1``). One typo is read as intended: table 5's P 25 % position is
+Source: ``paper/000_78659839a2ad300c.txt`` of the project's shared folder (the paper's LaTeX,
+not shipped with the project). Line numbers below are 1-based lines of that file. Values are
+transcribed exactly as printed; floats drop only trailing zeros (``4.10`` is stored as
+``4.1``). One typo is read as intended: table 5's P 25 % position is
 printed ``0 .008 m`` (line 209) and stored as 0.008.
 
 Our side comes from ``results/{dataset}/table_all.csv`` (written by
@@ -23,7 +24,7 @@ import pandas as pd
 
 from descloc.io import write_csv, write_text
 
-PAPER_FILE = "/work/shared/paper/000_78659839a2ad300c.txt"
+PAPER_FILE = "paper/000_78659839a2ad300c.txt"  # relative to the shared folder
 
 #: Columns of the paper's tables 1-7 (and of our table_all.csv), in the paper's order.
 STAT_COLUMNS = ("median", "p25", "p50", "p75", "p90", "p95")
