@@ -10,9 +10,9 @@ import yaml
 
 from descloc.config import load_config
 from descloc.datasets.base import read_cameras, read_split
-from descloc.features import read_features3d
-from descloc.localize import LocalizeOptions, localize_options
-from descloc.matcher import Matcher, load_matcher
+from descloc.keypoints3d.features import read_features3d
+from descloc.localization.localizers import LocalizeOptions, localize_options
+from descloc.matching.matcher import Matcher, load_matcher
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,10 +17,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from descloc.align import AlignOptions
-from descloc.dense import FusionOptions
 from descloc.mvs import fuse
-from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
+from descloc.mvs.dense import FusionOptions
+from descloc.sfm.align import AlignOptions
+from descloc.sfm.incremental import SparseOptions, SparseStageOptions, run_sparse
 
 
 def digest(*paths: Path) -> str:

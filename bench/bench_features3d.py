@@ -2,7 +2,8 @@
 
 The default cloud is the synthetic scene's laser-scanner cloud (``scanner.ply``, 1,000,000
 points; run the workflow's ``results/synthetic/dataset`` first, or pass ``--cloud``). Each
-repeat runs :func:`descloc.features.compute_features3d` with the default options (lengths in
+repeat runs :func:`descloc.keypoints3d.features.compute_features3d`
+with the default options (lengths in
 units of the median spacing h: s0 2h, 4 octaves x 4 scales, gradient 3h, RIFT 8h) and reports
 the median seconds per part. The baseline in the same run is the same chain on a random 10%
 subsample (h measured on it), so the ratio says how the cost scales with the map size on this
@@ -20,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from descloc.features import Features3DOptions, compute_features3d
-from descloc.pointcloud import read_point_cloud
+from descloc.keypoints3d.features import Features3DOptions, compute_features3d
+from descloc.pointcloud.cloud import read_point_cloud
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -22,13 +22,13 @@ import time
 import numpy as np
 from _outputs import load_outputs
 
-from descloc.baseline import BaselineIndex
-from descloc.localize import (
+from descloc.localization.localizers import (
     BaselineLocalizer,
     DescriptorMatcherLocalizer,
     baseline_options,
     localize_queries,
 )
+from descloc.localization.sfm_baseline import BaselineIndex
 
 
 def main() -> None:
@@ -68,7 +68,7 @@ def main() -> None:
             pairs = statistics.median(r["pairs"] for r in rows)
             per_pair = med["forest"] / max(pairs, 1)
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
-    from descloc.features2d import extract_sift
+    from descloc.sfm.sift import extract_sift
 
     feats = extract_sift(out.images, queries[:1], options=opts.sift)[queries[0]]
     length = max(1, min(opts.pair_budget // len(feats), len(f)))

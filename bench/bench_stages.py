@@ -21,9 +21,9 @@ import yaml
 
 from descloc.config import load_config
 from descloc.datasets.base import read_split
-from descloc.dense import build_map, dense_options, map_options, reconstruct_dense
 from descloc.ingest import ingest_dataset
-from descloc.sparse import run_sparse, stage_options
+from descloc.mvs.dense import build_map, dense_options, map_options, reconstruct_dense
+from descloc.sfm.incremental import run_sparse, stage_options
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -36,7 +36,7 @@ import pycolmap  # noqa: E402
 
 from descloc.mvs import CpuStereoOptions, run_cpu_stereo  # noqa: E402
 from descloc.mvs.testing import ground_truth_model  # noqa: E402
-from descloc.synthetic import SceneOptions, generate_scene  # noqa: E402
+from descloc.synthetic.scene import SceneOptions, generate_scene  # noqa: E402
 
 BASE_FOCAL = 525.0  # at 640 px width
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from descloc.datasets.base import read_gt_poses, read_split
-from descloc.evaluate import localization_errors
+from descloc.evaluation.metrics import localization_errors
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -15,8 +15,8 @@ import numpy as np
 import pycolmap
 
 from descloc.datasets.base import read_cameras, read_gt_poses
-from descloc.features import read_features3d
-from descloc.pairs import read_pairs
+from descloc.keypoints3d.features import read_features3d
+from descloc.matching.zeta_pairs import read_pairs
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from descloc.datasets.base import read_split
 from descloc.mvs.testing import cloud_metrics, visible_scanner_mask
-from descloc.pointcloud import read_point_cloud
+from descloc.pointcloud.cloud import read_point_cloud
 
 
 def report(results: Path, name: str) -> None:

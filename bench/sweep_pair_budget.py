@@ -18,8 +18,12 @@ import pandas as pd
 from _outputs import load_outputs
 
 from descloc.datasets.base import read_gt_poses
-from descloc.evaluate import localization_errors
-from descloc.localize import DescriptorMatcherLocalizer, localize_queries, write_results
+from descloc.evaluation.metrics import localization_errors
+from descloc.localization.localizers import (
+    DescriptorMatcherLocalizer,
+    localize_queries,
+    write_results,
+)
 
 
 def main() -> None:

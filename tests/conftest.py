@@ -107,7 +107,7 @@ def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A reduced synthetic scene (24 train + 4 query images), ingested; its scene folder is
     the sibling ``scene``."""
     from descloc.ingest import ingest_dataset
-    from descloc.synthetic import SceneOptions, generate_scene
+    from descloc.synthetic.scene import SceneOptions, generate_scene
 
     root = tmp_path_factory.mktemp("small_synthetic")
     scene = generate_scene(
@@ -128,8 +128,8 @@ def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def small_sparse(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The sparse stage run once on the reduced synthetic scene (4096 SIFT features per image);
     returns its output folder (model/, database.db, alignment.json)."""
-    from descloc.align import AlignOptions
-    from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
+    from descloc.sfm.align import AlignOptions
+    from descloc.sfm.incremental import SparseOptions, SparseStageOptions, run_sparse
 
     out = tmp_path_factory.mktemp("small_sparse") / "sparse"
     options = SparseStageOptions(sfm=SparseOptions(max_num_features=4096), align=AlignOptions())

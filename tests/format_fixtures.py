@@ -1,7 +1,7 @@
 """Writers of tiny datasets in each exact on-disk format, for round-trip tests of the readers.
 
 Poses are given in this project's convention (COLMAP cam_from_world, see
-:mod:`descloc.geometry`) and written in each format's own convention, following the format's
+:mod:`descloc.utils.geometry`) and written in each format's own convention, following the format's
 documentation (not the reader's code), except for Bundler whose cameras are given natively.
 Images are tiny real files (PNG/JPG written with PIL) so that header reads work.
 """
@@ -20,7 +20,7 @@ import numpy as np
 from PIL import Image
 
 from descloc.datasets.base import Camera
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 
 def write_image(path: Path, width: int, height: int, seed: int = 0) -> Path:
@@ -335,8 +335,8 @@ def write_middlebury(
 def write_synthetic(
     root: Path, views: Sequence[tuple[str, str, Pose]], camera: Camera
 ) -> tuple[Path, Path]:
-    """The two files :mod:`descloc.datasets.synthetic` reads, as
-    :func:`descloc.synthetic.generate_scene` writes them: ``scene.json`` (the PINHOLE
+    """The two files :mod:`descloc.datasets.synthetic_scene` reads, as
+    :func:`descloc.synthetic.scene.generate_scene` writes them: ``scene.json`` (the PINHOLE
     intrinsics ``width height fx fy cx cy``) and ``poses.csv`` (``image,split,qw,...,tz``, one
     row per image after a header line). Returns their paths (no images are written)."""
     assert camera.model == "PINHOLE"

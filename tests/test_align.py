@@ -7,8 +7,8 @@ import pycolmap
 import pytest
 from scipy.spatial.transform import Rotation
 
-from descloc.align import AlignOptions, align_to_ground_truth
-from descloc.geometry import Pose
+from descloc.sfm.align import AlignOptions, align_to_ground_truth
+from descloc.utils.geometry import Pose
 
 
 def look_at(centre: np.ndarray, target: np.ndarray) -> Pose:

@@ -11,16 +11,16 @@ import numpy as np
 import pycolmap
 import pytest
 
-from descloc.baseline import (
+from descloc.datasets.base import Camera
+from descloc.localization.sfm_baseline import (
     BaselineIndex,
     BaselineOptions,
     localize_baseline,
     to_pycolmap_camera,
 )
-from descloc.datasets.base import Camera
-from descloc.features2d import Features2D
-from descloc.geometry import Pose, rotation_error_deg
 from descloc.mvs.testing import add_tracks
+from descloc.sfm.sift import Features2D
+from descloc.utils.geometry import Pose, rotation_error_deg
 
 REPO = Path(__file__).resolve().parents[1]
 WIDTH, HEIGHT, FOCAL = 640, 480, 525.0
@@ -316,7 +316,7 @@ def test_herzjesu25_queries() -> None:
     if not (HERZJESU / "sparse" / "model").is_dir():
         pytest.skip(f"no sparse model at {HERZJESU / 'sparse' / 'model'} (run the sparse stage)")
     from descloc.datasets.base import read_cameras, read_gt_poses, read_split
-    from descloc.features2d import read_database_features
+    from descloc.sfm.sift import read_database_features
 
     dataset = HERZJESU / "dataset"
     split = read_split(dataset / "split.csv")

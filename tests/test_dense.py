@@ -14,7 +14,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from descloc.dense import (
+from descloc.errors import InputError
+from descloc.mvs import read_array, read_visibility
+from descloc.mvs.dense import (
     STEREO_STAMP,
     WORKSPACE_STAMP,
     DenseOptions,
@@ -24,11 +26,9 @@ from descloc.dense import (
     reconstruct_dense,
     scanner_cloud,
 )
-from descloc.errors import InputError
-from descloc.mvs import read_array, read_visibility
 from descloc.mvs.testing import ground_truth_model
-from descloc.pointcloud import PointCloud, read_point_cloud, write_ply
-from descloc.synthetic import SceneOptions, generate_scene
+from descloc.pointcloud.cloud import PointCloud, read_point_cloud, write_ply
+from descloc.synthetic.scene import SceneOptions, generate_scene
 
 # 6 train + 2 query views at 160x120: COLMAP's undistortion, our stereo and COLMAP's fusion
 # in a few seconds per run

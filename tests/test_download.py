@@ -1,4 +1,4 @@
-"""Tests for descloc.download: hermetic HTTP server on 127.0.0.1, safe extraction."""
+"""Tests for descloc.datasets.fetch: hermetic HTTP server on 127.0.0.1, safe extraction."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from descloc import download as dl
-from descloc.download import (
+from descloc.datasets import fetch as dl
+from descloc.datasets.fetch import (
     DownloadError,
     UnsafeArchiveError,
     download,

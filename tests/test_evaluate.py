@@ -14,8 +14,13 @@ import pytest
 from dataset_files import dataset_inputs
 
 from descloc.errors import InputError
-from descloc.evaluate import localization_errors, nearest_rank, percentile_table, run_evaluate
-from descloc.geometry import Pose
+from descloc.evaluation.metrics import (
+    localization_errors,
+    nearest_rank,
+    percentile_table,
+    run_evaluate,
+)
+from descloc.utils.geometry import Pose
 
 
 def _rot(axis: np.ndarray, deg: float) -> np.ndarray:

@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.features import (
+from descloc.keypoints3d.features import (
     Features3DOptions,
     compute_features3d,
     features3d_options,
     read_features3d,
     run_features3d,
 )
-from descloc.features3d import intensity_from_rgb, intensity_gradient
-from descloc.pointcloud import PointCloud, median_spacing, write_ply
+from descloc.keypoints3d.sift3d import intensity_from_rgb, intensity_gradient
+from descloc.pointcloud.cloud import PointCloud, median_spacing, write_ply
 
 
 def _textured_corner(n: int = 30_000, seed: int = 0) -> PointCloud:
@@ -147,8 +147,8 @@ def test_query_sift_equals_the_sparse_stage_features(
     small_synthetic: Path, small_sparse: Path
 ) -> None:
     from descloc.datasets.base import read_split
-    from descloc.features2d import extract_sift, read_database_features
-    from descloc.sparse import SparseOptions
+    from descloc.sfm.incremental import SparseOptions
+    from descloc.sfm.sift import extract_sift, read_database_features
 
     split = read_split(small_synthetic / "split.csv")
     names = [
@@ -182,8 +182,8 @@ def test_query_sift_equals_colmaps_extraction_when_downscaled(
     import pycolmap
 
     from descloc.datasets.base import read_split
-    from descloc.features2d import SiftExtractor, read_database_features
-    from descloc.sparse import SparseOptions, sift_extraction_options
+    from descloc.sfm.incremental import SparseOptions, sift_extraction_options
+    from descloc.sfm.sift import SiftExtractor, read_database_features
 
     split = read_split(small_synthetic / "split.csv")
     names = split.image.iloc[:2].tolist()

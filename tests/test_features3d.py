@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.features3d import (
+from descloc.keypoints3d.sift3d import (
     Sift3DOptions,
     intensity_from_rgb,
     intensity_gradient,

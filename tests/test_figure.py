@@ -14,10 +14,15 @@ import pycolmap
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
-from descloc.figure import figure_items, localization_figure, localization_figure_of, render_points
-from descloc.geometry import Pose
-from descloc.localize import QueryResult, write_inliers, write_results
-from descloc.pointcloud import PointCloud, write_ply
+from descloc.evaluation.query_figure import (
+    figure_items,
+    localization_figure,
+    localization_figure_of,
+    render_points,
+)
+from descloc.localization.localizers import QueryResult, write_inliers, write_results
+from descloc.pointcloud.cloud import PointCloud, write_ply
+from descloc.utils.geometry import Pose
 
 
 def test_render_points_projects_and_keeps_the_nearest() -> None:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from sklearn.ensemble import RandomForestClassifier
 
-from descloc.forest import CompiledForest
-from descloc.matcher import pair_features
+from descloc.matching.forest import CompiledForest
+from descloc.matching.matcher import pair_features
 
 
 def _data(rng: np.random.Generator, k: int = 80, n: int = 60, d3: int = 32):

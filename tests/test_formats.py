@@ -37,10 +37,10 @@ from descloc.datasets import (
     sevenscenes,
 )
 from descloc.datasets import strecha as strecha_mod
-from descloc.datasets import synthetic as synthetic_mod
+from descloc.datasets import synthetic_scene as synthetic_mod
 from descloc.datasets.base import Camera
 from descloc.errors import InputError
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 ATOL = 1e-9
 

@@ -12,8 +12,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from descloc import harris3d
-from descloc.harris3d import Harris3DOptions, estimate_normals, harris3d_keypoints
+from descloc.keypoints3d import harris3d
+from descloc.keypoints3d.harris3d import Harris3DOptions, estimate_normals, harris3d_keypoints
 
 F32 = np.float32
 CORNERS = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])

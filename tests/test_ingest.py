@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 from descloc.datasets.base import read_cameras, read_gt_poses, read_split
-from descloc.geometry import project
 from descloc.ingest import ingest_dataset
+from descloc.utils.geometry import project
 
 EVERY_5TH = {
     "method": "every_nth",

@@ -19,7 +19,7 @@ import pytest
 
 from descloc.datasets import middlebury, strecha
 from descloc.datasets.base import DatasetRecords, ImageRecord
-from descloc.geometry import Pose, project
+from descloc.utils.geometry import Pose, project
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -13,9 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from descloc.datasets.base import Camera
 from descloc.errors import InputError
-from descloc.features2d import Features2D
-from descloc.geometry import rotation_error_deg
-from descloc.localize import (
+from descloc.localization.localizers import (
     POSE_COLUMNS,
     DescriptorMatcherLocalizer,
     LocalizeOptions,
@@ -29,6 +27,8 @@ from descloc.localize import (
     write_inliers,
     write_results,
 )
+from descloc.sfm.sift import Features2D
+from descloc.utils.geometry import rotation_error_deg
 
 
 def _split(tmp_path: Path, n_query: int = 7) -> Path:
@@ -219,7 +219,7 @@ def test_each_method_gets_only_its_own_parameters() -> None:
     import yaml
 
     from descloc.config import load_config
-    from descloc.localize import localize_options, localize_params
+    from descloc.localization.localizers import localize_options, localize_params
 
     repo = P(__file__).resolve().parents[1]
     cfg = load_config(yaml.safe_load((repo / "config/datasets.yaml").read_text()), base_dir=repo)

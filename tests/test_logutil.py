@@ -18,7 +18,7 @@ def _step(tmp_path: Path, body: str) -> tuple[subprocess.CompletedProcess[str], 
     log = tmp_path / "logs" / "step.log"
     code = textwrap.dedent(
         f"""
-        from descloc.logutil import step_logging
+        from descloc.utils.logs import step_logging
         with step_logging({str(log)!r}, step="demo", dataset="ds") as logger:
         """
     ) + textwrap.indent(textwrap.dedent(body), "    ")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.matcher import (
+from descloc.matching.matcher import (
     MatcherOptions,
     Shortlist,
     _auto_length,

@@ -11,7 +11,6 @@ import numpy as np
 import pycolmap
 import pytest
 
-from descloc.dense import DenseOptions, FusionOptions, reconstruct_dense
 from descloc.mvs import (
     CpuStereoOptions,
     read_array,
@@ -22,13 +21,14 @@ from descloc.mvs import (
 )
 from descloc.mvs.colmap_io import array_bytes
 from descloc.mvs.cpu_stereo import workspace_views
+from descloc.mvs.dense import DenseOptions, FusionOptions, reconstruct_dense
 from descloc.mvs.testing import (
     cloud_metrics,
     ground_truth_model,
     mesh_distances,
     read_points,
 )
-from descloc.synthetic import SceneOptions, generate_scene
+from descloc.synthetic.scene import SceneOptions, generate_scene
 
 # 10 train + 2 query views over the whole street corner (3.3 m apart: wide baselines, little
 # overlap at the ends), at 480x360 to keep the module near a minute.

@@ -11,15 +11,21 @@ import pycolmap
 import pytest
 
 from descloc.datasets.base import read_cameras, read_gt_poses, read_split
-from descloc.features import (
+from descloc.keypoints3d.features import (
     Features3DOptions,
     compute_features3d,
     read_features3d,
     write_features3d,
 )
-from descloc.features2d import read_database_features
-from descloc.pairs import PairsOptions, build_training_pairs, read_pairs, run_pairs, train_tracks
-from descloc.pointcloud import read_point_cloud
+from descloc.matching.zeta_pairs import (
+    PairsOptions,
+    build_training_pairs,
+    read_pairs,
+    run_pairs,
+    train_tracks,
+)
+from descloc.pointcloud.cloud import read_point_cloud
+from descloc.sfm.sift import read_database_features
 
 pytestmark = pytest.mark.slow
 
@@ -156,16 +162,16 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     and the SfM baseline on the same queries (the scene's scanner cloud is the map)."""
     import pandas as pd
 
-    from descloc.baseline import BaselineIndex, BaselineOptions
-    from descloc.evaluate import localization_errors
-    from descloc.localize import (
+    from descloc.evaluation.metrics import localization_errors
+    from descloc.localization.localizers import (
         BaselineLocalizer,
         DescriptorMatcherLocalizer,
         LocalizeOptions,
         localize_queries,
     )
-    from descloc.matcher import MatcherOptions, run_train_matcher
-    from descloc.sparse import SparseOptions
+    from descloc.localization.sfm_baseline import BaselineIndex, BaselineOptions
+    from descloc.matching.matcher import MatcherOptions, run_train_matcher
+    from descloc.sfm.incremental import SparseOptions
 
     run_pairs(
         features_path=scene_features,
@@ -185,7 +191,7 @@ def test_chain_localizes_queries_of_the_reduced_scene(
         options=MatcherOptions(grid={"n_estimators": [32], "max_depth": [24]}),
     )
     print(f"validation: {report['validation']}, shortlist {report['shortlist']['recall']}")
-    from descloc.matcher import load_matcher
+    from descloc.matching.matcher import load_matcher
 
     f = read_features3d(scene_features)
     # the reduced scene's forest learns from about a quarter of the full scene's pairs and its
@@ -225,7 +231,7 @@ def test_the_matcher_needs_the_pairs_report(tmp_path: Path) -> None:
     a missing report, or one without them, is an error, never a default of 0 (before: both
     silently 0, so hard negatives could be near-duplicates of the positive)."""
     from descloc.errors import InputError, MissingInputError
-    from descloc.pairs import read_pairs_report
+    from descloc.matching.zeta_pairs import read_pairs_report
 
     with pytest.raises(MissingInputError, match="No training-pair report"):
         read_pairs_report(tmp_path / "pairs.json")

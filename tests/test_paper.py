@@ -1,4 +1,5 @@
-"""The paper's transcribed tables (descloc.paper) and the comparison tables written beside ours."""
+"""The paper's transcribed tables (descloc.evaluation.paper_report) and
+the comparison tables written beside ours."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from descloc.paper import (
+from descloc.evaluation.paper_report import (
     OFFLINE_DATASETS,
     PAPER_DATASETS,
     PAPER_FILE,

@@ -12,8 +12,7 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from descloc.geometry import Pose
-from descloc.plots import (
+from descloc.evaluation.error_plots import (
     COLOURS,
     cumulative_errors_figure,
     plot_cumulative_errors,
@@ -21,6 +20,7 @@ from descloc.plots import (
     top_view_basis,
     top_view_figure,
 )
+from descloc.utils.geometry import Pose
 
 
 def _is_png(path: Path) -> bool:

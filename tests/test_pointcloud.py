@@ -10,7 +10,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from descloc.pointcloud import (
+from descloc.pointcloud.cloud import (
     PointCloud,
     distances_to,
     keep_train_supported,
@@ -106,7 +106,7 @@ def test_write_ply_warns_about_float32_precision(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     cloud = PointCloud(np.array([[500000.123, 4000000.456, 10.0], [1.0, 2.0, 3.0]]))
-    with caplog.at_level(logging.WARNING, logger="descloc.pointcloud"):
+    with caplog.at_level(logging.WARNING, logger="descloc.pointcloud.cloud"):
         write_ply(tmp_path / "utm.ply", cloud)
     assert "float32" in caplog.text
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from descloc.geometry import Pose, project, rotation_error_deg
-from descloc.pose import (
+from descloc.localization.robust import (
     PoseOptions,
     PoseResult,
     _coverage,
@@ -16,6 +15,7 @@ from descloc.pose import (
     p3p_lambdatwist,
     p3p_opencv,
 )
+from descloc.utils.geometry import Pose, project, rotation_error_deg
 
 W, H, F = 640, 480, 525.0
 K = np.array([[F, 0.0, W / 2], [0.0, F, H / 2], [0.0, 0.0, 1.0]])

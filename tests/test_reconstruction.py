@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from descloc.datasets.base import read_split
-from descloc.dense import DenseOptions, MapOptions, build_map, reconstruct_dense
+from descloc.mvs.dense import DenseOptions, MapOptions, build_map, reconstruct_dense
 from descloc.mvs.testing import cloud_metrics, mesh_distances, visible_scanner_mask
-from descloc.pointcloud import read_point_cloud
+from descloc.pointcloud.cloud import read_point_cloud
 
 pytestmark = pytest.mark.slow
 

@@ -12,9 +12,9 @@ import pycolmap
 import pytest
 from dataset_files import dataset_inputs, set_files
 
-from descloc.align import AlignOptions
 from descloc.datasets.base import read_gt_poses
-from descloc.sparse import SparseOptions, SparseStageOptions, run_sparse
+from descloc.sfm.align import AlignOptions
+from descloc.sfm.incremental import SparseOptions, SparseStageOptions, run_sparse
 
 OPTIONS = SparseStageOptions(sfm=SparseOptions(max_num_features=2048), align=AlignOptions())
 

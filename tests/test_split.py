@@ -9,7 +9,7 @@ import pytest
 
 from descloc.datasets.base import ImageRecord
 from descloc.datasets.split import SplitOptions, assign_split
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 
 def records(n: int, *, posed: set[int] | None = None) -> list[ImageRecord]:

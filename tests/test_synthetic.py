@@ -14,9 +14,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from descloc.datasets import get_reader, write_normalized
-from descloc.datasets.synthetic import read
-from descloc.geometry import Pose
-from descloc.synthetic import SceneOptions, generate_scene
+from descloc.datasets.synthetic_scene import read
+from descloc.synthetic.scene import SceneOptions, generate_scene
+from descloc.utils.geometry import Pose
 
 SMALL = SceneOptions(n_train=8, n_query=3, scanner_points=20_000)
 # tiny variant for the determinism checks (three generations)
@@ -226,7 +226,7 @@ def test_determinism(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_sfm_registers_default_scene(tmp_path: Path) -> None:
-    from descloc.sparse import SparseOptions, reconstruct_sparse
+    from descloc.sfm.incremental import SparseOptions, reconstruct_sparse
 
     t0 = time.perf_counter()
     root = generate_scene(tmp_path / "scene", SceneOptions())

@@ -1,7 +1,7 @@
 """The project's error types for known input problems.
 
 A workflow step that meets one of these ends with one clear line naming the file, key or
-image (:func:`descloc.logutil.step_logging`); any other exception is a bug and keeps its full
+image (:func:`descloc.utils.logs.step_logging`); any other exception is a bug and keeps its full
 traceback in the job's log.
 """
 

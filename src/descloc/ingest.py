@@ -60,7 +60,7 @@ def extract_downloads(
     """Extract every downloaded archive of a dataset into one folder ``dest``."""
     import shutil
 
-    from descloc.download import extract
+    from descloc.datasets.fetch import extract
 
     dest = Path(dest)
     staging = dest.parent / f".{dest.name}.staging"

@@ -7,10 +7,10 @@ sys.path.insert(
     0, str(Path(workflow.basedir) / "src")
 )  # the package, when not installed
 
-from descloc import paper
+from descloc.evaluation import paper_report as paper
 from descloc.config import ConfigError, load_config, missing_source
-from descloc.dense import DENSE_MAP_KEYS, DENSE_MVS_KEYS
-from descloc.localize import localize_params
+from descloc.mvs.dense import DENSE_MAP_KEYS, DENSE_MVS_KEYS
+from descloc.localization.localizers import localize_params
 
 try:
     CFG = load_config(

@@ -132,7 +132,7 @@ $defs:
         default: {}
         additionalProperties: false
         description: >
-          3D keypoints and descriptors on the map (descloc.features.Features3DOptions). Lengths
+          3D keypoints and descriptors on the map (descloc.keypoints3d.features.Features3DOptions). Lengths
           are multiples of the map's median point spacing h unless units is absolute.
         properties:
           detector: {enum: [sift3d, harris3d], default: sift3d, description: The detector whose keypoints the training pairs and the matcher use.}
@@ -153,7 +153,7 @@ $defs:
         type: object
         default: {}
         additionalProperties: false
-        description: ζ-matching training pairs (descloc.pairs.PairsOptions); lengths in units of h unless units is absolute.
+        description: ζ-matching training pairs (descloc.matching.zeta_pairs.PairsOptions); lengths in units of h unless units is absolute.
         properties:
           units: {enum: [spacing, absolute], default: spacing, description: spacing -> alpha and beta are multiples of h; absolute -> map units.}
           alpha: {type: number, exclusiveMinimum: 0, default: 3.0, description: A 3D keypoint pairs with every sparse point closer than alpha (paper eq. 4).}
@@ -164,7 +164,7 @@ $defs:
         type: object
         default: {}
         additionalProperties: false
-        description: The Descriptor-Matcher (descloc.matcher.MatcherOptions) and its candidate shortlist.
+        description: The Descriptor-Matcher (descloc.matching.matcher.MatcherOptions) and its candidate shortlist.
         properties:
           validation_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.15, description: Held-out share of the 3D keypoints (validation grouped by 3D keypoint).}
           grid:
@@ -194,7 +194,7 @@ $defs:
         type: object
         default: {}
         additionalProperties: false
-        description: Query localization (descloc.localize.LocalizeOptions, descloc.pose.PoseOptions, descloc.baseline.BaselineOptions).
+        description: Query localization (descloc.localization.localizers.LocalizeOptions, descloc.localization.robust.PoseOptions, descloc.localization.sfm_baseline.BaselineOptions).
         properties:
           chunks: {type: integer, minimum: 1, default: 2, description: "Independent jobs the query list is split into (with more chunks than queries, the extra ones are empty and valid)."}
           max_query_features: {type: [integer, "null"], minimum: 1, default: null, description: Descriptor-Matcher uses at most this many (largest-scale) query features.}

@@ -1,11 +1,11 @@
-"""Adapter: rule baseline_index -> descloc.baseline.BaselineIndex.build / save."""
+"""Adapter: rule baseline_index -> descloc.localization.sfm_baseline.BaselineIndex.build / save."""
 
 from pathlib import Path
 
-from descloc.baseline import BaselineIndex
 from descloc.datasets.base import read_split
-from descloc.localize import baseline_options
-from descloc.logutil import step_logging
+from descloc.localization.localizers import baseline_options
+from descloc.localization.sfm_baseline import BaselineIndex
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

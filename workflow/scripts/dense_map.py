@@ -1,10 +1,10 @@
-"""Adapter: rule dense_map -> descloc.dense.build_map."""
+"""Adapter: rule dense_map -> descloc.mvs.dense.build_map."""
 
 from pathlib import Path
 
 from descloc.datasets.base import read_split
-from descloc.dense import build_map, map_options, scanner_cloud, write_report
-from descloc.logutil import step_logging
+from descloc.mvs.dense import build_map, map_options, scanner_cloud, write_report
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,10 +1,10 @@
-"""Adapter: rule dense_mvs -> descloc.dense.reconstruct_dense."""
+"""Adapter: rule dense_mvs -> descloc.mvs.dense.reconstruct_dense."""
 
 from pathlib import Path
 
 from descloc.datasets.base import read_split
-from descloc.dense import dense_options, reconstruct_dense, write_report
-from descloc.logutil import step_logging
+from descloc.mvs.dense import dense_options, reconstruct_dense, write_report
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

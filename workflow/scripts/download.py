@@ -1,9 +1,9 @@
-"""Adapter: rule download -> descloc.download.download."""
+"""Adapter: rule download -> descloc.datasets.fetch.download."""
 
 from pathlib import Path
 
-from descloc.download import download
-from descloc.logutil import step_logging
+from descloc.datasets.fetch import download
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule evaluate -> descloc.evaluate.run_evaluate."""
+"""Adapter: rule evaluate -> descloc.evaluation.metrics.run_evaluate."""
 
 from pathlib import Path
 
-from descloc.evaluate import run_evaluate
-from descloc.logutil import step_logging
+from descloc.evaluation.metrics import run_evaluate
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,7 +1,7 @@
 """Adapter: rule extract -> descloc.ingest.extract_downloads."""
 
 from descloc.ingest import extract_downloads
-from descloc.logutil import step_logging
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule features3d -> descloc.features.run_features3d."""
+"""Adapter: rule features3d -> descloc.keypoints3d.features.run_features3d."""
 
 from pathlib import Path
 
-from descloc.features import features3d_options, run_features3d
-from descloc.logutil import step_logging
+from descloc.keypoints3d.features import features3d_options, run_features3d
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from descloc.ingest import ingest_dataset
-from descloc.logutil import step_logging
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule localization_figure -> descloc.figure.run_figure."""
+"""Adapter: rule localization_figure -> descloc.evaluation.query_figure.run_figure."""
 
 from pathlib import Path
 
-from descloc.figure import run_figure
-from descloc.logutil import step_logging
+from descloc.evaluation.query_figure import run_figure
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

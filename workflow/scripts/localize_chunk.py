@@ -1,15 +1,15 @@
-"""Adapter: rule localize_chunk -> descloc.localize.run_localize_chunk."""
+"""Adapter: rule localize_chunk -> descloc.localization.localizers.run_localize_chunk."""
 
 from pathlib import Path
 
-from descloc.localize import (
+from descloc.localization.localizers import (
     LocalizeOptions,
     baseline_options,
     localize_options,
     run_localize_chunk,
     sift_options,
 )
-from descloc.logutil import step_logging
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule localize -> descloc.localize.merge_chunks."""
+"""Adapter: rule localize -> descloc.localization.localizers.merge_chunks."""
 
 from pathlib import Path
 
-from descloc.localize import merge_chunks
-from descloc.logutil import step_logging
+from descloc.localization.localizers import merge_chunks
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

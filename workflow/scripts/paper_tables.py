@@ -1,9 +1,9 @@
-"""Adapter: rules paper_tables / offline_tables -> descloc.paper.write_*_tables."""
+"""Adapter: rules paper_tables / offline_tables -> descloc.evaluation.paper_report.write_*_tables."""
 
 from pathlib import Path
 
-from descloc.logutil import step_logging
-from descloc.paper import write_offline_tables, write_paper_tables
+from descloc.evaluation.paper_report import write_offline_tables, write_paper_tables
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule plots -> descloc.plots.run_plots."""
+"""Adapter: rule plots -> descloc.evaluation.error_plots.run_plots."""
 
 from pathlib import Path
 
-from descloc.logutil import step_logging
-from descloc.plots import run_plots
+from descloc.evaluation.error_plots import run_plots
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

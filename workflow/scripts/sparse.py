@@ -1,9 +1,9 @@
-"""Adapter: rule sparse -> descloc.sparse.run_sparse."""
+"""Adapter: rule sparse -> descloc.sfm.incremental.run_sparse."""
 
 from pathlib import Path
 
-from descloc.logutil import step_logging
-from descloc.sparse import run_sparse, stage_options
+from descloc.sfm.incremental import run_sparse, stage_options
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule synthesize_scene -> descloc.synthetic.generate_scene."""
+"""Adapter: rule synthesize_scene -> descloc.synthetic.scene.generate_scene."""
 
 from pathlib import Path
 
-from descloc.logutil import step_logging
-from descloc.synthetic import SceneOptions, generate_scene
+from descloc.synthetic.scene import SceneOptions, generate_scene
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule train_matcher -> descloc.matcher.run_train_matcher."""
+"""Adapter: rule train_matcher -> descloc.matching.matcher.run_train_matcher."""
 
 from pathlib import Path
 
-from descloc.logutil import step_logging
-from descloc.matcher import matcher_options, run_train_matcher
+from descloc.matching.matcher import matcher_options, run_train_matcher
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

@@ -1,9 +1,9 @@
-"""Adapter: rule train_pairs -> descloc.pairs.run_pairs."""
+"""Adapter: rule train_pairs -> descloc.matching.zeta_pairs.run_pairs."""
 
 from pathlib import Path
 
-from descloc.logutil import step_logging
-from descloc.pairs import pairs_options, run_pairs
+from descloc.matching.zeta_pairs import pairs_options, run_pairs
+from descloc.utils.logs import step_logging
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
 

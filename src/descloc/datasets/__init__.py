@@ -24,7 +24,7 @@ FORMATS: dict[str, str] = {
     "strecha": "strecha",  # Strecha et al. 2008 (.camera files)
     "middlebury": "middlebury",  # Middlebury multi-view stereo (*_par.txt)
     "folder": "folder",  # a plain folder of images, no ground truth
-    "synthetic": "synthetic",  # the embedded synthetic scene, rendered by this workflow
+    "synthetic": "synthetic_scene",  # the embedded synthetic scene, rendered by this workflow
 }
 
 # Which formats define the train/query split themselves.

@@ -36,8 +36,8 @@ import numpy as np
 import pandas as pd
 
 from descloc.errors import InputError, MissingInputError
-from descloc.geometry import Pose
-from descloc.io import read_json, write_csv, write_json
+from descloc.utils.geometry import Pose
+from descloc.utils.io import read_json, write_csv, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -229,7 +229,7 @@ def write_normalized(
     rows = [{"image": r.name, **r.cam_from_world.as_row()} for r in posed if r.cam_from_world]
     write_csv(staging / "gt_poses.csv", pd.DataFrame(rows, columns=POSE_COLUMNS))
 
-    from descloc.pointcloud import read_point_cloud, write_ply
+    from descloc.pointcloud.cloud import read_point_cloud, write_ply
 
     if records.scanner is None:  # a valid PLY without points: dataset.json says "no scanner"
         (staging / "scanner.ply").write_text(EMPTY_PLY)

@@ -37,7 +37,7 @@ import numpy as np
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
-from descloc.geometry import Pose, rotmat_from_quat
+from descloc.utils.geometry import Pose, rotmat_from_quat
 
 logger = logging.getLogger(__name__)
 

@@ -30,7 +30,7 @@ import pycolmap
 from descloc.datasets.base import CAMERA_MODELS, Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import list_images, require_dir, require_finite
 from descloc.errors import InputError, MissingInputError
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 logger = logging.getLogger(__name__)
 

@@ -36,7 +36,7 @@ import numpy as np
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import image_size, is_image, require_dir, require_finite
 from descloc.errors import InputError, MissingInputError
-from descloc.geometry import Pose, nearest_rotation
+from descloc.utils.geometry import Pose, nearest_rotation
 
 logger = logging.getLogger(__name__)
 

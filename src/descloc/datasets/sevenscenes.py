@@ -40,7 +40,7 @@ import numpy as np
 from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 logger = logging.getLogger(__name__)
 

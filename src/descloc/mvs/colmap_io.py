@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from descloc.io import atomic_path
+from descloc.utils.io import atomic_path
 
 _MAX_HEADER = 128  # bytes; a header is three decimal integers and three '&'
 

@@ -1060,7 +1060,7 @@ def read_visibility(vis_path: Path) -> list[NDArray[np.uint32]]:
 def read_fused_visibility(vis_path: Path, images_path: Path) -> list[list[str]]:
     """Per fused point, the names of the images whose depth maps made it: ``fused.ply.vis``
     (indices) with ``fused.ply.images.txt`` (one name per line, the index order), both as
-    :func:`descloc.dense.reconstruct_dense` writes them.
+    :func:`descloc.mvs.dense.reconstruct_dense` writes them.
 
     The ``.vis`` indices are positions in COLMAP's MVS model, i.e. in ``reg_image_ids()`` of
     the workspace's ``sparse/`` model as read from disk (ordered by image id, not by name);

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from descloc.datasets.base import ImageRecord
-from descloc.datasets.synthetic import read as read_synthetic
+from descloc.datasets.synthetic_scene import read as read_synthetic
 
 logger = logging.getLogger(__name__)
 

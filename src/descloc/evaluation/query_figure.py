@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from descloc.geometry import Pose
-from descloc.io import atomic_path
+from descloc.utils.geometry import Pose
+from descloc.utils.io import atomic_path
 
 
 def render_points(
@@ -157,9 +157,9 @@ def figure_items(
     from PIL import Image
 
     from descloc.datasets.base import has_file, read_cameras, read_meta
-    from descloc.localize import is_registered, query_camera, read_inliers
-    from descloc.plots import registered_poses
-    from descloc.pointcloud import read_point_cloud
+    from descloc.evaluation.error_plots import registered_poses
+    from descloc.localization.localizers import is_registered, query_camera, read_inliers
+    from descloc.pointcloud.cloud import read_point_cloud
 
     info = read_meta(Path(meta))
     cloud = read_point_cloud(Path(map_path))

@@ -13,7 +13,6 @@ from typing import Any, Literal
 
 import pycolmap
 
-from descloc.align import AlignOptions, align_to_ground_truth
 from descloc.datasets.base import (
     Camera,
     has_file,
@@ -23,7 +22,8 @@ from descloc.datasets.base import (
     read_split,
 )
 from descloc.errors import InputError, MissingInputError
-from descloc.io import write_json, write_text
+from descloc.sfm.align import AlignOptions, align_to_ground_truth
+from descloc.utils.io import write_json, write_text
 
 logger = logging.getLogger(__name__)
 

@@ -25,7 +25,7 @@ import requests
 from tqdm import tqdm
 
 from descloc.errors import InputError
-from descloc.io import atomic_path
+from descloc.utils.io import atomic_path
 
 logger = logging.getLogger(__name__)
 

@@ -16,8 +16,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from descloc.forest import CompiledForest
-from descloc.io import atomic_path, write_json
+from descloc.matching.forest import CompiledForest
+from descloc.utils.io import atomic_path, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -521,8 +521,8 @@ def run_train_matcher(
     """The stage: ``model/matcher.joblib`` and ``model/validation.json`` from the 3D features,
     the training pairs and their report (``pairs.json``: the α and β the pairs were made
     with, which the hard negatives must respect; no default stands in for them)."""
-    from descloc.features import read_features3d
-    from descloc.pairs import read_pairs, read_pairs_report
+    from descloc.keypoints3d.features import read_features3d
+    from descloc.matching.zeta_pairs import read_pairs, read_pairs_report
 
     f = read_features3d(Path(features_path))
     info = read_pairs_report(Path(pairs_report))

@@ -19,9 +19,8 @@ import pycolmap
 
 from descloc.datasets.base import has_file, read_meta
 from descloc.errors import InputError, MissingInputError
-from descloc.io import write_json, write_text
 from descloc.mvs import CpuStereoOptions, fuse, read_fused_visibility, run_stereo
-from descloc.pointcloud import (
+from descloc.pointcloud.cloud import (
     PointCloud,
     keep_train_supported,
     median_spacing,
@@ -29,6 +28,7 @@ from descloc.pointcloud import (
     statistical_outlier_removal,
     write_ply,
 )
+from descloc.utils.io import write_json, write_text
 
 logger = logging.getLogger(__name__)
 

@@ -18,11 +18,11 @@ import pycolmap
 
 from descloc.datasets.base import Camera, has_file, read_cameras, read_meta, read_split
 from descloc.errors import InputError, MissingInputError
-from descloc.features2d import Features2D, SiftExtractor
-from descloc.geometry import quat_from_rotmat
-from descloc.io import write_csv
-from descloc.pose import PoseOptions, estimate_pose
-from descloc.sparse import SparseOptions
+from descloc.localization.robust import PoseOptions, estimate_pose
+from descloc.sfm.incremental import SparseOptions
+from descloc.sfm.sift import Features2D, SiftExtractor
+from descloc.utils.geometry import quat_from_rotmat
+from descloc.utils.io import write_csv
 
 logger = logging.getLogger(__name__)
 
@@ -195,7 +195,7 @@ class BaselineLocalizer:
         self.options = options
 
     def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
-        from descloc.baseline import localize_baseline
+        from descloc.localization.sfm_baseline import localize_baseline
 
         r = localize_baseline(self.index, features, camera, self.options)
         return QueryResult(
@@ -281,7 +281,7 @@ def read_poses(path: Path, *, columns: list[str] = POSE_COLUMNS[:9]) -> pd.DataF
 def write_inliers(path: Path, results: list[QueryResult]) -> Path:
     """The registered queries' inlier 2D-3D matches (for the localization figure): arrays
     ``names`` and, per query k, ``points2D_k`` (I, 2) and ``points3D_k`` (I, 3)."""
-    from descloc.io import write_npz
+    from descloc.utils.io import write_npz
 
     arrays: dict[str, np.ndarray] = {}
     names = []
@@ -340,15 +340,15 @@ def run_localize_chunk(
     known = read_cameras(Path(cameras)) if has_file(read_meta(Path(meta)), "cameras") else None
     model = pycolmap.Reconstruction(str(model_dir)) if model_dir is not None else None
     if method == "descriptor_matcher":
-        from descloc.features import read_features3d
-        from descloc.matcher import load_matcher
+        from descloc.keypoints3d.features import read_features3d
+        from descloc.matching.matcher import load_matcher
 
         f = read_features3d(Path(features_path))
         localizer: Any = DescriptorMatcherLocalizer(
             load_matcher(Path(matcher_path), f.descriptors), f.points3D, f.descriptors, options
         )
     elif method == "sfm_baseline":
-        from descloc.baseline import BaselineIndex
+        from descloc.localization.sfm_baseline import BaselineIndex
 
         localizer = BaselineLocalizer(BaselineIndex.load(Path(index_path)), baseline_options)
     else:
@@ -421,7 +421,7 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
 
 def baseline_options(params: Mapping[str, Any], *, threads: int, seed: int) -> Any:
     """BaselineOptions from a dataset's validated ``params`` (section localize.baseline)."""
-    from descloc.baseline import BaselineOptions
+    from descloc.localization.sfm_baseline import BaselineOptions
 
     return BaselineOptions(**params["localize"]["baseline"], num_threads=threads, seed=seed)
 

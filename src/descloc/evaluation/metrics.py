@@ -13,9 +13,9 @@ import pandas as pd
 
 from descloc.datasets.base import has_file, read_gt_poses, read_meta, read_split
 from descloc.errors import InputError
-from descloc.geometry import Pose, rotation_error_deg
-from descloc.io import write_csv
-from descloc.localize import is_registered, read_poses
+from descloc.localization.localizers import is_registered, read_poses
+from descloc.utils.geometry import Pose, rotation_error_deg
+from descloc.utils.io import write_csv
 
 ERROR_COLUMNS = ["method", "image", "registered", "position_error", "rotation_error_deg"]
 PERCENTILES = (25, 50, 75, 90, 95)

@@ -15,15 +15,15 @@ from typing import Any, Literal
 
 import numpy as np
 
-from descloc.features3d import (
+from descloc.keypoints3d.sift3d import (
     Sift3DOptions,
     intensity_from_rgb,
     intensity_gradient,
     rift_descriptors,
     sift3d_keypoints,
 )
-from descloc.io import write_json, write_npz
-from descloc.pointcloud import PointCloud, median_spacing, read_point_cloud
+from descloc.pointcloud.cloud import PointCloud, median_spacing, read_point_cloud
+from descloc.utils.io import write_json, write_npz
 
 logger = logging.getLogger(__name__)
 
@@ -101,7 +101,7 @@ def _detect(
                 min_contrast=options.sift_min_contrast,
             ),
         )
-    from descloc.harris3d import Harris3DOptions, harris3d_keypoints
+    from descloc.keypoints3d.harris3d import Harris3DOptions, harris3d_keypoints
 
     pos, _response = harris3d_keypoints(
         cloud.points,

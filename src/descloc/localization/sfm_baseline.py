@@ -63,9 +63,9 @@ import numpy as np
 import pycolmap
 
 from descloc.datasets.base import Camera
-from descloc.features2d import Features2D, read_database_features
-from descloc.io import write_npz
-from descloc.pairs import train_tracks
+from descloc.matching.zeta_pairs import train_tracks
+from descloc.sfm.sift import Features2D, read_database_features
+from descloc.utils.io import write_npz
 
 logger = logging.getLogger(__name__)
 

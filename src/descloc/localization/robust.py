@@ -58,7 +58,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.stats import binom
 
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 logger = logging.getLogger(__name__)
 

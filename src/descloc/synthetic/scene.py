@@ -37,8 +37,8 @@ import pandas as pd
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from descloc.geometry import Pose
-from descloc.io import atomic_path, write_csv, write_json
+from descloc.utils.geometry import Pose
+from descloc.utils.io import atomic_path, write_csv, write_json
 
 logger = logging.getLogger(__name__)
 

@@ -19,9 +19,9 @@ import pycolmap
 from scipy.spatial import cKDTree
 
 from descloc.errors import InputError, MissingInputError
-from descloc.features import Features3D
-from descloc.features2d import read_database_features
-from descloc.io import read_json, write_json, write_npz
+from descloc.keypoints3d.features import Features3D
+from descloc.sfm.sift import read_database_features
+from descloc.utils.io import read_json, write_json, write_npz
 
 logger = logging.getLogger(__name__)
 
@@ -250,7 +250,7 @@ def run_pairs(
 ) -> dict[str, Any]:
     """The stage: ``out`` (``train/pairs.npz``) and ``report_out`` (``train/pairs.json``)."""
     from descloc.datasets.base import read_split
-    from descloc.features import read_features3d
+    from descloc.keypoints3d.features import read_features3d
 
     table = read_split(Path(split))
     train = set(table.loc[table.split == "train", "image"])

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from descloc.io import atomic_path
+from descloc.utils.io import atomic_path
 
 log = logging.getLogger(__name__)
 

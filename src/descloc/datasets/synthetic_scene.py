@@ -1,4 +1,4 @@
-"""Reader of the embedded synthetic scene written by :func:`descloc.synthetic.generate_scene`.
+"""Reader of the embedded synthetic scene written by :func:`descloc.synthetic.scene.generate_scene`.
 
 Every number must be finite: a NaN or infinity in ``scene.json``'s intrinsics (``width
 height fx fy cx cy``) or in a pose of ``poses.csv`` is an error naming the file and the key,
@@ -17,7 +17,7 @@ import pandas as pd
 from descloc.datasets.base import SPLITS, Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import require_finite
 from descloc.errors import InputError, MissingInputError
-from descloc.geometry import Pose
+from descloc.utils.geometry import Pose
 
 INTRINSIC_KEYS = ("width", "height", "fx", "fy", "cx", "cy")
 POSE_COLUMNS = ("qw", "qx", "qy", "qz", "tx", "ty", "tz")

@@ -8,7 +8,8 @@ transcribed exactly as printed; floats drop only trailing zeros (``4.10`` is sto
 printed ``0 .008 m`` (line 209) and stored as 0.008.
 
 Our side comes from ``results/{dataset}/table_all.csv`` (written by
-:func:`descloc.evaluate.run_evaluate`): columns ``method, error, median, p25, p50, p75, p90, p95,
+:func:`descloc.evaluation.metrics.run_evaluate`):
+columns ``method, error, median, p25, p50, p75, p90, p95,
 registered, queries, unit``; rows ``error`` in {position, angle} for the methods
 ``descriptor_matcher`` and ``sfm_baseline``.
 """
@@ -22,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.io import write_csv, write_text
+from descloc.utils.io import write_csv, write_text
 
 PAPER_FILE = "paper/000_78659839a2ad300c.txt"  # relative to the shared folder
 

@@ -2,7 +2,7 @@
 
 The train images' keypoints are the ones in the sparse stage's ``database.db`` (the model's
 tracks index them); a query is extracted later by :class:`SiftExtractor` with the same
-:class:`~descloc.sparse.SparseOptions`: the steps of COLMAP's feature extraction controller
+:class:`~descloc.sfm.incremental.SparseOptions`: the steps of COLMAP's feature extraction controller
 (grey-scale read, ``Bitmap.thumbnail`` to ``max_image_size``, COLMAP's SIFT extractor, keypoints
 scaled back to the original image), in process, so a query's features are exactly what SfM
 would have extracted from it (tested against the database) without a scratch database and a
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from descloc.sparse import SparseOptions, sift_extraction_options
+from descloc.sfm.incremental import SparseOptions, sift_extraction_options
 
 
 @dataclass

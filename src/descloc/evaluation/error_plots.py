@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from descloc.geometry import Pose
-from descloc.io import atomic_path
-from descloc.localize import is_registered
+from descloc.localization.localizers import is_registered
+from descloc.utils.geometry import Pose
+from descloc.utils.io import atomic_path
 
 COLOURS = {"descriptor_matcher": "tab:red", "sfm_baseline": "tab:blue"}
 
@@ -169,7 +169,7 @@ def run_plots(
     """The stage: both figures of a dataset, from its ``split``, ``gt_poses`` and ``meta``
     (dataset.json), ``errors.csv``, the map and each method's poses.csv."""
     from descloc.datasets.base import read_gt_poses, read_meta, read_split
-    from descloc.pointcloud import read_point_cloud
+    from descloc.pointcloud.cloud import read_point_cloud
 
     unit = read_meta(Path(meta)).get("units", "model units")
     table = read_split(Path(split))

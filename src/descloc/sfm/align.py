@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pycolmap
 
-from descloc.geometry import Pose, rotation_error_deg
+from descloc.utils.geometry import Pose, rotation_error_deg
 
 logger = logging.getLogger(__name__)
 

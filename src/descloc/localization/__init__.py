@@ -1,0 +1,3 @@
+"""Query localization: robust absolute pose (P3P + PROSAC/MLESAC), the two localizers and their
+results files.
+"""

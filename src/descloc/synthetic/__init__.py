@@ -1,0 +1,3 @@
+"""The embedded synthetic scene: geometry, procedural textures, a CPU ray caster, camera
+trajectories.
+"""

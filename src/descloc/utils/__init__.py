@@ -1,0 +1,3 @@
+"""Infrastructure shared by every stage: atomic file output, job logging, rotations and
+projections.
+"""
