@@ -25,6 +25,7 @@ import logging
 import os
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -35,8 +36,10 @@ os.environ.setdefault("TQDM_DISABLE", "1")  # before tqdm is imported: no per-im
 import pycolmap  # noqa: E402
 
 from descloc.mvs import CpuStereoOptions, run_cpu_stereo  # noqa: E402
-from descloc.mvs.testing import ground_truth_model  # noqa: E402
 from descloc.synthetic.scene import SceneOptions, generate_scene  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test scenes
+from fixtures.mvs_scene import ground_truth_model  # noqa: E402
 
 BASE_FOCAL = 525.0  # at 640 px width
 

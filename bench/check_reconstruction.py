@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from descloc.datasets.base import read_split
-from descloc.mvs.testing import cloud_metrics, visible_scanner_mask
 from descloc.pointcloud.cloud import read_point_cloud
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test scenes
+from fixtures.mvs_scene import cloud_metrics, visible_scanner_mask  # noqa: E402
 
 
 def report(results: Path, name: str) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
-from dataset_files import dataset_inputs, set_files
+from fixtures.dataset_files import dataset_inputs, set_files
 
 from descloc.datasets.base import read_gt_poses
 from descloc.sfm.align import AlignOptions

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from format_fixtures import ring_poses, write_middlebury, write_strecha
-from workflow_helpers import snakemake, write_user_config
+from fixtures.format_fixtures import ring_poses, write_middlebury, write_strecha
+from fixtures.workflow_helpers import snakemake, write_user_config
 
 K = np.array([[80.0, 0, 48], [0, 80.0, 32], [0, 0, 1]])
 

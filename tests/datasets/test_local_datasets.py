@@ -21,7 +21,7 @@ from descloc.datasets import middlebury, strecha
 from descloc.datasets.base import DatasetRecords, ImageRecord
 from descloc.utils.geometry import Pose, project
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def dataset(data_root: Path, rel: str) -> Path:

@@ -10,6 +10,12 @@ import cv2
 import numpy as np
 import pycolmap
 import pytest
+from fixtures.mvs_scene import (
+    cloud_metrics,
+    ground_truth_model,
+    mesh_distances,
+    read_points,
+)
 
 from descloc.mvs import (
     CpuStereoOptions,
@@ -22,12 +28,6 @@ from descloc.mvs import (
 from descloc.mvs.colmap_io import array_bytes
 from descloc.mvs.cpu_stereo import workspace_views
 from descloc.mvs.dense import DenseOptions, FusionOptions, reconstruct_dense
-from descloc.mvs.testing import (
-    cloud_metrics,
-    ground_truth_model,
-    mesh_distances,
-    read_points,
-)
 from descloc.synthetic.scene import SceneOptions, generate_scene
 
 # 10 train + 2 query views over the whole street corner (3.3 m apart: wide baselines, little

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.mvs_scene import cloud_metrics, mesh_distances, visible_scanner_mask
 
 from descloc.datasets.base import read_split
 from descloc.mvs.dense import DenseOptions, MapOptions, build_map, reconstruct_dense
-from descloc.mvs.testing import cloud_metrics, mesh_distances, visible_scanner_mask
 from descloc.pointcloud.cloud import read_point_cloud
 
 pytestmark = pytest.mark.slow

@@ -17,7 +17,7 @@ from descloc.keypoints3d.sift3d import (
     sift3d_keypoints,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 RIFT_EXPECTED_220 = np.array(
     [0.0052, 0.0349, 0.0647, 0.0881, 0.0042, 0.0131, 0.0346, 0.0030]

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
+from fixtures.mvs_scene import add_tracks
 
 from descloc.datasets.base import Camera
 from descloc.localization.sfm_baseline import (
@@ -18,11 +19,10 @@ from descloc.localization.sfm_baseline import (
     localize_baseline,
     to_pycolmap_camera,
 )
-from descloc.mvs.testing import add_tracks
 from descloc.sfm.sift import Features2D
 from descloc.utils.geometry import Pose, rotation_error_deg
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 WIDTH, HEIGHT, FOCAL = 640, 480, 525.0
 CAMERA = Camera(
     model="PINHOLE", width=WIDTH, height=HEIGHT, params=(FOCAL, FOCAL, WIDTH / 2, HEIGHT / 2)

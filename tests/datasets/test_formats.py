@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
-from format_fixtures import (
+from fixtures.format_fixtures import (
     BundlerCamera,
     look_at,
     ring_poses,

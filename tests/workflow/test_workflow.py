@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from workflow_helpers import REPO, SNAKEMAKE, snakemake, write_user_config
+from fixtures.workflow_helpers import REPO, SNAKEMAKE, snakemake, write_user_config
 
 
 def image_folder(root: Path, n: int) -> Path:

@@ -137,7 +137,7 @@ def test_options_from_config_params() -> None:
 
     cfg = load_config(
         {"datasets": {"synthetic": {"format": "synthetic", "source": {"generate": True}}}},
-        base_dir=Path(__file__).resolve().parents[1],
+        base_dir=Path(__file__).resolve().parents[2],
     )
     opts = features3d_options(cfg.params("synthetic"), detector="sift3d", descriptor="rift")
     assert opts == Features3DOptions()  # the schema's defaults are the dataclass's

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pycolmap
 import pytest
+from fixtures.mvs_scene import ground_truth_model
 
 from descloc.errors import InputError
 from descloc.mvs import read_array, read_visibility
@@ -26,7 +27,6 @@ from descloc.mvs.dense import (
     reconstruct_dense,
     scanner_cloud,
 )
-from descloc.mvs.testing import ground_truth_model
 from descloc.pointcloud.cloud import PointCloud, read_point_cloud, write_ply
 from descloc.synthetic.scene import SceneOptions, generate_scene
 

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TABLES = sorted((REPO / "results").glob("*/table.csv"))
 
 

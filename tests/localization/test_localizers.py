@@ -221,7 +221,7 @@ def test_each_method_gets_only_its_own_parameters() -> None:
     from descloc.config import load_config
     from descloc.localization.localizers import localize_options, localize_params
 
-    repo = P(__file__).resolve().parents[1]
+    repo = P(__file__).resolve().parents[2]
     cfg = load_config(yaml.safe_load((repo / "config/datasets.yaml").read_text()), base_dir=repo)
     params = cfg.params("synthetic")
     dm = localize_params(params, "descriptor_matcher")

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from dataset_files import dataset_inputs
+from fixtures.dataset_files import dataset_inputs
 
 from descloc.errors import InputError
 from descloc.evaluation.metrics import (
