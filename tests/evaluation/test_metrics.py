@@ -1,4 +1,4 @@
-"""Evaluation: errors per query (SPEC.md section 4, 180/pi erratum) and the paper's
+"""Evaluation: errors per query (docs/evaluation.md, 180/pi erratum) and the paper's
 nearest-rank percentile tables, recomputed independently here."""
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from descloc.evaluation.paper_report import (
     write_paper_tables,
 )
 
-# SPEC.md section 4, "paper median (m / deg)".
+# docs/evaluation.md, "paper median (m / deg)".
 SPEC_MEDIANS = {
     "southbuilding": (0.12, 0.61),
     "notredame": (4.04, 4.10),

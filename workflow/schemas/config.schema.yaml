@@ -249,7 +249,7 @@ $defs:
     properties:
       format:
         enum: [cambridge, 7scenes, colmap, bundler, strecha, middlebury, folder, synthetic]
-        description: How the files are laid out and what the poses mean (SPEC.md section 5).
+        description: How the files are laid out and what the poses mean (docs/datasets.md).
       description: {type: string, description: Free text shown in logs and reports.}
       source: {$ref: "#/$defs/source"}
       split: {$ref: "#/$defs/split", default: {}}

@@ -1,4 +1,4 @@
-"""Train/query split policies (SPEC.md section 4) and the frame stride for video datasets."""
+"""Train/query split policies (docs/evaluation.md) and the frame stride for video datasets."""
 
 from __future__ import annotations
 

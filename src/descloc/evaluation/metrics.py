@@ -1,4 +1,4 @@
-"""Evaluation (paper section 4.1, SPEC.md section 4): per-query position and rotation errors
+"""Evaluation (paper section 4.1, docs/evaluation.md): per-query position and rotation errors
 against the ground truth, and the paper's percentile tables (nearest-rank percentiles over the
 registered queries)."""
 

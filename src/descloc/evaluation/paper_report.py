@@ -1,5 +1,5 @@
 """The paper's published numbers (tables 1-8, transcribed as printed) and the comparison tables
-that set our results beside them (SPEC.md section 4).
+that set our results beside them (docs/evaluation.md).
 
 Source: ``paper/000_78659839a2ad300c.txt`` of the project's shared folder (the paper's LaTeX,
 not shipped with the project). Line numbers below are 1-based lines of that file. Values are

@@ -1,7 +1,7 @@
 """The 3D feature stage: keypoints (3D SIFT or Harris 3D) and RIFT descriptors on the dense map.
 
 Scales and radii are multiples of the map's median nearest-neighbour spacing h by default
-(SPEC.md section 2), or absolute values in the map's units with ``units="absolute"``."""
+(docs/conventions.md), or absolute values in the map's units with ``units="absolute"``."""
 
 from __future__ import annotations
 

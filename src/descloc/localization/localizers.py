@@ -106,7 +106,7 @@ def query_camera(
     name: str, cameras: Mapping[str, Camera] | None, model: Any | None
 ) -> pycolmap.Camera:
     """The query's intrinsics: cameras.csv where the dataset gives them, else the SfM model's
-    estimate for that image (the queries are part of the SfM, SPEC.md section 1)."""
+    estimate for that image (the queries are part of the SfM, docs/method.md)."""
     if cameras is not None and name in cameras:
         c = cameras[name]
         return pycolmap.Camera(model=c.model, width=c.width, height=c.height, params=c.params)

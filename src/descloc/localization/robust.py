@@ -1,4 +1,4 @@
-"""Robust absolute pose from 2D-3D matches with very low inlier ratios (SPEC.md section 1, step 9).
+"""Robust absolute pose from 2D-3D matches with very low inlier ratios (docs/method.md, step 9).
 
 Pipeline of :func:`estimate_pose`:
 
@@ -38,14 +38,14 @@ Pipeline of :func:`estimate_pose`:
 
 Inlier threshold: an absolute pixel value (``inlier_threshold_px``, default 12 px) that the
 caller scales with the image: correct matches of this method lie 8-16 px from the projection
-at 3072 px width (3D keypoints and SIFT keypoints are not the same physical point; SPEC.md
+at 3072 px width (3D keypoints and SIFT keypoints are not the same physical point; docs/method.md
 section 6, where 8 px was clearly worse than 16 px), i.e. about 0.5% of the width, so use
 about 16-20 px there and proportionally less (not much under 4 px) on 640 px images. The
 mixture's sigma defaults to half the threshold.
 
 Pixel convention: COLMAP's (top-left pixel centre at (0.5, 0.5)); ``points2D`` and the
 principal point of ``K`` must use the same one, which is all a pinhole projection needs.
-Poses are world-to-camera, ``x_cam = R @ x_world + t`` (SPEC.md section 2).
+Poses are world-to-camera, ``x_cam = R @ x_world + t`` (docs/conventions.md).
 """
 
 from __future__ import annotations

@@ -42,8 +42,8 @@ suits tiny models or a reference run.
 Pose: ``pycolmap.estimate_and_refine_absolute_pose`` (P3P LO-RANSAC + nonlinear refinement),
 inlier threshold ``max_error_px`` in COLMAP pixels (top-left pixel centre at (0.5, 0.5)),
 RANSAC seeded with ``seed``. A query is registered when the pose has at least ``min_inliers``
-inliers (SPEC.md section 1, step 9); otherwise the result says why. Poses are world-to-camera,
-``x_cam = R x + t`` (SPEC.md section 2), in the sparse model's frame (the ground-truth frame
+inliers (docs/method.md, step 9); otherwise the result says why. Poses are world-to-camera,
+``x_cam = R x + t`` (docs/conventions.md), in the sparse model's frame (the ground-truth frame
 where the dataset has one).
 """
 

@@ -1,6 +1,6 @@
 """Rotations, poses and projections.
 
-Conventions (SPEC.md section 2): poses are world-to-camera, ``x_cam = R @ x_world + t``;
+Conventions (docs/conventions.md): poses are world-to-camera, ``x_cam = R @ x_world + t``;
 the camera centre is ``c = -R.T @ t``; quaternions are unit, w first; pixel coordinates
 follow COLMAP (the centre of the top-left pixel is (0.5, 0.5)).
 """
@@ -99,6 +99,6 @@ def project(K: ArrayLike, pose: Pose, points3D: ArrayLike) -> tuple[Array, Array
 
 
 def rotation_error_deg(R_gt: ArrayLike, R_est: ArrayLike) -> float:
-    """Angle of R_gt R_est^T in degrees (SPEC.md section 4, with the 180/pi erratum fixed)."""
+    """Angle of R_gt R_est^T in degrees (docs/evaluation.md, with the 180/pi erratum fixed)."""
     c = (np.trace(np.asarray(R_gt) @ np.asarray(R_est).T) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
