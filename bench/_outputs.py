@@ -9,7 +9,7 @@ from typing import Any
 import yaml
 
 from descloc.config import load_config
-from descloc.datasets.base import read_cameras, read_split
+from descloc.datasets.base import images_in, read_cameras, read_split
 from descloc.keypoints3d.features import read_features3d
 from descloc.localization.localizers import LocalizeOptions, localize_options
 from descloc.matching.matcher import Matcher, load_matcher
@@ -47,7 +47,7 @@ def load_outputs(dataset: str, *, threads: int) -> Outputs:
         params=params,
         results=res,
         images=res / "dataset" / "images",
-        queries=split.loc[split.split == "query", "image"].tolist(),
+        queries=images_in(split, "query"),
         cameras=read_cameras(res / "dataset" / "cameras.csv"),
         options=localize_options(params, threads=threads, seed=cfg.seed),
         features=f,

@@ -1,10 +1,10 @@
 """Benchmark: wall time of each reconstruction stage on a dataset (default herzjesu25).
 
-Runs ingest -> sparse -> dense_mvs -> dense_map through the package functions the workflow
-calls, ``--repeats`` times each in a fresh temporary folder, and prints the median seconds per
-stage with the spread. The baseline in the same run is the sparse stage with COLMAP's default
-8192 features vs ``--baseline-features`` (fewer features), so the ratio is measured on the
-same machine state. Not a test: these machines are shared and noisy.
+Runs ingest -> sparse -> dense_mvs -> dense_map through the steps the workflow's rules call
+(``descloc.steps.<rule>.main``), ``--repeats`` times each in a fresh temporary folder, and
+prints the median seconds per stage with the spread. The baseline in the same run is the
+sparse stage with COLMAP's default 8192 features vs ``--baseline-features`` (fewer features),
+so the ratio is measured on the same machine state. Not a test: these machines are shared and noisy.
 
     .venv/bin/python bench/bench_stages.py --dataset herzjesu25 --repeats 3
 """
@@ -20,10 +20,8 @@ from pathlib import Path
 import yaml
 
 from descloc.config import load_config
-from descloc.datasets.base import read_split
-from descloc.ingest import ingest_dataset
-from descloc.mvs.dense import build_map, dense_options, map_options, reconstruct_dense
-from descloc.sfm.incremental import run_sparse, stage_options
+from descloc.paths import DatasetPaths
+from descloc.steps import dense_map, dense_mvs, ingest, sparse
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -53,41 +51,53 @@ def main() -> None:
     name = args.dataset
     entry, params = cfg.dataset(name), cfg.params(name)
 
-    def inputs(ds: Path) -> dict[str, Path]:
-        """The normalised dataset's files, as the sparse stage takes them."""
-        names = {"split": "split.csv", "cameras": "cameras.csv", "gt_poses": "gt_poses.csv"}
-        return {
-            **{k: ds / v for k, v in names.items()},
-            "meta": ds / "dataset.json",
-            "images": ds / "images",
-        }
+    def options(**sections) -> dict:
+        """The options the workflow gives a step: this dataset's parameters and the seed."""
+        return {"dataset": name, "seed": cfg.seed, **params, **sections}
 
     times: dict[str, list[float]] = {}
     for rep in range(args.repeats):
         with tempfile.TemporaryDirectory(prefix=f"bench_{name}_") as tmp:
-            tmp = Path(tmp)
-            ds = tmp / "dataset"
+            d = DatasetPaths(name, base=Path(tmp))  # the workflow's layout, in tmp
+            ingested = {k: getattr(d, k) for k in ("split", "cameras", "gt_poses", "meta")}
+            ingested["images"] = d.images
             times.setdefault("ingest", []).append(
                 timed(
-                    ingest_dataset,
-                    name=name,
-                    fmt=entry["format"],
+                    ingest.main,
+                    {
+                        "dataset": name,
+                        "seed": cfg.seed,
+                        "format": entry["format"],
+                        "split": entry["split"],
+                        "scanner": entry.get("scanner"),
+                        "link_images": True,
+                    },
                     root=cfg.dataset_root(name),
-                    split=entry["split"],
-                    seed=cfg.seed,
-                    out_dir=ds,
+                    scanner=d.scanner,
+                    **ingested,
                 )
             )
-            opts = stage_options(params, seed=cfg.seed, threads=args.threads)
-            times.setdefault("sparse", []).append(
-                timed(run_sparse, dataset=name, **inputs(ds), out_dir=tmp / "sparse", options=opts)
-            )
-            opts.sfm.max_num_features = args.baseline_features
-            times.setdefault(f"sparse@{args.baseline_features}feat (baseline)", []).append(
-                timed(
-                    run_sparse, dataset=name, **inputs(ds), out_dir=tmp / "sparse_b", options=opts
+            for label, out, features in (
+                ("sparse", d.results / "sparse", params["sparse"]["max_num_features"]),
+                (
+                    f"sparse@{args.baseline_features}feat (baseline)",
+                    d.results / "sparse_b",
+                    args.baseline_features,
+                ),
+            ):
+                sp = {**params["sparse"], "max_num_features": features}
+                times.setdefault(label, []).append(
+                    timed(
+                        sparse.main,
+                        options(sparse=sp),
+                        **ingested,
+                        model=out / "model",
+                        database=out / "database.db",
+                        unregistered=out / "unregistered.txt",
+                        alignment=out / "alignment.json",
+                        threads=args.threads,
+                    )
                 )
-            )
             dense_repeats = args.repeats if args.dense_repeats is None else args.dense_repeats
             if rep >= dense_repeats:
                 print(
@@ -98,28 +108,31 @@ def main() -> None:
                     flush=True,
                 )
                 continue
-            split = read_split(ds / "split.csv")
-            train = set(split.loc[split.split == "train", "image"])
             times.setdefault("dense_mvs", []).append(
                 timed(
-                    reconstruct_dense,
-                    model_dir=tmp / "sparse" / "model",
-                    image_dir=ds / "images",
-                    train=train,
-                    workspace=tmp / "dense" / "workspace",
-                    fused=tmp / "dense" / "fused.ply",
-                    options=dense_options(params, threads=args.threads),
+                    dense_mvs.main,
+                    options(),
+                    model=d.model,
+                    split=d.split,
+                    images=d.images,
+                    workspace=d.workspace,
+                    fused=d.fused,
+                    vis=d.fused_vis,
+                    fused_images=d.fused_images,
+                    report=d.mvs_report,
+                    threads=args.threads,
                 )
             )
             times.setdefault("dense_map", []).append(
                 timed(
-                    build_map,
-                    cloud_path=tmp / "dense" / "fused.ply",
-                    vis_path=tmp / "dense" / "fused.ply.vis",
-                    images_path=tmp / "dense" / "fused.ply.images.txt",
-                    out=tmp / "dense" / "map.ply",
-                    options=map_options(params),
-                    train=train,
+                    dense_map.main,
+                    options(dense={**params["dense"], "map_source": "mvs"}),
+                    cloud=d.fused,
+                    vis=d.fused_vis,
+                    fused_images=d.fused_images,
+                    split=d.split,
+                    map=d.map,
+                    report=d.map_report,
                 )
             )
         print(

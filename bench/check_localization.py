@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from descloc.datasets.base import read_gt_poses, read_split
+from descloc.datasets.base import images_in, read_gt_poses, read_split
 from descloc.evaluation.metrics import localization_errors
 
 REPO = Path(__file__).resolve().parents[1]
@@ -26,7 +26,7 @@ def main() -> None:
     args = ap.parse_args()
     res = REPO / "results" / args.dataset
     split = read_split(res / "dataset" / "split.csv")
-    queries = split.loc[split.split == "query", "image"].tolist()
+    queries = images_in(split, "query")
     gt = read_gt_poses(res / "dataset" / "gt_poses.csv")
     for method in ("descriptor_matcher", "sfm_baseline"):
         path = res / "localize" / method / "details.csv"

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from descloc.datasets.base import read_split
-from descloc.pointcloud.cloud import read_point_cloud
+from descloc.datasets.base import images_in, read_split
+from descloc.pointcloud.formats import read_point_cloud
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test scenes
 from fixtures.mvs_scene import cloud_metrics, visible_scanner_mask  # noqa: E402
@@ -74,7 +74,7 @@ def map_report(base: Path) -> None:
     scene = base / "scene"
     if (scene / "scanner.ply").is_file():
         split = read_split(base / "dataset" / "split.csv")
-        train = split.loc[split.split == "train", "image"].tolist()
+        train = images_in(split, "train")
         ref = read_point_cloud(scene / "scanner.ply").points
         dense = read_point_cloud(base / "dense" / "map.ply").points
         mask = visible_scanner_mask(scene, train, ref)

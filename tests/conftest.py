@@ -10,6 +10,8 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
+from fixtures.dataset_files import dataset_inputs, normalized_outputs, sparse_outputs
+from fixtures.options import step_options
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -106,41 +108,32 @@ OFFICIAL_SPLIT = {
 def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A reduced synthetic scene (24 train + 4 query images), ingested; its scene folder is
     the sibling ``scene``."""
-    from descloc.ingest import ingest_dataset
+    from descloc.steps import ingest
     from descloc.synthetic.scene import SceneOptions, generate_scene
 
     root = tmp_path_factory.mktemp("small_synthetic")
     scene = generate_scene(
         root / "scene", SceneOptions(n_train=24, n_query=4, scanner_points=200_000)
     )
-    return ingest_dataset(
-        name="small",
-        fmt="synthetic",
+    options = {"format": "synthetic", "split": OFFICIAL_SPLIT, "link_images": False}
+    return ingest.main(
+        {"dataset": "small", "seed": 0, "scanner": None, **options},
         root=scene,
-        split=OFFICIAL_SPLIT,
-        seed=0,
-        out_dir=root / "dataset",
-        link_images=False,
-    )
+        **normalized_outputs(root / "dataset"),
+    ).parent
 
 
 @pytest.fixture(scope="session")
 def small_sparse(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The sparse stage run once on the reduced synthetic scene (4096 SIFT features per image);
     returns its output folder (model/, database.db, alignment.json)."""
-    from descloc.sfm.align import AlignOptions
-    from descloc.sfm.incremental import SparseOptions, SparseStageOptions, run_sparse
+    from descloc.steps import sparse
 
     out = tmp_path_factory.mktemp("small_sparse") / "sparse"
-    options = SparseStageOptions(sfm=SparseOptions(max_num_features=4096), align=AlignOptions())
-    run_sparse(
-        dataset="small",
-        split=small_synthetic / "split.csv",
-        cameras=small_synthetic / "cameras.csv",
-        gt_poses=small_synthetic / "gt_poses.csv",
-        meta=small_synthetic / "dataset.json",
-        images=small_synthetic / "images",
-        out_dir=out,
-        options=options,
+    sparse.main(
+        step_options("small", sparse={"max_num_features": 4096}),
+        **dataset_inputs(small_synthetic),
+        **sparse_outputs(out),
+        threads=2,
     )
     return out

@@ -1,27 +1,20 @@
 """The localization figure: the renderer (projection in COLMAP pixels, z-buffer), the figure's
 content (images, inliers and projections where they belong) and its rows built from the
-stage's files with the estimated pose."""
+stage's files (tests/steps/test_localization_figure.py)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-import pandas as pd
 import pycolmap
-from PIL import Image
-from scipy.spatial.transform import Rotation
 
 from descloc.evaluation.query_figure import (
-    figure_items,
     localization_figure,
     localization_figure_of,
     render_points,
 )
-from descloc.localization.localizers import QueryResult, write_inliers, write_results
-from descloc.pointcloud.cloud import PointCloud, write_ply
 from descloc.utils.geometry import Pose
 
 
@@ -71,55 +64,3 @@ def test_figure_draws_the_items(tmp_path: Path) -> None:
     plt.close(fig)
     out = localization_figure(items, tmp_path / "fig.png", title="t")
     assert out.read_bytes()[:4] == b"\x89PNG" and out.stat().st_size > 3000
-
-
-def test_figure_items_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> None:
-    """From the stage's files: with the true pose as the estimate, the inlier 3D points
-    project onto their 2D points, the render is the map seen from that pose, and the
-    caption carries the query's errors from errors.csv in the dataset's unit."""
-    R = Rotation.from_euler("zyx", [25.0, -10.0, 5.0], degrees=True).as_matrix()
-    pose = Pose.from_center(R, np.array([1.0, -0.5, -6.0]))
-    cam = pycolmap.Camera(model="PINHOLE", width=64, height=48, params=[50, 50, 32, 24])
-    rng = np.random.default_rng(1)
-    pts_cam = np.c_[rng.uniform(-1, 1, (30, 2)), rng.uniform(4, 6, 30)]
-    p3d = (pts_cam - pose.t) @ pose.R  # world points
-    p2d = cam.img_from_cam(pts_cam)
-    ds = tmp_path / "dataset"
-    (ds / "images").mkdir(parents=True)
-    Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(ds / "images/q.png")
-    pd.DataFrame(
-        [{"image": "q.png", "model": "PINHOLE", "width": 64, "height": 48, "params": "50 50 32 24"}]
-    ).to_csv(ds / "cameras.csv", index=False)
-    (ds / "dataset.json").write_text(
-        json.dumps({"name": "x", "units": "m", "files": {"cameras": True}})
-    )
-    write_ply(tmp_path / "map.ply", PointCloud(p3d, np.full((30, 3), 200, np.uint8)))
-    r = QueryResult("q.png", True, pose.R, pose.t, 30, 30, 0.1)
-    r.inlier_points2D, r.inlier_points3D = p2d, p3d
-    write_results(tmp_path / "poses.csv", [r])
-    write_inliers(tmp_path / "inliers.npz", [r])
-    pd.DataFrame(
-        [
-            {"method": "descriptor_matcher", "image": "q.png", "registered": True,
-             "position_error": 0.0123, "rotation_error_deg": 0.45},
-            {"method": "sfm_baseline", "image": "q.png", "registered": True,
-             "position_error": 9.0, "rotation_error_deg": 9.0},
-        ]
-    ).to_csv(tmp_path / "errors.csv", index=False)  # fmt: skip
-    (item,) = figure_items(
-        cameras=ds / "cameras.csv",
-        meta=ds / "dataset.json",
-        images=ds / "images",
-        model_dir=tmp_path / "no_model",  # not read: the dataset has intrinsics
-        map_path=tmp_path / "map.ply",
-        poses_csv=tmp_path / "poses.csv",
-        inlier_files=[tmp_path / "inliers.npz"],
-        errors_csv=tmp_path / "errors.csv",
-    )
-    np.testing.assert_allclose(item["projected"], p2d, atol=1e-3)  # float32 round trips
-    np.testing.assert_allclose(item["points2D"], p2d, atol=1e-3)
-    np.testing.assert_array_equal(
-        item["render"], render_points(p3d, np.full((30, 3), 200, np.uint8), pose, cam)
-    )
-    assert (item["render"] == 200).all(axis=2).sum() >= 30  # the map is in view
-    assert item["caption"].endswith("(error 0.0123 m, 0.45 deg)")

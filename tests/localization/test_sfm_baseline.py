@@ -12,12 +12,11 @@ import pycolmap
 import pytest
 from fixtures.mvs_scene import add_tracks
 
-from descloc.datasets.base import Camera
+from descloc.datasets.base import Camera, images_in
 from descloc.localization.sfm_baseline import (
     BaselineIndex,
     BaselineOptions,
     localize_baseline,
-    to_pycolmap_camera,
 )
 from descloc.sfm.sift import Features2D
 from descloc.utils.geometry import Pose, rotation_error_deg
@@ -167,12 +166,12 @@ def test_build_match_and_localize_synthetic(scene: Scene, kind: str) -> None:
     assert correct.sum() > 0.9 * n_visible, "the ratio test rejects correct matches"
     assert np.unique(pt).size == pt.size and np.unique(kp).size == kp.size  # one-to-one
 
-    result = localize_baseline(index, features, to_pycolmap_camera(CAMERA), options)
+    result = localize_baseline(index, features, CAMERA.to_pycolmap(), options)
     assert result.registered, result.reason
     assert result.reason == ""
     assert result.num_matches == kp.size and result.num_inliers >= 0.95 * correct.sum()
     assert set(result.seconds) == {"match", "pose"}
-    again = localize_baseline(index, features, to_pycolmap_camera(CAMERA), options)
+    again = localize_baseline(index, features, CAMERA.to_pycolmap(), options)
     np.testing.assert_array_equal(again.cam_from_world_R, result.cam_from_world_R)  # seeded
     np.testing.assert_array_equal(again.cam_from_world_t, result.cam_from_world_t)
     pos, rot = _errors(scene.query_pose, result.cam_from_world_R, result.cam_from_world_t)
@@ -271,7 +270,7 @@ def test_load_missing_file_raises(tmp_path: Path) -> None:
 def test_unmatched_query_is_reported_not_raised(scene: Scene) -> None:
     options = BaselineOptions()
     index = BaselineIndex.build(scene.model, scene.database, scene.train, options)
-    camera = to_pycolmap_camera(CAMERA)
+    camera = CAMERA.to_pycolmap()
     rng = np.random.default_rng(5)
     # no keypoints at all
     empty = Features2D(np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
@@ -320,8 +319,8 @@ def test_herzjesu25_queries() -> None:
 
     dataset = HERZJESU / "dataset"
     split = read_split(dataset / "split.csv")
-    train = set(split.loc[split.split == "train", "image"])
-    queries = sorted(split.loc[split.split == "query", "image"])
+    train = set(images_in(split, "train"))
+    queries = sorted(images_in(split, "query"))
     assert len(queries) == 5
     cameras, gt = read_cameras(dataset / "cameras.csv"), read_gt_poses(dataset / "gt_poses.csv")
     options = BaselineOptions()
@@ -330,7 +329,7 @@ def test_herzjesu25_queries() -> None:
     features = read_database_features(database, queries)
     pos, rot = [], []
     for name in queries:
-        r = localize_baseline(index, features[name], to_pycolmap_camera(cameras[name]), options)
+        r = localize_baseline(index, features[name], cameras[name].to_pycolmap(), options)
         assert r.registered, f"{name}: {r.reason}"
         p, a = _errors(gt[name], r.cam_from_world_R, r.cam_from_world_t)
         pos.append(p)

@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from fixtures.dataset_files import normalized_outputs
 
-from descloc.datasets.base import read_cameras, read_gt_poses, read_split
-from descloc.ingest import ingest_dataset
+from descloc.datasets.base import images_in, read_cameras, read_gt_poses, read_split
+from descloc.steps import ingest
 from descloc.utils.geometry import project
 
 EVERY_5TH = {
@@ -27,7 +28,8 @@ def ingest_real(data_root: Path, rel: str, fmt: str, out: Path) -> Path:
     root = data_root / rel
     if not root.is_dir():
         pytest.skip(f"{rel} not found at {root}: the real datasets live in ../shared/data")
-    return ingest_dataset(name=fmt, fmt=fmt, root=root, split=EVERY_5TH, seed=0, out_dir=out)
+    options = {"dataset": fmt, "format": fmt, "split": EVERY_5TH, "seed": 0, "scanner": None}
+    return ingest.main(options, root=root, **normalized_outputs(out)).parent
 
 
 def K(params: tuple[float, ...]) -> np.ndarray:
@@ -39,7 +41,7 @@ def test_herzjesu_normalised(data_root, tmp_path):
     out = ingest_real(data_root, "strecha/Herz-Jesus-P25", "strecha", tmp_path / "hj")
     split = read_split(out / "split.csv")
     assert len(split) == 25
-    assert split.loc[split.split == "query", "image"].tolist() == [
+    assert images_in(split, "query") == [
         "0000.jpg",
         "0005.jpg",
         "0010.jpg",

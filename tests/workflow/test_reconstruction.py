@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from fixtures.mvs_scene import cloud_metrics, mesh_distances, visible_scanner_mask
 
-from descloc.datasets.base import read_split
-from descloc.mvs.dense import DenseOptions, MapOptions, build_map, reconstruct_dense
-from descloc.pointcloud.cloud import read_point_cloud
+from descloc.datasets.base import images_in, read_split
+from descloc.mvs.dense import DenseOptions, reconstruct_dense
+from descloc.pointcloud.formats import read_point_cloud
+from descloc.pointcloud.map_cloud import MapOptions, build_map
 
 pytestmark = pytest.mark.slow
 
@@ -27,7 +28,7 @@ def test_map_matches_the_scanner_cloud(
     assert report["train"]["position_median"] < 0.005 * scene_size
 
     split = read_split(small_synthetic / "split.csv")
-    train = set(split.loc[split.split == "train", "image"])
+    train = set(images_in(split, "train"))
     mvs = reconstruct_dense(
         model_dir=small_sparse / "model",
         image_dir=small_synthetic / "images",

@@ -14,6 +14,8 @@ import pytest
 import yaml
 from fixtures.workflow_helpers import REPO, SNAKEMAKE, snakemake, write_user_config
 
+from descloc.datasets.base import images_in
+
 
 def image_folder(root: Path, n: int) -> Path:
     rng = np.random.default_rng(0)
@@ -76,7 +78,7 @@ def test_user_folder_dataset_is_ingested(tmp_path):
     assert proc.returncode == 0, proc.stderr + proc.stdout
     ds = work / "results" / "mine" / "dataset"
     split = pd.read_csv(ds / "split.csv")
-    assert split.loc[split.split == "query", "image"].tolist() == ["img00.jpg", "img05.jpg"]
+    assert images_in(split, "query") == ["img00.jpg", "img05.jpg"]
     meta = json.loads((ds / "dataset.json").read_text())
     assert meta["counts"] == {
         "images": 10,
@@ -152,7 +154,7 @@ def test_download_extract_ingest_through_the_workflow(tmp_path, server):
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert (work / "resources/web/downloads/photos.zip").is_file()
     split = pd.read_csv(work / "results/web/dataset/split.csv")
-    assert split.loc[split.split == "query", "image"].tolist() == ["img00.jpg", "img03.jpg"]
+    assert images_in(split, "query") == ["img00.jpg", "img03.jpg"]
 
     # a tampered archive (the served bytes no longer match the configured sha256) stops the
     # download step with both digests named, and no archive is left under its final name
@@ -258,7 +260,7 @@ def test_readme_own_data_command_works_as_written(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr + proc.stdout
     split = pd.read_csv(checkout / "results/office/dataset/split.csv")
-    assert split.loc[split.split == "query", "image"].tolist() == ["img00.jpg"]
+    assert images_in(split, "query") == ["img00.jpg"]
 
 
 def test_summary_of_a_missing_root_is_one_message(tmp_path):

@@ -7,10 +7,12 @@ sys.path.insert(
     0, str(Path(workflow.basedir) / "src")
 )  # the package, when not installed
 
-from descloc.evaluation import paper_report as paper
 from descloc.config import ConfigError, load_config, missing_source
-from descloc.mvs.dense import DENSE_MAP_KEYS, DENSE_MVS_KEYS
+from descloc.evaluation import paper_numbers
 from descloc.localization.localizers import localize_params
+from descloc.mvs.dense import DENSE_MVS_KEYS
+from descloc.paths import METHODS, DatasetPaths
+from descloc.pointcloud.map_cloud import DENSE_MAP_KEYS
 
 try:
     CFG = load_config(
@@ -23,29 +25,37 @@ except ConfigError as err:
 
 DATASETS = CFG.datasets
 TARGETS = CFG.raw["targets"]
+# the paper's tables 1-7 in its order, and the datasets available offline
+PAPER_DATASETS = list(paper_numbers.PAPER_DATASETS)
+OFFLINE_DATASETS = list(paper_numbers.OFFLINE_DATASETS)
 
 
 wildcard_constraints:
     dataset="|".join(DATASETS),
     detector="sift3d|harris3d",
     descriptor="rift",
-    method="descriptor_matcher|sfm_baseline",
+    method="|".join(METHODS),
     chunk=r"\d+",
 
 
-def stage_params(*sections, keys=None):
-    """A params function giving a rule only its config sections (and, for a section named
-    in ``keys``, only those of its keys), so that a change elsewhere in the configuration
-    does not re-run it."""
+def step_options(*sections, keys=None, seed=False, extra=None):
+    """The ``options`` params function of a rule (what its step's ``main`` gets first): the
+    dataset's name, only the config sections the step reads (and, for a section named in
+    ``keys``, only those of its keys), the seed where the step draws random numbers, and the
+    entries of ``extra(wildcards)``; so that a change elsewhere in the configuration does
+    not re-run the rule."""
 
-    def params(wc):
+    def options(wc):
         p = CFG.params(wc.dataset)
-        out = {s: p[s] for s in sections}
+        out = {"dataset": wc.dataset, **{s: p[s] for s in sections}}
         for s, wanted in (keys or {}).items():
             out[s] = {k: v for k, v in out[s].items() if k in wanted}
+        if seed:
+            out["seed"] = CFG.seed
+        out.update(extra(wc) if extra else {})
         return out
 
-    return params
+    return options
 
 
 def download_item(wildcards):
@@ -58,14 +68,20 @@ def download_item(wildcards):
     )
 
 
+def downloads(wildcards):
+    """Every configured archive of ``wildcards.dataset``, as downloaded."""
+    d = DatasetPaths(wildcards.dataset)
+    return [str(d.download(item["filename"])) for item in CFG.downloads(wildcards.dataset)]
+
+
 def ingest_input(wildcards):
     """What ingestion reads: a local folder, the extracted downloads, or the rendered scene."""
     name = wildcards.dataset
     kind = CFG.source_kind(name)
     if kind == "download":
-        return {"source": f"resources/{name}/extracted"}
+        return {"source": str(DatasetPaths(name).extracted)}
     if kind == "generate":
-        return {"source": f"results/{name}/scene"}
+        return {"source": str(DatasetPaths(name).scene)}
     problem = missing_source(CFG, name)
     if problem:
         raise WorkflowError(problem)
@@ -75,66 +91,83 @@ def ingest_input(wildcards):
 
 
 def dataset_root(wildcards):
+    """The folder the format reader reads (inside the ingest input)."""
     name = wildcards.dataset
-    scene = (
-        Path(f"results/{name}/scene") if CFG.source_kind(name) == "generate" else None
-    )
+    generated = CFG.source_kind(name) == "generate"
+    scene = DatasetPaths(name).scene if generated else None
     return str(CFG.dataset_root(name, scene_dir=scene))
+
+
+def ingest_options(wildcards):
+    d = CFG.dataset(wildcards.dataset)
+    return {
+        "format": d["format"],
+        "split": d["split"],
+        "scanner": d.get("scanner"),
+        "link_images": CFG.params(wildcards.dataset)["ingest"]["link_images"],
+    }
 
 
 def map_input(wildcards):
     """The cloud the map is built from: the fused MVS cloud or the dataset's scanner.ply."""
-    name = wildcards.dataset
-    if CFG.params(name)["dense"]["map_source"] == "scanner":
+    d = DatasetPaths(wildcards.dataset)
+    if CFG.params(wildcards.dataset)["dense"]["map_source"] == "scanner":
         # ingestion always writes scanner.ply; dataset.json says whether it holds a cloud
-        return {
-            "meta": f"results/{name}/dataset/dataset.json",
-            "scanner": f"results/{name}/dataset/scanner.ply",
-        }
+        return {"meta": str(d.meta), "scanner": str(d.scanner)}
     return {
-        "cloud": f"results/{name}/dense/fused.ply",
-        "vis": f"results/{name}/dense/fused.ply.vis",
-        "images": f"results/{name}/dense/fused.ply.images.txt",
-        "split": f"results/{name}/dataset/split.csv",
+        "cloud": str(d.fused),
+        "vis": str(d.fused_vis),
+        "fused_images": str(d.fused_images),
+        "split": str(d.split),
     }
 
 
 def features3d_for_training(wildcards):
     """The 3D features of the configured detector/descriptor: what the matcher trains on."""
     f = CFG.params(wildcards.dataset)["features3d"]
-    return (
-        f"results/{wildcards.dataset}/features3d/{f['detector']}_{f['descriptor']}.npz"
-    )
-
-
-METHODS = ["descriptor_matcher", "sfm_baseline"]
-# the paper's tables 1-7 in its order, and the datasets available offline
-PAPER_DATASETS = list(paper.PAPER_DATASETS)
-OFFLINE_DATASETS = list(paper.OFFLINE_DATASETS)
+    d = DatasetPaths(wildcards.dataset)
+    return str(d.features3d(f["detector"], f["descriptor"]))
 
 
 def localize_input(wildcards):
     """What one chunk of queries needs, per method."""
-    d = wildcards.dataset
+    d = DatasetPaths(wildcards.dataset)
     common = {
-        "split": f"results/{d}/dataset/split.csv",
-        "cameras": f"results/{d}/dataset/cameras.csv",
-        "images": f"results/{d}/dataset/images",
-        "meta": f"results/{d}/dataset/dataset.json",
-        "model": f"results/{d}/sparse/model",
+        "split": str(d.split),
+        "cameras": str(d.cameras),
+        "images": str(d.images),
+        "meta": str(d.meta),
+        "model": str(d.model),
     }
     if wildcards.method == "descriptor_matcher":
         return {
             **common,
-            "matcher": f"results/{d}/model/matcher.joblib",
+            "matcher": str(d.matcher),
             "features": features3d_for_training(wildcards),
         }
-    return {**common, "index": f"results/{d}/model/baseline_index.npz"}
+    return {**common, "index": str(d.baseline_index)}
+
+
+def localize_options(wildcards):
+    """What a localize_chunk job reads of the configuration: its method's parameters only."""
+    return {
+        "dataset": wildcards.dataset,
+        "method": wildcards.method,
+        "chunk": int(wildcards.chunk),
+        "chunks": CFG.params(wildcards.dataset)["localize"]["chunks"],
+        "seed": CFG.seed,
+        **localize_params(CFG.params(wildcards.dataset), wildcards.method),
+    }
 
 
 def localize_chunks(wildcards):
     n = CFG.params(wildcards.dataset)["localize"]["chunks"]
-    return [
-        f"results/{wildcards.dataset}/localize/{wildcards.method}/chunks/{k}.csv"
-        for k in range(n)
-    ]
+    d = DatasetPaths(wildcards.dataset)
+    return [str(d.chunk(wildcards.method, k)) for k in range(n)]
+
+
+def figure_inliers(wildcards):
+    """The Descriptor-Matcher's inlier matches, one file per chunk."""
+    n = CFG.params(wildcards.dataset)["localize"]["chunks"]
+    d = DatasetPaths(wildcards.dataset)
+    return [str(d.chunk_inliers("descriptor_matcher", k)) for k in range(n)]

@@ -6,7 +6,7 @@ rule dense_mvs:
     output:
         fused="results/{dataset}/dense/fused.ply",
         vis="results/{dataset}/dense/fused.ply.vis",
-        images="results/{dataset}/dense/fused.ply.images.txt",
+        fused_images="results/{dataset}/dense/fused.ply.images.txt",
         report="results/{dataset}/dense/mvs.json",
     log:
         "logs/dense_mvs/{dataset}.log",
@@ -16,7 +16,7 @@ rule dense_mvs:
     resources:
         mem_mb=12000,
     params:
-        params=stage_params("dense", "deterministic", keys={"dense": DENSE_MVS_KEYS}),
+        options=step_options("dense", "deterministic", keys={"dense": DENSE_MVS_KEYS}),
         # undistorted images and depth/normal maps, kept between runs so that a killed run
         # resumes; stamped with what they were made from and rebuilt when that changes
         workspace="results/{dataset}/dense/workspace",
@@ -35,6 +35,6 @@ rule dense_map:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("dense", keys={"dense": DENSE_MAP_KEYS}),
+        options=step_options("dense", keys={"dense": DENSE_MAP_KEYS}),
     script:
         "../scripts/dense_map.py"

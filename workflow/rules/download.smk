@@ -1,27 +1,30 @@
 rule download:
     output:
-        "resources/{dataset}/downloads/{filename}",
+        archive="resources/{dataset}/downloads/{filename}",
     log:
         "logs/download/{dataset}/{filename}.log",
     retries: 1
     params:
-        url=lambda wc: download_item(wc)["url"],
-        sha256=lambda wc: download_item(wc)["sha256"],
+        options=lambda wc: {
+            "dataset": wc.dataset,
+            "url": download_item(wc)["url"],
+            "sha256": download_item(wc)["sha256"],
+        },
     script:
         "../scripts/download.py"
 
 
 rule extract:
     input:
-        lambda wc: [
-            f"resources/{wc.dataset}/downloads/{item['filename']}"
-            for item in CFG.downloads(wc.dataset)
-        ],
+        archives=downloads,
     output:
         extracted=directory("resources/{dataset}/extracted"),
     log:
         "logs/extract/{dataset}.log",
     params:
-        nested=lambda wc: CFG.dataset(wc.dataset)["source"]["nested"],
+        options=lambda wc: {
+            "dataset": wc.dataset,
+            "nested": CFG.dataset(wc.dataset)["source"]["nested"],
+        },
     script:
         "../scripts/extract.py"

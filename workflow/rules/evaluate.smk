@@ -1,6 +1,6 @@
 rule evaluate:
     input:
-        poses=expand("results/{{dataset}}/localize/{method}/poses.csv", method=METHODS),
+        poses=[str(P.poses(m)) for m in METHODS],
         split="results/{dataset}/dataset/split.csv",
         gt_poses="results/{dataset}/dataset/gt_poses.csv",
         meta="results/{dataset}/dataset/dataset.json",
@@ -19,7 +19,7 @@ rule evaluate:
     log:
         "logs/evaluate/{dataset}.log",
     params:
-        methods=METHODS,
+        options=lambda wc: {"dataset": wc.dataset, "methods": list(METHODS)},
     script:
         "../scripts/evaluate.py"
 
@@ -28,7 +28,7 @@ rule plots:
     input:
         errors="results/{dataset}/errors.csv",
         map="results/{dataset}/dense/map.ply",
-        poses=expand("results/{{dataset}}/localize/{method}/poses.csv", method=METHODS),
+        poses=[str(P.poses(m)) for m in METHODS],
         split="results/{dataset}/dataset/split.csv",
         gt_poses="results/{dataset}/dataset/gt_poses.csv",
         meta="results/{dataset}/dataset/dataset.json",
@@ -46,7 +46,7 @@ rule plots:
     log:
         "logs/plots/{dataset}.log",
     params:
-        methods=METHODS,
+        options=lambda wc: {"dataset": wc.dataset, "methods": list(METHODS)},
     script:
         "../scripts/plots.py"
 
@@ -59,7 +59,7 @@ rule paper_tables:
     log:
         "logs/paper_tables/paper.log",
     params:
-        datasets=PAPER_DATASETS,
+        options={"datasets": PAPER_DATASETS},
     script:
         "../scripts/paper_tables.py"
 
@@ -72,19 +72,16 @@ rule offline_tables:
     log:
         "logs/paper_tables/offline.log",
     params:
-        datasets=OFFLINE_DATASETS,
+        options={"datasets": OFFLINE_DATASETS},
     script:
-        "../scripts/paper_tables.py"
+        "../scripts/offline_tables.py"
 
 
 rule localization_figure:
     input:
         map="results/{dataset}/dense/map.ply",
         poses="results/{dataset}/localize/descriptor_matcher/poses.csv",
-        inliers=lambda wc: [
-            f"results/{wc.dataset}/localize/descriptor_matcher/chunks/{k}.inliers.npz"
-            for k in range(CFG.params(wc.dataset)["localize"]["chunks"])
-        ],
+        inliers=figure_inliers,
         errors="results/{dataset}/errors.csv",
         cameras="results/{dataset}/dataset/cameras.csv",
         images="results/{dataset}/dataset/images",
@@ -98,5 +95,7 @@ rule localization_figure:
         ),
     log:
         "logs/localization_figure/{dataset}.log",
+    params:
+        options=lambda wc: {"dataset": wc.dataset, "max_queries": 3},
     script:
         "../scripts/localization_figure.py"

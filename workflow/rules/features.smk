@@ -11,7 +11,10 @@ rule features3d:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("features3d"),
+        options=step_options(
+            "features3d",
+            extra=lambda wc: {"detector": wc.detector, "descriptor": wc.descriptor},
+        ),
     script:
         "../scripts/features3d.py"
 
@@ -30,7 +33,6 @@ rule train_pairs:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("pairs"),
-        seed=CFG.seed,
+        options=step_options("pairs", seed=True),
     script:
         "../scripts/train_pairs.py"

@@ -9,8 +9,7 @@ rule synthesize_scene:
     resources:
         mem_mb=4000,
     params:
-        options=lambda wc: CFG.params(wc.dataset)["synthetic"],
-        seed=CFG.seed,
+        options=step_options("synthetic", seed=True),
     script:
         "../scripts/synthesize_scene.py"
 
@@ -31,11 +30,7 @@ rule ingest:
     log:
         "logs/ingest/{dataset}.log",
     params:
-        root=dataset_root,
-        fmt=lambda wc: CFG.dataset(wc.dataset)["format"],
-        split=lambda wc: CFG.dataset(wc.dataset)["split"],
-        link=lambda wc: CFG.params(wc.dataset)["ingest"]["link_images"],
-        scanner=lambda wc: CFG.dataset(wc.dataset).get("scanner"),
-        seed=CFG.seed,
+        options=step_options(seed=True, extra=ingest_options),
+        root=dataset_root,  # the folder the format reader reads, inside the source
     script:
         "../scripts/ingest.py"

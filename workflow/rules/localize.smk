@@ -8,8 +8,7 @@ rule baseline_index:
     log:
         "logs/baseline_index/{dataset}.log",
     params:
-        params=stage_params("localize", keys={"localize": ("baseline",)}),
-        seed=CFG.seed,
+        options=step_options("localize", keys={"localize": ("baseline",)}, seed=True),
     script:
         "../scripts/baseline_index.py"
 
@@ -28,9 +27,7 @@ rule localize_chunk:
     resources:
         mem_mb=6000,
     params:
-        params=lambda wc: localize_params(CFG.params(wc.dataset), wc.method),
-        chunks=lambda wc: CFG.params(wc.dataset)["localize"]["chunks"],
-        seed=CFG.seed,
+        options=localize_options,
     script:
         "../scripts/localize_chunk.py"
 
@@ -43,5 +40,7 @@ rule localize:
         details="results/{dataset}/localize/{method}/details.csv",
     log:
         "logs/localize/{dataset}_{method}.log",
+    params:
+        options=lambda wc: {"dataset": wc.dataset, "method": wc.method},
     script:
-        "../scripts/localize_merge.py"
+        "../scripts/localize.py"

@@ -14,7 +14,6 @@ rule train_matcher:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("matcher"),
-        seed=CFG.seed,
+        options=step_options("matcher", seed=True),
     script:
         "../scripts/train_matcher.py"

@@ -18,7 +18,6 @@ rule sparse:
     resources:
         mem_mb=8000,
     params:
-        params=stage_params("sparse", "align", "deterministic"),
-        seed=CFG.seed,
+        options=step_options("sparse", "align", "deterministic", seed=True),
     script:
         "../scripts/sparse.py"

@@ -1,19 +1,15 @@
-"""Adapter: rule baseline_index -> descloc.localization.sfm_baseline.BaselineIndex.build / save."""
+"""Rule baseline_index: descloc.steps.baseline_index.main."""
 
-from pathlib import Path
-
-from descloc.datasets.base import read_split
-from descloc.localization.localizers import baseline_options
-from descloc.localization.sfm_baseline import BaselineIndex
-from descloc.utils.logs import step_logging
+from descloc.steps.baseline_index import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="baseline_index", dataset=snakemake.wildcards.dataset):
-    split = read_split(Path(snakemake.input.split))
-    BaselineIndex.build(
-        Path(snakemake.input.model),
-        Path(snakemake.input.database),
-        set(split.loc[split.split == "train", "image"]),
-        baseline_options(snakemake.params.params, threads=1, seed=snakemake.params.seed),
-    ).save(Path(snakemake.output.index))
+main(
+    sm.params.options,
+    model=sm.input.model,
+    database=sm.input.database,
+    split=sm.input.split,
+    index=sm.output.index,
+    log=sm.log[0],
+)

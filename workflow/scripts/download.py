@@ -1,11 +1,12 @@
-"""Adapter: rule download -> descloc.datasets.fetch.download."""
+"""Rule download: descloc.steps.download.main."""
 
-from pathlib import Path
-
-from descloc.datasets.fetch import download
-from descloc.utils.logs import step_logging
+from descloc.steps.download import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="download", dataset=snakemake.wildcards.dataset):
-    download(snakemake.params.url, Path(snakemake.output[0]), sha256=snakemake.params.sha256)
+main(
+    sm.params.options,
+    archive=sm.output.archive,
+    log=sm.log[0],
+)

@@ -1,19 +1,18 @@
-"""Adapter: rule evaluate -> descloc.evaluation.metrics.run_evaluate."""
+"""Rule evaluate: descloc.steps.evaluate.main."""
 
-from pathlib import Path
-
-from descloc.evaluation.metrics import run_evaluate
-from descloc.utils.logs import step_logging
+from descloc.steps.evaluate import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="evaluate", dataset=snakemake.wildcards.dataset):
-    run_evaluate(
-        split=Path(snakemake.input.split),
-        gt_poses=Path(snakemake.input.gt_poses),
-        meta=Path(snakemake.input.meta),
-        poses=dict(zip(snakemake.params.methods, map(Path, snakemake.input.poses), strict=True)),
-        errors_out=Path(snakemake.output.errors),
-        table_out=Path(snakemake.output.table),
-        table_all_out=Path(snakemake.output.table_all),
-    )
+main(
+    sm.params.options,
+    poses=list(sm.input.poses),
+    split=sm.input.split,
+    gt_poses=sm.input.gt_poses,
+    meta=sm.input.meta,
+    errors=sm.output.errors,
+    table=sm.output.table,
+    table_all=sm.output.table_all,
+    log=sm.log[0],
+)

@@ -1,13 +1,13 @@
-"""Adapter: rule extract -> descloc.ingest.extract_downloads."""
+"""Rule extract: descloc.steps.extract.main."""
 
-from descloc.ingest import extract_downloads
-from descloc.utils.logs import step_logging
+from descloc.steps.extract import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="extract", dataset=snakemake.wildcards.dataset):
-    extract_downloads(
-        list(snakemake.input),
-        snakemake.output.extracted,
-        nested=bool(snakemake.params.nested),
-    )
+main(
+    sm.params.options,
+    archives=list(sm.input.archives),
+    extracted=sm.output.extracted,
+    log=sm.log[0],
+)

@@ -1,19 +1,14 @@
-"""Adapter: rule features3d -> descloc.keypoints3d.features.run_features3d."""
+"""Rule features3d: descloc.steps.features3d.main."""
 
-from pathlib import Path
-
-from descloc.keypoints3d.features import features3d_options, run_features3d
-from descloc.utils.logs import step_logging
+from descloc.steps.features3d import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-wc = snakemake.wildcards
-with step_logging(snakemake.log[0], step="features3d", dataset=wc.dataset):
-    run_features3d(
-        map_path=Path(snakemake.input.map),
-        out=Path(snakemake.output.features),
-        report_out=Path(snakemake.output.report),
-        options=features3d_options(
-            snakemake.params.params, detector=wc.detector, descriptor=wc.descriptor
-        ),
-    )
+main(
+    sm.params.options,
+    map=sm.input.map,
+    features=sm.output.features,
+    report=sm.output.report,
+    log=sm.log[0],
+)

@@ -1,20 +1,18 @@
-"""Adapter: rule ingest -> descloc.ingest.ingest_dataset."""
+"""Rule ingest: descloc.steps.ingest.main."""
 
-from pathlib import Path
-
-from descloc.ingest import ingest_dataset
-from descloc.utils.logs import step_logging
+from descloc.steps.ingest import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="ingest", dataset=snakemake.wildcards.dataset):
-    ingest_dataset(
-        name=snakemake.wildcards.dataset,
-        fmt=snakemake.params.fmt,
-        root=snakemake.params.root,
-        split=snakemake.params.split,
-        seed=snakemake.params.seed,
-        out_dir=Path(snakemake.output.meta).parent,
-        link_images=snakemake.params.link,
-        scanner=snakemake.params.scanner,
-    )
+main(
+    sm.params.options,
+    root=sm.params.root,
+    split=sm.output.split,
+    cameras=sm.output.cameras,
+    gt_poses=sm.output.gt_poses,
+    scanner=sm.output.scanner,
+    images=sm.output.images,
+    meta=sm.output.meta,
+    log=sm.log[0],
+)

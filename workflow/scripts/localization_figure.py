@@ -1,22 +1,20 @@
-"""Adapter: rule localization_figure -> descloc.evaluation.query_figure.run_figure."""
+"""Rule localization_figure: descloc.steps.localization_figure.main."""
 
-from pathlib import Path
-
-from descloc.evaluation.query_figure import run_figure
-from descloc.utils.logs import step_logging
+from descloc.steps.localization_figure import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="figure", dataset=snakemake.wildcards.dataset):
-    inp = snakemake.input
-    run_figure(
-        cameras=Path(inp.cameras),
-        meta=Path(inp.meta),
-        images=Path(inp.images),
-        model_dir=Path(inp.model),
-        map_path=Path(inp.map),
-        poses_csv=Path(inp.poses),
-        inlier_files=[Path(p) for p in inp.inliers],
-        errors_csv=Path(inp.errors),
-        out=Path(snakemake.output.figure),
-    )
+main(
+    sm.params.options,
+    map=sm.input.map,
+    poses=sm.input.poses,
+    inliers=list(sm.input.inliers),
+    errors=sm.input.errors,
+    cameras=sm.input.cameras,
+    images=sm.input.images,
+    meta=sm.input.meta,
+    model=sm.input.model,
+    figure=sm.output.figure,
+    log=sm.log[0],
+)

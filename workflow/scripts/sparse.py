@@ -1,23 +1,21 @@
-"""Adapter: rule sparse -> descloc.sfm.incremental.run_sparse."""
+"""Rule sparse: descloc.steps.sparse.main."""
 
-from pathlib import Path
-
-from descloc.sfm.incremental import run_sparse, stage_options
-from descloc.utils.logs import step_logging
+from descloc.steps.sparse import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="sparse", dataset=snakemake.wildcards.dataset):
-    inp = snakemake.input
-    run_sparse(
-        dataset=snakemake.wildcards.dataset,
-        split=Path(inp.split),
-        cameras=Path(inp.cameras),
-        gt_poses=Path(inp.gt_poses),
-        meta=Path(inp.meta),
-        images=Path(inp.images),
-        out_dir=Path(snakemake.output.alignment).parent,
-        options=stage_options(
-            snakemake.params.params, seed=snakemake.params.seed, threads=snakemake.threads
-        ),
-    )
+main(
+    sm.params.options,
+    split=sm.input.split,
+    cameras=sm.input.cameras,
+    gt_poses=sm.input.gt_poses,
+    meta=sm.input.meta,
+    images=sm.input.images,
+    model=sm.output.model,
+    database=sm.output.database,
+    unregistered=sm.output.unregistered,
+    alignment=sm.output.alignment,
+    threads=sm.threads,
+    log=sm.log[0],
+)

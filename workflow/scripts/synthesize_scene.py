@@ -1,12 +1,12 @@
-"""Adapter: rule synthesize_scene -> descloc.synthetic.scene.generate_scene."""
+"""Rule synthesize_scene: descloc.steps.synthesize_scene.main."""
 
-from pathlib import Path
-
-from descloc.synthetic.scene import SceneOptions, generate_scene
-from descloc.utils.logs import step_logging
+from descloc.steps.synthesize_scene import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="synthesize_scene", dataset=snakemake.wildcards.dataset):
-    options = SceneOptions(seed=snakemake.params.seed, **snakemake.params.options)
-    generate_scene(Path(snakemake.output.scene), options)
+main(
+    sm.params.options,
+    scene=sm.output.scene,
+    log=sm.log[0],
+)

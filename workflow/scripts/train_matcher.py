@@ -1,20 +1,17 @@
-"""Adapter: rule train_matcher -> descloc.matching.matcher.run_train_matcher."""
+"""Rule train_matcher: descloc.steps.train_matcher.main."""
 
-from pathlib import Path
-
-from descloc.matching.matcher import matcher_options, run_train_matcher
-from descloc.utils.logs import step_logging
+from descloc.steps.train_matcher import main
 
 snakemake = snakemake  # noqa: F821  (injected by Snakemake)
+sm = snakemake
 
-with step_logging(snakemake.log[0], step="train_matcher", dataset=snakemake.wildcards.dataset):
-    run_train_matcher(
-        features_path=Path(snakemake.input.features),
-        pairs_path=Path(snakemake.input.pairs),
-        pairs_report=Path(snakemake.input.pairs_report),
-        out=Path(snakemake.output.matcher),
-        validation_out=Path(snakemake.output.validation),
-        options=matcher_options(
-            snakemake.params.params, seed=snakemake.params.seed, threads=snakemake.threads
-        ),
-    )
+main(
+    sm.params.options,
+    features=sm.input.features,
+    pairs=sm.input.pairs,
+    pairs_report=sm.input.pairs_report,
+    matcher=sm.output.matcher,
+    validation=sm.output.validation,
+    threads=sm.threads,
+    log=sm.log[0],
+)

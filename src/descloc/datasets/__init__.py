@@ -2,7 +2,7 @@
 
 A reader finds the images, the official split (where the format has one), the ground-truth
 poses converted to world-to-camera, and the intrinsics; the split policy, the frame stride
-and the normalised layout are applied by :mod:`descloc.ingest`.
+and the normalised layout are applied by :mod:`descloc.steps.ingest`.
 """
 
 from __future__ import annotations

@@ -76,6 +76,17 @@ class Camera:
         if not all(math.isfinite(p) for p in self.params):
             raise InputError(f"Camera {self.model} has non-finite parameters {self.params}")
 
+    def to_pycolmap(self) -> Any:
+        """This camera as a ``pycolmap.Camera``."""
+        import pycolmap
+
+        return pycolmap.Camera(
+            model=self.model,
+            width=int(self.width),
+            height=int(self.height),
+            params=np.asarray(self.params, dtype=np.float64),
+        )
+
     @staticmethod
     def pinhole(K: Any, width: int, height: int, pixel_offset: float = 0.0) -> Camera:
         """PINHOLE camera from a 3x3 K; ``pixel_offset`` is added to the principal point
@@ -229,7 +240,7 @@ def write_normalized(
     rows = [{"image": r.name, **r.cam_from_world.as_row()} for r in posed if r.cam_from_world]
     write_csv(staging / "gt_poses.csv", pd.DataFrame(rows, columns=POSE_COLUMNS))
 
-    from descloc.pointcloud.cloud import read_point_cloud, write_ply
+    from descloc.pointcloud.formats import read_point_cloud, write_ply
 
     if records.scanner is None:  # a valid PLY without points: dataset.json says "no scanner"
         (staging / "scanner.ply").write_text(EMPTY_PLY)
@@ -316,6 +327,13 @@ def read_split(path: str | os.PathLike[str]) -> pd.DataFrame:
             f"{bad.split.iloc[0]!r} (expected train or query)"
         )
     return df
+
+
+def images_in(table: pd.DataFrame, split: Split) -> list[str]:
+    """The images of ``split`` ("train" or "query") in a :func:`read_split` table, in order."""
+    if split not in SPLITS:
+        raise ValueError(f"Unknown split: {split!r} (one of {SPLITS})")
+    return table.loc[table.split == split, "image"].tolist()
 
 
 def read_gt_poses(path: str | os.PathLike[str]) -> dict[str, Pose]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from descloc.localization.localizers import is_registered
+from descloc.localization.results import is_registered
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
 
@@ -155,40 +155,11 @@ def registered_poses(poses_csv: Path) -> dict[str, Pose]:
     return out
 
 
-def run_plots(
-    *,
-    split: Path,
-    gt_poses: Path,
-    meta: Path,
-    errors_csv: Path,
-    map_path: Path,
-    poses: Mapping[str, Path],
-    cumulative_out: Path,
-    top_view_out: Path,
-) -> list[Path]:
-    """The stage: both figures of a dataset, from its ``split``, ``gt_poses`` and ``meta``
-    (dataset.json), ``errors.csv``, the map and each method's poses.csv."""
-    from descloc.datasets.base import read_gt_poses, read_meta, read_split
-    from descloc.pointcloud.cloud import read_point_cloud
-
-    unit = read_meta(Path(meta)).get("units", "model units")
-    table = read_split(Path(split))
-    gt = read_gt_poses(Path(gt_poses))
-    train = table.loc[table.split == "train", "image"].tolist()
-    a = plot_cumulative_errors(pd.read_csv(errors_csv), Path(cumulative_out), unit=unit)
-    est = {m: registered_poses(p) for m, p in poses.items()}
-    queries = table.loc[table.split == "query", "image"].tolist()
-    b = plot_top_view(read_point_cloud(Path(map_path)).points, gt, est, Path(top_view_out),
-                      train=train, queries=queries)  # fmt: skip
-    return [a, b]
-
-
 __all__ = [
     "cumulative_errors_figure",
     "plot_cumulative_errors",
     "plot_top_view",
     "registered_poses",
-    "run_plots",
     "top_view_basis",
     "top_view_figure",
 ]

@@ -6,16 +6,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from descloc.datasets.base import has_file, read_gt_poses, read_meta, read_split
 from descloc.errors import InputError
-from descloc.localization.localizers import is_registered, read_poses
+from descloc.localization.results import is_registered
 from descloc.utils.geometry import Pose, rotation_error_deg
-from descloc.utils.io import write_csv
 
 ERROR_COLUMNS = ["method", "image", "registered", "position_error", "rotation_error_deg"]
 PERCENTILES = (25, 50, 75, 90, 95)
@@ -91,52 +88,9 @@ def percentile_table(errors: pd.DataFrame, *, unit: str) -> pd.DataFrame:
     return pd.DataFrame(out, columns=["error", *TABLE_COLUMNS, "registered", "queries", "unit"])
 
 
-def run_evaluate(
-    *,
-    split: Path,
-    gt_poses: Path,
-    meta: Path,
-    poses: Mapping[str, Path],
-    errors_out: Path,
-    table_out: Path,
-    table_all_out: Path,
-    main_method: str = "descriptor_matcher",
-) -> pd.DataFrame:
-    """errors.csv (every method), table.csv (the Descriptor-Matcher), table_all.csv, from the
-    normalised dataset's ``split``, ``gt_poses`` and ``meta`` (dataset.json) and each
-    method's poses.csv. Nothing non-finite enters a table: ground truth and registered
-    poses are checked where they are read."""
-    table = read_split(split)
-    queries = table.loc[table.split == "query", "image"].tolist()
-    info = read_meta(meta)
-    if not has_file(info, "gt_poses"):
-        raise InputError(
-            f"Dataset {info.get('name')!r} has no ground truth ({meta} says so): there is "
-            "nothing to evaluate; the estimated poses are in localize/<method>/poses.csv"
-        )
-    gt = read_gt_poses(gt_poses)
-    unit = str(info.get("units", "model units"))
-    frames, tables = [], []
-    for method, path in poses.items():
-        err = localization_errors(
-            read_poses(Path(path)), gt, method=method, queries=queries, where=str(path)
-        )
-        frames.append(err)
-        t = percentile_table(err, unit=unit)
-        t.insert(0, "method", method)
-        tables.append(t)
-    errors = pd.concat(frames, ignore_index=True)
-    table_all = pd.concat(tables, ignore_index=True)
-    write_csv(errors_out, errors)
-    write_csv(table_all_out, table_all)
-    write_csv(table_out, table_all[table_all.method == main_method].drop(columns="method"))
-    return table_all
-
-
 __all__ = [
     "ERROR_COLUMNS",
     "localization_errors",
     "nearest_rank",
     "percentile_table",
-    "run_evaluate",
 ]

@@ -1,6 +1,7 @@
-"""Query localization: COLMAP SIFT of the query, then either the Descriptor-Matcher (shortlist,
-forest scores, one-to-one selection, P3P + MLESAC) or the SfM baseline; one row per query in
-``poses.csv`` (world-to-camera, in the ground-truth frame), failures recorded, never dropped."""
+"""Query localization: COLMAP SIFT of the query, then one of two :class:`Localizer`s, the
+Descriptor-Matcher (shortlist, forest scores, one-to-one selection, P3P + MLESAC) or the SfM
+baseline. Each query gives a :class:`~descloc.localization.results.QueryResult` (world-to-camera,
+in the ground-truth frame); a failure is recorded in it, never dropped."""
 
 from __future__ import annotations
 
@@ -10,26 +11,25 @@ import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-import pandas as pd
 import pycolmap
 
-from descloc.datasets.base import Camera, has_file, read_cameras, read_meta, read_split
-from descloc.errors import InputError, MissingInputError
+from descloc.datasets.base import Camera
+from descloc.errors import InputError
+from descloc.localization.results import QueryResult
 from descloc.localization.robust import PoseOptions, estimate_pose
+from descloc.paths import METHODS
 from descloc.sfm.incremental import SparseOptions
 from descloc.sfm.sift import Features2D, SiftExtractor
-from descloc.utils.geometry import quat_from_rotmat
-from descloc.utils.io import write_csv
+
+if TYPE_CHECKING:
+    from descloc.localization.sfm_baseline import BaselineIndex, BaselineOptions
+    from descloc.matching.matcher import Matcher
 
 logger = logging.getLogger(__name__)
 
-Method = Literal["descriptor_matcher", "sfm_baseline"]
-METHODS: tuple[str, ...] = ("descriptor_matcher", "sfm_baseline")
-POSE_COLUMNS = ["image", "registered", "qw", "qx", "qy", "qz", "tx", "ty", "tz", "inliers",
-                "matches", "seconds"]  # fmt: skip
 
 
 @dataclass(kw_only=True)
@@ -53,46 +53,6 @@ class LocalizeOptions:
         return max(self.inlier_threshold_min_px, self.inlier_threshold_rel * max(width, height))
 
 
-def is_registered(value: Any) -> bool:
-    """A poses.csv ``registered`` cell (bool, or its text after a CSV round trip)."""
-    return str(value).strip().lower() in ("true", "1")
-
-
-@dataclass
-class QueryResult:
-    """One query's outcome (a row of poses.csv plus diagnostics)."""
-
-    image: str
-    registered: bool
-    R: np.ndarray | None = None
-    t: np.ndarray | None = None
-    inliers: int = 0
-    matches: int = 0
-    seconds: float = 0.0
-    timing: dict[str, float] = field(default_factory=dict)
-    reason: str = ""
-    inlier_points2D: np.ndarray | None = None  # (I, 2) COLMAP pixels (as extracted)
-    inlier_points3D: np.ndarray | None = None  # (I, 3) the 3D keypoints they matched
-
-    def row(self) -> dict[str, Any]:
-        q = quat_from_rotmat(self.R) if self.registered else [np.nan] * 4
-        t = self.t if self.registered else [np.nan] * 3
-        return {
-            "image": self.image,
-            "registered": bool(self.registered),
-            "qw": q[0],
-            "qx": q[1],
-            "qy": q[2],
-            "qz": q[3],
-            "tx": t[0],
-            "ty": t[1],
-            "tz": t[2],
-            "inliers": int(self.inliers),
-            "matches": int(self.matches),
-            "seconds": float(self.seconds),
-        }
-
-
 def pinhole_view(camera: pycolmap.Camera, points2D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Undistorted pixel coordinates and the 3x3 K of the camera's pinhole part."""
     K = camera.calibration_matrix()
@@ -108,8 +68,7 @@ def query_camera(
     """The query's intrinsics: cameras.csv where the dataset gives them, else the SfM model's
     estimate for that image (the queries are part of the SfM, docs/method.md)."""
     if cameras is not None and name in cameras:
-        c = cameras[name]
-        return pycolmap.Camera(model=c.model, width=c.width, height=c.height, params=c.params)
+        return cameras[name].to_pycolmap()
     if model is not None:
         for im in model.images.values():
             if im.name == name:
@@ -117,10 +76,21 @@ def query_camera(
     raise InputError(f"No intrinsics for query {name!r}: not in cameras.csv nor in the SfM model")
 
 
+class Localizer(Protocol):
+    """What :func:`localize_queries` drives: one query's SIFT and camera in, its result out."""
+
+    def warm_up(self) -> None:
+        """One-time set-up before the first timed query."""
+
+    def localize(
+        self, name: str, features: Features2D, camera: pycolmap.Camera
+    ) -> QueryResult: ...
+
+
 class DescriptorMatcherLocalizer:
     """The paper's method: 2D SIFT against the map's 3D keypoints through the trained forest."""
 
-    def __init__(self, matcher: Any, points3D: np.ndarray, desc3d: np.ndarray,
+    def __init__(self, matcher: Matcher, points3D: np.ndarray, desc3d: np.ndarray,
                  options: LocalizeOptions) -> None:  # fmt: skip
         self.matcher = matcher
         self.points3D = np.asarray(points3D, dtype=np.float64)
@@ -190,9 +160,12 @@ class DescriptorMatcherLocalizer:
 class BaselineLocalizer:
     """COLMAP alone: query SIFT against the sparse model's train descriptors."""
 
-    def __init__(self, index: Any, options: Any) -> None:
+    def __init__(self, index: BaselineIndex, options: BaselineOptions) -> None:
         self.index = index
         self.options = options
+
+    def warm_up(self) -> None:
+        """Nothing to prepare: the index is loaded."""
 
     def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
         from descloc.localization.sfm_baseline import localize_baseline
@@ -211,7 +184,7 @@ class BaselineLocalizer:
 
 
 def localize_queries(
-    localizer: Any,
+    localizer: Localizer,
     *,
     image_dir: Path,
     names: list[str],
@@ -222,8 +195,7 @@ def localize_queries(
     """Localize each query; an exception is recorded in that query's result, the rest go on."""
     out = []
     sift = SiftExtractor(options.sift)
-    if hasattr(localizer, "warm_up"):
-        localizer.warm_up()  # one-time set-up (kernel compilation), not a query's time
+    localizer.warm_up()  # one-time set-up (kernel compilation), not a query's time
     for name in names:
         t_read = t0 = time.perf_counter()
         try:
@@ -250,128 +222,6 @@ def localize_queries(
         )
         out.append(r)
     return out
-
-
-def write_results(path: Path, results: list[QueryResult]) -> Path:
-    """poses.csv rows plus diagnostics (timing split, reason) in the same table; a chunk
-    without queries is a valid table with the poses.csv columns and no rows."""
-    rows = []
-    for r in results:
-        row = r.row()
-        row.update({f"seconds_{k}": v for k, v in r.timing.items()})
-        row["reason"] = r.reason
-        rows.append(row)
-    frame = pd.DataFrame(rows) if rows else pd.DataFrame(columns=[*POSE_COLUMNS, "reason"])
-    return write_csv(Path(path), frame)
-
-
-def read_poses(path: Path, *, columns: list[str] = POSE_COLUMNS[:9]) -> pd.DataFrame:
-    """A poses.csv (or a chunk of one) with at least ``columns`` (default: image, registered
-    and the pose)."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingInputError(f"No poses at {path}")
-    df = pd.read_csv(path, dtype={"image": str})
-    missing = [c for c in columns if c not in df.columns]
-    if missing:
-        raise InputError(f"{path}: missing columns {missing} (expected {columns})")
-    return df
-
-
-def write_inliers(path: Path, results: list[QueryResult]) -> Path:
-    """The registered queries' inlier 2D-3D matches (for the localization figure): arrays
-    ``names`` and, per query k, ``points2D_k`` (I, 2) and ``points3D_k`` (I, 3)."""
-    from descloc.utils.io import write_npz
-
-    arrays: dict[str, np.ndarray] = {}
-    names = []
-    for r in results:
-        if r.registered and r.inlier_points2D is not None:
-            k = len(names)
-            names.append(r.image)
-            arrays[f"points2D_{k}"] = np.asarray(r.inlier_points2D, dtype=np.float32)
-            arrays[f"points3D_{k}"] = np.asarray(r.inlier_points3D, dtype=np.float64)
-    return write_npz(Path(path), names=np.array(names, dtype=str), **arrays)
-
-
-def read_inliers(paths: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """image -> (points2D, points3D) from the files :func:`write_inliers` wrote."""
-    out = {}
-    for p in paths:
-        with np.load(p, allow_pickle=False) as z:
-            for k, name in enumerate(z["names"].tolist()):
-                out[name] = (z[f"points2D_{k}"], z[f"points3D_{k}"])
-    return out
-
-
-def chunk_queries(split: Path, chunk: int, chunks: int) -> list[str]:
-    """Queries of chunk ``chunk`` of ``chunks`` (every chunks-th query, in split order; a
-    chunk beyond the number of queries has none)."""
-    if not 0 <= chunk < chunks:
-        raise ValueError(f"chunk {chunk} is outside 0..{chunks - 1}")
-    table = read_split(Path(split))
-    return table.loc[table.split == "query", "image"].tolist()[chunk::chunks]
-
-
-def run_localize_chunk(
-    *,
-    method: str,
-    split: Path,
-    cameras: Path,
-    meta: Path,
-    images: Path,
-    chunk: int,
-    chunks: int,
-    out: Path,
-    options: LocalizeOptions,
-    matcher_path: Path | None = None,
-    features_path: Path | None = None,
-    index_path: Path | None = None,
-    model_dir: Path | None = None,
-    baseline_options: Any | None = None,
-    inliers_out: Path | None = None,
-) -> list[QueryResult]:
-    """The stage for one chunk of queries and one method: the normalised dataset's ``split``,
-    ``cameras`` (used where ``meta`` says the dataset has intrinsics; else the SfM model's)
-    and ``images`` folder."""
-    names = chunk_queries(Path(split), chunk, chunks)
-    if not names:
-        logger.warning("chunk %d of %d has no queries (fewer queries than chunks)", chunk, chunks)
-    known = read_cameras(Path(cameras)) if has_file(read_meta(Path(meta)), "cameras") else None
-    model = pycolmap.Reconstruction(str(model_dir)) if model_dir is not None else None
-    if method == "descriptor_matcher":
-        from descloc.keypoints3d.features import read_features3d
-        from descloc.matching.matcher import load_matcher
-
-        f = read_features3d(Path(features_path))
-        localizer: Any = DescriptorMatcherLocalizer(
-            load_matcher(Path(matcher_path), f.descriptors), f.points3D, f.descriptors, options
-        )
-    elif method == "sfm_baseline":
-        from descloc.localization.sfm_baseline import BaselineIndex
-
-        localizer = BaselineLocalizer(BaselineIndex.load(Path(index_path)), baseline_options)
-    else:
-        raise ValueError(f"Unknown localization method: {method!r} (one of {METHODS})")
-    results = localize_queries(
-        localizer, image_dir=Path(images), names=names, cameras=known, model=model,
-        options=options,
-    )  # fmt: skip
-    write_results(Path(out), results)
-    if inliers_out is not None:
-        write_inliers(Path(inliers_out), results)
-    return results
-
-
-def merge_chunks(chunk_files: list[Path], out: Path, details_out: Path) -> pd.DataFrame:
-    """``poses.csv`` (the issue's columns) and ``details.csv`` (with timings and reasons);
-    chunks without queries add no rows."""
-    frames = [read_poses(Path(p), columns=POSE_COLUMNS) for p in chunk_files]
-    frames = [f for f in frames if len(f)] or frames[:1]
-    df = pd.concat(frames, ignore_index=True).sort_values("image", kind="stable")
-    write_csv(Path(details_out), df)
-    write_csv(Path(out), df[POSE_COLUMNS])
-    return df
 
 
 # the keys of the config sections each localization rule reads (a change of the others
@@ -419,30 +269,12 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
     )
 
 
-def baseline_options(params: Mapping[str, Any], *, threads: int, seed: int) -> Any:
+def baseline_options(
+    params: Mapping[str, Any], *, threads: int, seed: int
+) -> BaselineOptions:
     """BaselineOptions from a dataset's validated ``params`` (section localize.baseline)."""
     from descloc.localization.sfm_baseline import BaselineOptions
 
     return BaselineOptions(**params["localize"]["baseline"], num_threads=threads, seed=seed)
 
 
-__all__ = [
-    "METHODS",
-    "POSE_COLUMNS",
-    "baseline_options",
-    "is_registered",
-    "BaselineLocalizer",
-    "DescriptorMatcherLocalizer",
-    "LocalizeOptions",
-    "QueryResult",
-    "chunk_queries",
-    "localize_options",
-    "localize_params",
-    "sift_options",
-    "localize_queries",
-    "merge_chunks",
-    "pinhole_view",
-    "query_camera",
-    "read_poses",
-    "run_localize_chunk",
-]

@@ -56,20 +56,20 @@ import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import faiss
 import numpy as np
 import pycolmap
 
-from descloc.datasets.base import Camera
 from descloc.matching.zeta_pairs import train_tracks
 from descloc.sfm.sift import Features2D, read_database_features
 from descloc.utils.io import write_npz
 
 logger = logging.getLogger(__name__)
 
-INDEXES = ("hnsw", "exact")
+IndexKind = Literal["hnsw", "exact"]
+INDEXES: tuple[IndexKind, ...] = get_args(IndexKind)
 FORMAT_VERSION = 1
 MAX_K = 1024  # deepest search for another point's nearest observation
 
@@ -79,7 +79,7 @@ class BaselineOptions:
     """Options of :class:`BaselineIndex` and :func:`localize_baseline`."""
 
     ratio: float = 0.8  # Lowe's ratio test: nearest / nearest of another 3D point below this
-    index: str = "hnsw"  # "hnsw" (faiss HNSW, approximate) or "exact" (faiss brute force)
+    index: IndexKind = "hnsw"  # "hnsw" (faiss HNSW, approximate) or "exact" (faiss brute force)
     k: int = 16  # neighbours searched per query descriptor (to find another point's nearest)
     hnsw_m: int = 16  # HNSW graph degree
     ef_construction: int = 80  # HNSW build beam width (build time grows with it)
@@ -346,16 +346,6 @@ class BaselineResult:
     matches: tuple[np.ndarray, np.ndarray] | None = None  # (keypoint index, 3D point row)
 
 
-def to_pycolmap_camera(camera: Camera) -> pycolmap.Camera:
-    """The pycolmap camera of a dataset :class:`~descloc.datasets.base.Camera`."""
-    return pycolmap.Camera(
-        model=camera.model,
-        width=int(camera.width),
-        height=int(camera.height),
-        params=np.asarray(camera.params, dtype=np.float64),
-    )
-
-
 def _estimation_options(options: BaselineOptions) -> pycolmap.AbsolutePoseEstimationOptions:
     est = pycolmap.AbsolutePoseEstimationOptions()
     est.estimate_focal_length = False
@@ -424,5 +414,4 @@ __all__ = [
     "BaselineOptions",
     "BaselineResult",
     "localize_baseline",
-    "to_pycolmap_camera",
 ]

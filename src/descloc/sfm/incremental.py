@@ -4,7 +4,6 @@ mapping."""
 from __future__ import annotations
 
 import logging
-import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -15,15 +14,9 @@ import pycolmap
 
 from descloc.datasets.base import (
     Camera,
-    has_file,
-    read_cameras,
-    read_gt_poses,
-    read_meta,
-    read_split,
 )
 from descloc.errors import InputError, MissingInputError
-from descloc.sfm.align import AlignOptions, align_to_ground_truth
-from descloc.utils.io import write_json, write_text
+from descloc.sfm.align import AlignOptions
 
 logger = logging.getLogger(__name__)
 
@@ -185,99 +178,11 @@ def reconstruct_sparse(
 
 @dataclass(kw_only=True)
 class SparseStageOptions:
-    """Options of :func:`run_sparse` (the `sparse` and `align` config sections)."""
+    """Options of rule sparse (the `sparse` and `align` config sections)."""
 
     sfm: SparseOptions
     known_intrinsics: Literal["fixed", "refine"] = "fixed"  # how cameras.csv is used, if present
     align: AlignOptions
-
-
-def _write_model_atomically(rec: pycolmap.Reconstruction, model_dir: Path) -> None:
-    tmp = model_dir.with_name(f".{model_dir.name}.partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    rec.write_binary(str(tmp))
-    if model_dir.exists():
-        shutil.rmtree(model_dir)
-    tmp.rename(model_dir)
-
-
-def run_sparse(
-    *,
-    dataset: str,
-    split: Path,
-    cameras: Path,
-    gt_poses: Path,
-    meta: Path,
-    images: Path,
-    out_dir: Path,
-    options: SparseStageOptions,
-) -> dict[str, Any]:
-    """The sparse stage: SfM over train and query images, alignment to the ground-truth frame
-    (train centres only) where the dataset has ground truth.
-
-    Reads the normalised dataset's ``split`` (split.csv), ``cameras`` (cameras.csv, used where
-    ``meta`` says the dataset has intrinsics), ``gt_poses`` (gt_poses.csv, used where ``meta``
-    says it has ground truth) and ``images`` (the folder). Writes ``out_dir/model/`` (COLMAP
-    binary), ``database.db`` (the features the model's tracks refer to), ``unregistered.txt``
-    and ``alignment.json``; returns the alignment report.
-    """
-    out_dir = Path(out_dir)
-    table = read_split(split)
-    names = table.image.tolist()
-    train = set(table.loc[table.split == "train", "image"])
-    info = read_meta(meta)
-    known = read_cameras(cameras) if has_file(info, "cameras") else None
-    if known is not None and set(known) != set(names):
-        known = None  # partial intrinsics: let COLMAP estimate every camera alike
-        logger.warning("%s: cameras.csv does not cover every image; COLMAP estimates them", dataset)
-    work = out_dir / "sfm"
-    rec = reconstruct_sparse(
-        Path(images),
-        work,
-        image_names=names,
-        cameras=known,
-        refine_intrinsics=options.known_intrinsics == "refine",
-        options=options.sfm,
-    )
-    registered = {im.name for im in rec.images.values() if im.has_pose}
-    unregistered = [n for n in names if n not in registered]
-    write_text(out_dir / "unregistered.txt", "".join(f"{n}\n" for n in unregistered))
-    n_train_reg = len(registered & train)
-    logger.info(
-        "%s: %d/%d images registered (%d/%d train); unregistered: %s",
-        dataset,
-        len(registered),
-        len(names),
-        n_train_reg,
-        len(train),
-        unregistered[:10] or "none",
-    )
-    summary = {
-        "registered": len(registered),
-        "images": len(names),
-        "train_registered": n_train_reg,
-        "query_registered": len(registered - train),
-        "points3D": rec.num_points3D(),
-        "mean_reprojection_error": rec.compute_mean_reprojection_error(),
-    }
-    if has_file(info, "gt_poses"):
-        report = align_to_ground_truth(
-            rec, read_gt_poses(gt_poses), train=train, options=options.align
-        )
-        report = {"aligned": True, **summary, **report}
-    else:
-        report = {
-            "aligned": False,
-            "reason": "the dataset has no ground truth: COLMAP's frame "
-            "and units ('model units') are kept",
-            **summary,
-        }
-    _write_model_atomically(rec, out_dir / "model")
-    (work / "database.db").replace(out_dir / "database.db")  # same filesystem: atomic move
-    write_json(out_dir / "alignment.json", report)
-    return report
 
 
 def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> SparseStageOptions:

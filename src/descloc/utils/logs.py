@@ -104,3 +104,13 @@ def step_logging(
                 h.close()
     if code:
         sys.exit(code)
+
+
+def job_logging(
+    log_path: str | os.PathLike[str] | None, *, step: str, dataset: str
+) -> contextlib.AbstractContextManager[object]:
+    """:func:`step_logging` for a workflow job (``log_path`` is its log file); nothing for a
+    direct call (``None``): exceptions then reach the caller unchanged."""
+    if log_path is None:
+        return contextlib.nullcontext()
+    return step_logging(log_path, step=step, dataset=dataset)

@@ -10,13 +10,17 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
-from fixtures.dataset_files import dataset_inputs, set_files
+from fixtures.dataset_files import dataset_inputs, set_files, sparse_outputs
+from fixtures.options import step_options
 
 from descloc.datasets.base import read_gt_poses
-from descloc.sfm.align import AlignOptions
-from descloc.sfm.incremental import SparseOptions, SparseStageOptions, run_sparse
+from descloc.steps import sparse
 
-OPTIONS = SparseStageOptions(sfm=SparseOptions(max_num_features=2048), align=AlignOptions())
+
+def run_sparse(dataset: str, d: Path, out: Path) -> dict:
+    """Rule sparse on dataset folder ``d`` into ``out`` (2048 SIFT features per image)."""
+    options = step_options(dataset, sparse={"max_num_features": 2048})
+    return sparse.main(options, **dataset_inputs(d), **sparse_outputs(out), threads=2)
 
 
 def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Path) -> None:
@@ -26,7 +30,7 @@ def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Pa
     bad = corrupt / "images" / "query" / "0001.jpg"
     bad.write_bytes(b"not a jpeg at all")
     out = tmp_path / "sparse"
-    report = run_sparse(dataset="small", **dataset_inputs(corrupt), out_dir=out, options=OPTIONS)
+    report = run_sparse("small", corrupt, out)
 
     unregistered = (out / "unregistered.txt").read_text().split()
     assert "query/0001.jpg" in unregistered
@@ -59,7 +63,7 @@ def test_without_ground_truth_keeps_colmap_frame(small_synthetic: Path, tmp_path
     shutil.copytree(small_synthetic, ds)
     set_files(ds, gt_poses=False, cameras=False)
     out = tmp_path / "sparse"
-    report = run_sparse(dataset="nogt", **dataset_inputs(ds), out_dir=out, options=OPTIONS)
+    report = run_sparse("nogt", ds, out)
     assert report["aligned"] is False
     assert "model units" in report["reason"]
     assert pycolmap.Reconstruction(str(out / "model")).num_reg_images() >= 26

@@ -1,0 +1,132 @@
+"""The localization results files: ``poses.csv`` (one row per query, failures recorded, never
+dropped), its chunks with timings and reasons, and the inlier matches of each registered query.
+
+Poses are world-to-camera (``x_cam = R x_world + t``, docs/conventions.md), quaternion w first,
+in the frame of the sparse model (the ground-truth frame where the dataset has one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from descloc.datasets.base import images_in, read_split
+from descloc.errors import InputError, MissingInputError
+from descloc.utils.geometry import quat_from_rotmat
+from descloc.utils.io import write_csv, write_npz
+
+POSE_COLUMNS = ["image", "registered", "qw", "qx", "qy", "qz", "tx", "ty", "tz", "inliers",
+                "matches", "seconds"]  # fmt: skip
+
+
+def is_registered(value: Any) -> bool:
+    """A poses.csv ``registered`` cell (bool, or its text after a CSV round trip)."""
+    return str(value).strip().lower() in ("true", "1")
+
+
+@dataclass
+class QueryResult:
+    """One query's outcome (a row of poses.csv plus diagnostics)."""
+
+    image: str
+    registered: bool
+    R: np.ndarray | None = None
+    t: np.ndarray | None = None
+    inliers: int = 0
+    matches: int = 0
+    seconds: float = 0.0
+    timing: dict[str, float] = field(default_factory=dict)
+    reason: str = ""
+    inlier_points2D: np.ndarray | None = None  # (I, 2) COLMAP pixels (as extracted)
+    inlier_points3D: np.ndarray | None = None  # (I, 3) the 3D keypoints they matched
+
+    def row(self) -> dict[str, Any]:
+        q = quat_from_rotmat(self.R) if self.registered else [np.nan] * 4
+        t = self.t if self.registered else [np.nan] * 3
+        return {
+            "image": self.image,
+            "registered": bool(self.registered),
+            "qw": q[0],
+            "qx": q[1],
+            "qy": q[2],
+            "qz": q[3],
+            "tx": t[0],
+            "ty": t[1],
+            "tz": t[2],
+            "inliers": int(self.inliers),
+            "matches": int(self.matches),
+            "seconds": float(self.seconds),
+        }
+
+
+def write_results(path: Path, results: list[QueryResult]) -> Path:
+    """poses.csv rows plus diagnostics (timing split, reason) in the same table; a chunk
+    without queries is a valid table with the poses.csv columns and no rows."""
+    rows = []
+    for r in results:
+        row = r.row()
+        row.update({f"seconds_{k}": v for k, v in r.timing.items()})
+        row["reason"] = r.reason
+        rows.append(row)
+    frame = pd.DataFrame(rows) if rows else pd.DataFrame(columns=[*POSE_COLUMNS, "reason"])
+    return write_csv(Path(path), frame)
+
+
+def read_poses(path: Path, *, columns: list[str] = POSE_COLUMNS[:9]) -> pd.DataFrame:
+    """A poses.csv (or a chunk of one) with at least ``columns`` (default: image, registered
+    and the pose)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInputError(f"No poses at {path}")
+    df = pd.read_csv(path, dtype={"image": str})
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing columns {missing} (expected {columns})")
+    return df
+
+
+def write_inliers(path: Path, results: list[QueryResult]) -> Path:
+    """The registered queries' inlier 2D-3D matches (for the localization figure): arrays
+    ``names`` and, per query k, ``points2D_k`` (I, 2) and ``points3D_k`` (I, 3)."""
+    arrays: dict[str, np.ndarray] = {}
+    names = []
+    for r in results:
+        if r.registered and r.inlier_points2D is not None:
+            k = len(names)
+            names.append(r.image)
+            arrays[f"points2D_{k}"] = np.asarray(r.inlier_points2D, dtype=np.float32)
+            arrays[f"points3D_{k}"] = np.asarray(r.inlier_points3D, dtype=np.float64)
+    return write_npz(Path(path), names=np.array(names, dtype=str), **arrays)
+
+
+def read_inliers(paths: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """image -> (points2D, points3D) from the files :func:`write_inliers` wrote."""
+    out = {}
+    for p in paths:
+        with np.load(p, allow_pickle=False) as z:
+            for k, name in enumerate(z["names"].tolist()):
+                out[name] = (z[f"points2D_{k}"], z[f"points3D_{k}"])
+    return out
+
+
+def chunk_queries(split: Path, chunk: int, chunks: int) -> list[str]:
+    """Queries of chunk ``chunk`` of ``chunks`` (every chunks-th query, in split order; a
+    chunk beyond the number of queries has none)."""
+    if not 0 <= chunk < chunks:
+        raise ValueError(f"chunk {chunk} is outside 0..{chunks - 1}")
+    return images_in(read_split(Path(split)), "query")[chunk::chunks]
+
+
+def merge_chunks(chunk_files: list[Path], out: Path, details_out: Path) -> pd.DataFrame:
+    """``poses.csv`` (the issue's columns) and ``details.csv`` (with timings and reasons);
+    chunks without queries add no rows."""
+    frames = [read_poses(Path(p), columns=POSE_COLUMNS) for p in chunk_files]
+    frames = [f for f in frames if len(f)] or frames[:1]
+    df = pd.concat(frames, ignore_index=True).sort_values("image", kind="stable")
+    write_csv(Path(details_out), df)
+    write_csv(Path(out), df[POSE_COLUMNS])
+    return df

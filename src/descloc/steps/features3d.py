@@ -1,0 +1,37 @@
+"""Rule ``features3d``: 3D keypoints (3D SIFT or Harris 3D) and RIFT descriptors on the map."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from descloc.keypoints3d.features import compute_features3d, features3d_options, write_features3d
+from descloc.pointcloud.formats import read_point_cloud
+from descloc.utils.io import write_json
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    map: PathLike,  # noqa: A002  (the rule's input name)
+    features: PathLike,
+    report: PathLike,
+    log: PathLike | None = None,
+) -> dict[str, Any]:
+    """``features`` (.npz: keypoints and descriptors) and ``report`` (.json) of the ``map``
+    with detector ``options["detector"]`` and descriptor ``options["descriptor"]`` (the
+    rule's wildcards) and the config section ``features3d``."""
+    with job_logging(log, step="features3d", dataset=options["dataset"]):
+        opts = features3d_options(
+            options, detector=options["detector"], descriptor=options["descriptor"]
+        )
+        computed = compute_features3d(read_point_cloud(Path(map)), opts)
+        write_features3d(Path(features), computed)
+        out = {"map": str(map), **computed.meta}
+        write_json(Path(report), out)
+    return out

@@ -1,0 +1,88 @@
+"""Rule ``ingest``: any supported dataset format -> the normalised layout of
+``results/{dataset}/dataset/`` (see :mod:`descloc.datasets.base`)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from descloc.datasets import get_reader, write_normalized
+from descloc.datasets.split import SplitOptions, assign_split
+from descloc.errors import MissingInputError
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+# the files ingestion writes, all in one folder (write_normalized owns that folder whole)
+_OUTPUTS = {
+    "split": "split.csv",
+    "cameras": "cameras.csv",
+    "gt_poses": "gt_poses.csv",
+    "scanner": "scanner.ply",
+    "images": "images",
+    "meta": "dataset.json",
+}
+
+
+def _split_options(split: Mapping[str, Any], *, root: Path) -> SplitOptions:
+    query_list = split.get("query_list")
+    return SplitOptions(
+        method=split["method"],
+        fraction=float(split["fraction"]),
+        step=int(split["step"]),
+        offset=int(split["offset"]),
+        query_list=(root / query_list) if query_list else None,
+        stride={k: int(v) for k, v in split.get("stride", {}).items()},
+    )
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    root: PathLike,
+    split: PathLike,
+    cameras: PathLike,
+    gt_poses: PathLike,
+    scanner: PathLike,
+    images: PathLike,
+    meta: PathLike,
+    log: PathLike | None = None,
+) -> Path:
+    """Read the dataset at ``root`` (options: ``dataset``, ``format``, ``split`` (the config
+    block), ``seed``, ``link_images``, ``scanner`` (a cloud relative to ``root``, or None)),
+    split it and write the six outputs (one folder); returns ``meta``."""
+    name = options["dataset"]
+    with job_logging(log, step="ingest", dataset=name):
+        outputs = {
+            "split": split,
+            "cameras": cameras,
+            "gt_poses": gt_poses,
+            "scanner": scanner,
+            "images": images,
+            "meta": meta,
+        }
+        out_dir = Path(meta).parent
+        for key, path in outputs.items():
+            if Path(path) != out_dir / _OUTPUTS[key]:
+                raise ValueError(f"ingest writes {key} as {out_dir / _OUTPUTS[key]}, not {path}")
+        root = Path(root)
+        if not root.is_dir():
+            raise MissingInputError(f"Dataset {name!r}: no dataset folder at {root}")
+        records = get_reader(options["format"])(root)
+        if options.get("scanner") is not None:
+            records.scanner = root / options["scanner"]
+        records.images = assign_split(
+            records.images,
+            _split_options(options["split"], root=root),
+            seed=int(options["seed"]),
+            dataset=name,
+        )
+        write_normalized(
+            out_dir,
+            name=name,
+            fmt=options["format"],
+            records=records,
+            link=bool(options.get("link_images", True)),
+        )
+    return Path(meta)

@@ -1,0 +1,83 @@
+"""Rule ``localization_figure``: the paper's figure 1 for a few queries: the photo beside the
+map rendered from the Descriptor-Matcher's pose, with its inlier matches."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pycolmap
+from PIL import Image
+
+from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.evaluation.error_plots import registered_poses
+from descloc.evaluation.query_figure import localization_figure, render_points
+from descloc.localization.localizers import query_camera
+from descloc.localization.results import is_registered, read_inliers
+from descloc.pointcloud.formats import read_point_cloud
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+METHOD = "descriptor_matcher"  # the figure shows the paper's method
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    map: PathLike,  # noqa: A002  (the rule's input name)
+    poses: PathLike,
+    inliers: Sequence[PathLike],
+    errors: PathLike,
+    cameras: PathLike,
+    images: PathLike,
+    meta: PathLike,
+    model: PathLike,
+    figure: PathLike,
+    log: PathLike | None = None,
+) -> list[dict[str, Any]]:
+    """The first ``options["max_queries"]`` (default 3) registered queries of the
+    Descriptor-Matcher (by name) that have inlier matches, each captioned with its errors
+    from ``errors``; intrinsics from ``cameras`` where ``meta`` says the dataset has them,
+    else from the SfM ``model``. Returns the rows drawn (name, image, render, points2D,
+    projected, caption)."""
+    with job_logging(log, step="localization_figure", dataset=options["dataset"]):
+        info = read_meta(meta)
+        cloud = read_point_cloud(Path(map))
+        colors = cloud.colors
+        if colors is None:
+            colors = np.full((len(cloud), 3), 90, np.uint8)
+        estimated = registered_poses(Path(poses))
+        matches = read_inliers([Path(p) for p in inliers])
+        cams = read_cameras(cameras) if has_file(info, "cameras") else None
+        sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
+        e = pd.read_csv(errors, dtype={"image": str})
+        e = e[(e.method == METHOD) & e.registered.map(is_registered)]
+        errs = {r.image: (r.position_error, r.rotation_error_deg) for r in e.itertuples()}
+        unit = info.get("units", "model units")
+        items = []
+        chosen = sorted(set(estimated) & set(matches))[: int(options.get("max_queries", 3))]
+        for name in chosen:
+            camera = query_camera(name, cams, sfm)
+            pose = estimated[name]
+            p2d, p3d = matches[name]
+            pc = (pose.R @ p3d.T).T + pose.t
+            img = np.asarray(Image.open(Path(images) / name).convert("RGB"))
+            caption = "map rendered from the estimated pose"
+            if name in errs:
+                pe, re = errs[name]
+                caption += f" (error {pe:.3g} {unit}, {re:.2f} deg)"
+            items.append(
+                {
+                    "name": name,
+                    "image": img,
+                    "render": render_points(cloud.points, colors, pose, camera),
+                    "points2D": np.asarray(p2d, dtype=np.float64),
+                    "projected": camera.img_from_cam(pc),
+                    "caption": caption,
+                }
+            )
+        return localization_figure(items, Path(figure), title=f"Descriptor-Matcher: {info['name']}")

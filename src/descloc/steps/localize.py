@@ -1,0 +1,31 @@
+"""Rule ``localize``: a method's chunks merged into ``poses.csv`` and ``details.csv``."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from descloc.localization.results import merge_chunks
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    chunks: Sequence[PathLike],
+    poses: PathLike,
+    details: PathLike,
+    log: PathLike | None = None,
+) -> pd.DataFrame:
+    """``poses`` (one row per query: image, registered, pose, inliers, matches, seconds) and
+    ``details`` (the same with the timing split and the reason a query failed), sorted by
+    image; chunks without queries add no rows. Options: ``dataset``, ``method``."""
+    step = f"localize {options['method']}"
+    with job_logging(log, step=step, dataset=options["dataset"]):
+        return merge_chunks([Path(p) for p in chunks], Path(poses), Path(details))

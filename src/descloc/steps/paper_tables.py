@@ -1,0 +1,35 @@
+"""Rule ``paper_tables``: the paper's tables 1-8 with our results beside its numbers."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from descloc.evaluation.paper_report import write_paper_tables
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    tables: Sequence[PathLike],
+    out: Sequence[PathLike],
+    log: PathLike | None = None,
+) -> list[Path]:
+    """``out`` (table1..table8 as csv, md and tex, in one folder) from the ``table_all.csv``
+    of each dataset of ``options["datasets"]`` (the paper's, in its order)."""
+    with job_logging(log, step="paper_tables", dataset="paper"):
+        ours = dict(zip(options["datasets"], map(Path, tables), strict=True))
+        written = write_paper_tables(ours, Path(out[0]).parent)
+        _check_written(written, out)
+    return written
+
+
+def _check_written(written: Sequence[Path], expected: Sequence[PathLike]) -> None:
+    missing = sorted(set(map(Path, expected)) - set(map(Path, written)))
+    if missing:
+        raise RuntimeError(f"paper tables not written: {[str(p) for p in missing]}")

@@ -1,0 +1,123 @@
+"""Rule ``sparse``: SfM over the train and query images (pycolmap), then alignment of the
+model to the ground-truth frame (train camera centres only) where the dataset has one."""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pycolmap
+
+from descloc.datasets.base import (
+    has_file,
+    images_in,
+    read_cameras,
+    read_gt_poses,
+    read_meta,
+    read_split,
+)
+from descloc.sfm.align import align_to_ground_truth
+from descloc.sfm.incremental import reconstruct_sparse, stage_options
+from descloc.utils.io import write_json, write_text
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+logger = logging.getLogger(__name__)
+
+
+def _write_model_atomically(rec: pycolmap.Reconstruction, model_dir: Path) -> None:
+    tmp = model_dir.with_name(f".{model_dir.name}.partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    rec.write_binary(str(tmp))
+    if model_dir.exists():
+        shutil.rmtree(model_dir)
+    tmp.rename(model_dir)
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    split: PathLike,
+    cameras: PathLike,
+    gt_poses: PathLike,
+    meta: PathLike,
+    images: PathLike,
+    model: PathLike,
+    database: PathLike,
+    unregistered: PathLike,
+    alignment: PathLike,
+    threads: int = 1,
+    log: PathLike | None = None,
+) -> dict[str, Any]:
+    """SfM of the normalised dataset: ``split`` (split.csv), ``cameras`` (cameras.csv, used
+    where ``meta`` says the dataset has intrinsics), ``gt_poses`` (used where ``meta`` says
+    it has ground truth) and the ``images`` folder. Writes ``model`` (COLMAP binary folder),
+    ``database`` (the features the model's tracks refer to), ``unregistered`` (one name per
+    line) and ``alignment`` (the report, returned). Options: ``dataset``, ``seed`` and the
+    config sections ``sparse``, ``align`` and ``deterministic``."""
+    dataset = options["dataset"]
+    with job_logging(log, step="sparse", dataset=dataset):
+        opts = stage_options(options, seed=int(options["seed"]), threads=threads)
+        model, database = Path(model), Path(database)
+        table = read_split(split)
+        names = table.image.tolist()
+        train = set(images_in(table, "train"))
+        info = read_meta(meta)
+        known = read_cameras(cameras) if has_file(info, "cameras") else None
+        if known is not None and set(known) != set(names):
+            known = None  # partial intrinsics: let COLMAP estimate every camera alike
+            logger.warning(
+                "%s: cameras.csv does not cover every image; COLMAP estimates them", dataset
+            )
+        work = model.parent / "sfm"
+        rec = reconstruct_sparse(
+            Path(images),
+            work,
+            image_names=names,
+            cameras=known,
+            refine_intrinsics=opts.known_intrinsics == "refine",
+            options=opts.sfm,
+        )
+        registered = {im.name for im in rec.images.values() if im.has_pose}
+        missing = [n for n in names if n not in registered]
+        write_text(unregistered, "".join(f"{n}\n" for n in missing))
+        n_train_reg = len(registered & train)
+        logger.info(
+            "%s: %d/%d images registered (%d/%d train); unregistered: %s",
+            dataset,
+            len(registered),
+            len(names),
+            n_train_reg,
+            len(train),
+            missing[:10] or "none",
+        )
+        summary = {
+            "registered": len(registered),
+            "images": len(names),
+            "train_registered": n_train_reg,
+            "query_registered": len(registered - train),
+            "points3D": rec.num_points3D(),
+            "mean_reprojection_error": rec.compute_mean_reprojection_error(),
+        }
+        if has_file(info, "gt_poses"):
+            report = align_to_ground_truth(
+                rec, read_gt_poses(gt_poses), train=train, options=opts.align
+            )
+            report = {"aligned": True, **summary, **report}
+        else:
+            report = {
+                "aligned": False,
+                "reason": "the dataset has no ground truth: COLMAP's frame "
+                "and units ('model units') are kept",
+                **summary,
+            }
+        _write_model_atomically(rec, model)
+        (work / "database.db").replace(database)  # same filesystem: an atomic move
+        write_json(alignment, report)
+    return report
