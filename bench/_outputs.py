@@ -13,6 +13,7 @@ from descloc.datasets.base import images_in, read_cameras, read_split
 from descloc.keypoints3d.features import read_features3d
 from descloc.localization.localizers import LocalizeOptions, localize_options
 from descloc.matching.matcher import Matcher, load_matcher
+from descloc.paths import DatasetPaths
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -24,7 +25,7 @@ class Outputs:
     dataset: str
     seed: int
     params: dict[str, Any]
-    results: Path  # results/{dataset}
+    paths: DatasetPaths  # its files
     images: Path  # results/{dataset}/dataset/images
     queries: list[str]
     cameras: dict
@@ -37,19 +38,19 @@ def load_outputs(dataset: str, *, threads: int) -> Outputs:
     with open(REPO / "config" / "datasets.yaml") as fh:
         cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
     params = cfg.params(dataset)
-    res = REPO / "results" / dataset
-    split = read_split(res / "dataset" / "split.csv")
+    d = DatasetPaths(dataset, base=REPO)
+    split = read_split(d.split)
     f3d = params["features3d"]
-    f = read_features3d(res / "features3d" / f"{f3d['detector']}_{f3d['descriptor']}.npz")
+    f = read_features3d(d.features3d(f3d["detector"], f3d["descriptor"]))
     return Outputs(
         dataset=dataset,
         seed=cfg.seed,
         params=params,
-        results=res,
-        images=res / "dataset" / "images",
+        paths=d,
+        images=d.images,
         queries=images_in(split, "query"),
-        cameras=read_cameras(res / "dataset" / "cameras.csv"),
+        cameras=read_cameras(d.cameras),
         options=localize_options(params, threads=threads, seed=cfg.seed),
         features=f,
-        matcher=load_matcher(res / "model" / "matcher.joblib", f.descriptors),
+        matcher=load_matcher(d.matcher, f.descriptors),
     )

@@ -17,10 +17,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from descloc.mvs import fuse
+import yaml
+
+from descloc.config import load_config
 from descloc.mvs.dense import FusionOptions
-from descloc.sfm.align import AlignOptions
-from descloc.sfm.incremental import SparseOptions, SparseStageOptions, run_sparse
+from descloc.mvs.fusion import fuse
+from descloc.paths import DatasetPaths
+from descloc.steps import sparse
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def digest(*paths: Path) -> str:
@@ -37,15 +42,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--features", type=int, default=4096, help="SIFT features (CI: 4096)")
     args = ap.parse_args()
-    ds = args.results / "dataset"
-    inputs = {
-        "split": ds / "split.csv",
-        "cameras": ds / "cameras.csv",
-        "gt_poses": ds / "gt_poses.csv",
-        "meta": ds / "dataset.json",
-        "images": ds / "images",
-    }
-    workspace = args.results / "dense" / "workspace"
+    d = DatasetPaths(args.results.name, base=args.results.parent.parent)
+    inputs = {k: getattr(d, k) for k in ("split", "cameras", "gt_poses", "meta", "images")}
+    with open(REPO / "config" / "datasets.yaml") as fh:
+        defaults = load_config(yaml.safe_load(fh), base_dir=REPO).raw["params"]
+    workspace = d.workspace
     times: dict[str, list[float]] = {}
     digests: dict[str, set[str]] = {}
     for rep in range(args.repeats):
@@ -53,17 +54,22 @@ def main() -> None:
             key = "deterministic" if deterministic else f"default ({args.threads} threads)"
             with tempfile.TemporaryDirectory(prefix="bench_det_") as tmp:
                 out = Path(tmp)
-                sfm = SparseOptions(
-                    max_num_features=args.features,
-                    num_threads=args.threads,
-                    deterministic=deterministic,
-                )
+                options = {
+                    "dataset": d.dataset,
+                    "seed": 0,
+                    "sparse": {**defaults["sparse"], "max_num_features": args.features},
+                    "align": defaults["align"],
+                    "deterministic": deterministic,
+                }
                 t0 = time.perf_counter()
-                run_sparse(
-                    dataset=args.results.name,
+                sparse.main(
+                    options,
                     **inputs,
-                    out_dir=out / "sparse",
-                    options=SparseStageOptions(sfm=sfm, align=AlignOptions()),
+                    model=out / "sparse" / "model",
+                    database=out / "sparse" / "database.db",
+                    unregistered=out / "sparse" / "unregistered.txt",
+                    alignment=out / "sparse" / "alignment.json",
+                    threads=args.threads,
                 )
                 t1 = time.perf_counter()
                 threads = 1 if deterministic else args.threads

@@ -40,13 +40,13 @@ def main() -> None:
     args = ap.parse_args()
     out = load_outputs(args.dataset, threads=args.threads)
     res, queries, cams, opts, f, matcher = (
-        out.results, out.queries, out.cameras, out.options, out.features, out.matcher
+        out.paths, out.queries, out.cameras, out.options, out.features, out.matcher
     )  # fmt: skip
     matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
     localizers = {
         "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),
         "sfm_baseline": BaselineLocalizer(
-            BaselineIndex.load(res / "model" / "baseline_index.npz"),
+            BaselineIndex.load(res.baseline_index),
             baseline_options(out.params, threads=args.threads, seed=out.seed),
         ),
     }

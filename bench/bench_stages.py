@@ -72,6 +72,7 @@ def main() -> None:
                         "scanner": entry.get("scanner"),
                         "link_images": True,
                     },
+                    source=cfg.dataset_root(name),
                     root=cfg.dataset_root(name),
                     scanner=d.scanner,
                     **ingested,

@@ -14,6 +14,7 @@ import pandas as pd
 
 from descloc.datasets.base import images_in, read_gt_poses, read_split
 from descloc.evaluation.metrics import localization_errors
+from descloc.paths import METHODS, DatasetPaths
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -24,12 +25,11 @@ def main() -> None:
     ap.add_argument("--max-position", type=float, default=1.0)
     ap.add_argument("--max-rotation", type=float, default=10.0)
     args = ap.parse_args()
-    res = REPO / "results" / args.dataset
-    split = read_split(res / "dataset" / "split.csv")
-    queries = images_in(split, "query")
-    gt = read_gt_poses(res / "dataset" / "gt_poses.csv")
-    for method in ("descriptor_matcher", "sfm_baseline"):
-        path = res / "localize" / method / "details.csv"
+    d = DatasetPaths(args.dataset, base=REPO)
+    queries = images_in(read_split(d.split), "query")
+    gt = read_gt_poses(d.gt_poses)
+    for method in METHODS:
+        path = d.details(method)
         if not path.is_file():
             print(f"{method}: no {path}")
             continue

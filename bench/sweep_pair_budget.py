@@ -34,7 +34,7 @@ def main() -> None:
     args = ap.parse_args()
     out = load_outputs(args.dataset, threads=args.threads)
     queries, f = out.queries, out.features
-    gt = read_gt_poses(out.results / "dataset" / "gt_poses.csv")
+    gt = read_gt_poses(out.paths.gt_poses)
     for budget in args.budgets:
         o = replace(out.options, pair_budget=budget)
         loc = DescriptorMatcherLocalizer(out.matcher, f.points3D, f.descriptors, o)

@@ -118,6 +118,7 @@ def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
     options = {"format": "synthetic", "split": OFFICIAL_SPLIT, "link_images": False}
     return ingest.main(
         {"dataset": "small", "seed": 0, "scanner": None, **options},
+        source=scene,
         root=scene,
         **normalized_outputs(root / "dataset"),
     ).parent

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from descloc.paths import METHODS
+
 REPO = Path(__file__).resolve().parents[1]
 DATASET = "synthetic_ci"
 TARGETS = [
@@ -155,7 +157,7 @@ def main() -> int:
     for rel in IDENTICAL:
         same = (res / rel).read_bytes() == (ref / rel).read_bytes()
         check(same, f"{rel} is identical to the uninterrupted run's")
-    for method in ("descriptor_matcher", "sfm_baseline"):
+    for method in METHODS:
         a = pd.read_csv(res / "localize" / method / "poses.csv").drop(columns="seconds")
         b = pd.read_csv(ref / "localize" / method / "poses.csv").drop(columns="seconds")
         check(a.equals(b), f"localize/{method}/poses.csv is identical (but for its timings)")

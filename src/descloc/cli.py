@@ -11,6 +11,7 @@ import yaml
 
 from descloc.config import load_config
 from descloc.errors import InputError
+from descloc.paths import DatasetPaths
 
 
 def summary(root: Path, names: list[str] | None = None) -> int:
@@ -30,8 +31,8 @@ def summary(root: Path, names: list[str] | None = None) -> int:
         print(f"descloc summary: {err}", file=sys.stderr)
         return 2
     for name in names or cfg.raw["targets"]:
-        base = root / "results" / name
-        meta = base / "dataset" / "dataset.json"
+        d = DatasetPaths(name, base=root)
+        meta = d.meta
         if not meta.is_file():
             print(f"{name}: no results yet (expected {meta})")
             continue
@@ -40,25 +41,22 @@ def summary(root: Path, names: list[str] | None = None) -> int:
             f"{name}: normalised dataset at {meta.parent} "
             f"({counts['train']} train, {counts['query']} query images)"
         )
-        alignment = base / "sparse" / "alignment.json"
-        if alignment.is_file():
-            a = json.loads(alignment.read_text())
-            line = f"{name}: sparse model at {base / 'sparse' / 'model'} "
+        if d.alignment.is_file():
+            a = json.loads(d.alignment.read_text())
+            line = f"{name}: sparse model at {d.model} "
             line += f"({a['registered']}/{a['images']} registered"
             if a["aligned"]:
                 line += f"; aligned, train centres {a['train']['position_median']:.4g} median"
             print(line + ")")
-        map_json = base / "dense" / "map.json"
-        if map_json.is_file():
-            m = json.loads(map_json.read_text())
-            print(f"{name}: map at {base / 'dense' / 'map.ply'} ({m['points']} points)")
-        table = base / "table.csv"
-        if table.is_file():
+        if d.map_report.is_file():
+            m = json.loads(d.map_report.read_text())
+            print(f"{name}: map at {d.map} ({m['points']} points)")
+        if d.table.is_file():
             import pandas as pd
 
-            print(f"{name}: the paper's table at {table} (all methods: {base / 'table_all.csv'})")
-            print(pd.read_csv(table).to_string(index=False))
-        plots = base / "plots"
+            print(f"{name}: the paper's table at {d.table} (all methods: {d.table_all})")
+            print(pd.read_csv(d.table).to_string(index=False))
+        plots = d.top_view_plot.parent
         if plots.is_dir():
             print(f"{name}: figures in {plots}")
     report = root / "results" / "report.html"

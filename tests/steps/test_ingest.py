@@ -29,7 +29,7 @@ def ingest_real(data_root: Path, rel: str, fmt: str, out: Path) -> Path:
     if not root.is_dir():
         pytest.skip(f"{rel} not found at {root}: the real datasets live in ../shared/data")
     options = {"dataset": fmt, "format": fmt, "split": EVERY_5TH, "seed": 0, "scanner": None}
-    return ingest.main(options, root=root, **normalized_outputs(out)).parent
+    return ingest.main(options, source=root, root=root, **normalized_outputs(out)).parent
 
 
 def K(params: tuple[float, ...]) -> np.ndarray:

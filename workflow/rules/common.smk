@@ -28,6 +28,9 @@ TARGETS = CFG.raw["targets"]
 # the paper's tables 1-7 in its order, and the datasets available offline
 PAPER_DATASETS = list(paper_numbers.PAPER_DATASETS)
 OFFLINE_DATASETS = list(paper_numbers.OFFLINE_DATASETS)
+P = DatasetPaths(
+    "{dataset}"
+)  # the layout (descloc.paths) as the rules' wildcard patterns
 
 
 wildcard_constraints:
@@ -71,23 +74,25 @@ def download_item(wildcards):
 def downloads(wildcards):
     """Every configured archive of ``wildcards.dataset``, as downloaded."""
     d = DatasetPaths(wildcards.dataset)
-    return [str(d.download(item["filename"])) for item in CFG.downloads(wildcards.dataset)]
+    return [
+        str(d.download(item["filename"])) for item in CFG.downloads(wildcards.dataset)
+    ]
 
 
-def ingest_input(wildcards):
+def ingest_source(wildcards):
     """What ingestion reads: a local folder, the extracted downloads, or the rendered scene."""
     name = wildcards.dataset
     kind = CFG.source_kind(name)
     if kind == "download":
-        return {"source": str(DatasetPaths(name).extracted)}
+        return str(DatasetPaths(name).extracted)
     if kind == "generate":
-        return {"source": str(DatasetPaths(name).scene)}
+        return str(DatasetPaths(name).scene)
     problem = missing_source(CFG, name)
     if problem:
         raise WorkflowError(problem)
     # ancient: a local dataset is read-only input; copying it anew (new mtimes) must not
     # re-run the whole chain. Re-ingest by hand (--forcerun ingest) after editing it.
-    return {"source": ancient(str(CFG.dataset_root(name)))}
+    return ancient(str(CFG.dataset_root(name)))
 
 
 def dataset_root(wildcards):

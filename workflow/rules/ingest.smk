@@ -19,7 +19,7 @@ rule synthesize_scene:
 # data), so that each file a later stage reads is a declared output here.
 rule ingest:
     input:
-        unpack(ingest_input),
+        source=ingest_source,
     output:
         split="results/{dataset}/dataset/split.csv",
         cameras="results/{dataset}/dataset/cameras.csv",

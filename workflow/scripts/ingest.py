@@ -7,6 +7,7 @@ sm = snakemake
 
 main(
     sm.params.options,
+    source=sm.input.source,
     root=sm.params.root,
     split=sm.output.split,
     cameras=sm.output.cameras,

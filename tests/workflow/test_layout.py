@@ -1,0 +1,225 @@
+"""The layout: every rule's script calls ``descloc.steps.<rule>.main`` and nothing else, with
+every named input and output of the rule; each step module has that one public function;
+``descloc.paths`` agrees with the rules' literal paths. The rules and scripts are parsed from
+the workflow's files, not from a hand-kept list."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import inspect
+import pkgutil
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+import descloc
+import descloc.steps
+from descloc.paths import DatasetPaths, offline_tables, paper_tables
+
+REPO = Path(__file__).resolve().parents[2]
+RULE_FILES = [REPO / "Snakefile", *sorted((REPO / "workflow" / "rules").glob("*.smk"))]
+SECTION = re.compile(r"^    (\w+):\s*(.*)$")
+NAMED = re.compile(r"^        (\w+)=")
+QUOTED = re.compile(r'"([^"]*\{[^"]*)"')
+
+
+@dataclass
+class Rule:
+    name: str
+    source: Path
+    sections: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def script(self) -> Path | None:
+        lines = self.sections.get("script", [])
+        text = " ".join(lines).strip().strip('"')
+        return (self.source.parent / text).resolve() if text else None
+
+    def names(self, section: str) -> list[str]:
+        return [m.group(1) for ln in self.sections.get(section, []) if (m := NAMED.match(ln))]
+
+    def unpacks(self, section: str) -> bool:
+        return any("unpack(" in ln for ln in self.sections.get(section, []))
+
+    def literals(self, section: str) -> set[str]:
+        return {s for ln in self.sections.get(section, []) for s in QUOTED.findall(ln)}
+
+
+def parse_rules() -> dict[str, Rule]:
+    """Every ``rule NAME:`` of the Snakefile and workflow/rules/*.smk, by section."""
+    rules: dict[str, Rule] = {}
+    for path in RULE_FILES:
+        rule, section = None, None
+        for line in path.read_text().splitlines():
+            if m := re.match(r"^rule (\w+):", line):
+                rule = rules.setdefault(m.group(1), Rule(m.group(1), path))
+                section = None
+            elif line and not line.startswith(" "):
+                rule = None
+            elif rule is not None and (m := SECTION.match(line)):
+                section = m.group(1)
+                rule.sections[section] = [m.group(2)] if m.group(2) else []
+            elif rule is not None and section is not None and line.strip():
+                rule.sections[section].append(line)
+    return rules
+
+
+RULES = parse_rules()
+SCRIPTED = sorted(name for name, r in RULES.items() if r.script is not None)
+
+
+def test_the_parser_finds_the_pipeline() -> None:
+    """A guard on the parser itself: the rules the pipeline is known to have, with scripts."""
+    assert {"ingest", "sparse", "dense_mvs", "localize_chunk", "evaluate"} <= set(SCRIPTED)
+    assert RULES["sparse"].names("output") == ["model", "database", "unregistered", "alignment"]
+    assert RULES["dense_map"].unpacks("input")
+
+
+def test_rules_without_a_script_only_gather_targets() -> None:
+    for name, rule in RULES.items():
+        if rule.script is None:
+            assert "output" not in rule.sections, f"rule {name} writes files without a step"
+
+
+def test_every_step_module_is_a_rule_and_every_rule_has_its_step() -> None:
+    modules = {m.name for m in pkgutil.iter_modules(descloc.steps.__path__)}
+    assert modules == set(SCRIPTED)
+
+
+def _main_call(tree: ast.Module) -> ast.Call:
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    mains = [c for c in calls if isinstance(c.func, ast.Name) and c.func.id == "main"]
+    assert len(mains) == 1, "the script calls main exactly once"
+    others = {
+        (c.func.id if isinstance(c.func, ast.Name) else c.func.attr)
+        for c in calls
+        if c is not mains[0]
+    }
+    assert others <= {"list", "dict", "items"}, f"calls besides main: {sorted(others)}"
+    return mains[0]
+
+
+def _attr_path(node: ast.AST) -> str:
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if isinstance(node, ast.Name):
+        parts.append(node.id)
+    return ".".join(reversed(parts))
+
+
+@pytest.mark.parametrize("name", SCRIPTED)
+def test_script_calls_only_its_steps_main_with_every_input_and_output(name: str) -> None:
+    rule = RULES[name]
+    script = rule.script
+    assert script is not None and script.name == f"{name}.py", "script named as its rule"
+    tree = ast.parse(script.read_text())
+    imports = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+    assert [(n.module, [a.name for a in n.names]) for n in imports] == [
+        (f"descloc.steps.{name}", ["main"])
+    ]
+    call = _main_call(tree)
+    assert len(call.args) == 1 and _attr_path(call.args[0]).endswith("params.options")
+    used = " ".join(ast.unparse(k) for k in call.keywords)
+    for section in ("input", "output"):
+        forwarded = f"dict(sm.{section}.items())" in used or f"list(sm.{section})" in used
+        if rule.unpacks(section):
+            assert f"dict(sm.{section}.items())" in used, f"{section}: forward all of unpack"
+        for key in rule.names(section):
+            assert forwarded or f"sm.{section}.{key}" in used, f"{section}.{key} not passed"
+    assert any(k.arg == "log" and _attr_path(k.value) == "sm.log" for k in call.keywords) or (
+        "log=sm.log[0]" in used
+    )
+    main = importlib.import_module(f"descloc.steps.{name}").main
+    params = inspect.signature(main).parameters
+    assert list(params)[0] == "options"
+    keywords = [p for p in params.values() if p.name != "options"]
+    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in keywords)
+    assert {"log"} <= {p.name for p in keywords}
+    for k in call.keywords:
+        if k.arg is not None:
+            assert k.arg in params, f"main() of step {name} takes no {k.arg}="
+
+
+@pytest.mark.parametrize("name", SCRIPTED)
+def test_step_module_has_one_public_function(name: str) -> None:
+    module = importlib.import_module(f"descloc.steps.{name}")
+    own = [
+        n
+        for n, obj in vars(module).items()
+        if (inspect.isfunction(obj) or inspect.isclass(obj))
+        and obj.__module__ == module.__name__
+        and not n.startswith("_")
+    ]
+    assert own == ["main"]
+
+
+def test_no_two_modules_share_a_name() -> None:
+    names: dict[str, list[str]] = {}
+    for m in pkgutil.walk_packages(descloc.__path__, "descloc."):
+        names.setdefault(m.name.rsplit(".", 1)[-1], []).append(m.name)
+    shared = {k: v for k, v in names.items() if len(v) > 1 and k != "__init__"}
+    assert not shared
+
+
+def test_the_paths_module_is_the_rules_layout() -> None:
+    """Every path of descloc.paths, in its wildcard form, is written literally by a rule."""
+    written = set()
+    for rule in RULES.values():
+        written |= rule.literals("output") | rule.literals("params")
+    d = DatasetPaths("{dataset}")
+    expected = [
+        d.download("{filename}"),
+        d.extracted,
+        d.scene,
+        d.split,
+        d.cameras,
+        d.gt_poses,
+        d.scanner,
+        d.images,
+        d.meta,
+        d.model,
+        d.database,
+        d.unregistered,
+        d.alignment,
+        d.fused,
+        d.fused_vis,
+        d.fused_images,
+        d.mvs_report,
+        d.workspace,
+        d.map,
+        d.map_report,
+        d.features3d("{detector}", "{descriptor}"),
+        d.features3d_report("{detector}", "{descriptor}"),
+        d.pairs,
+        d.pairs_report,
+        d.matcher,
+        d.validation,
+        d.baseline_index,
+        d.chunk("{method}", "{chunk}"),
+        d.chunk_inliers("{method}", "{chunk}"),
+        d.poses("{method}"),
+        d.details("{method}"),
+        d.errors,
+        d.table,
+        d.table_all,
+        d.cumulative_plot,
+        d.top_view_plot,
+        d.localization_plot,
+    ]
+    missing = [str(p) for p in expected if str(p) not in written]
+    assert not missing
+    # every public path of DatasetPaths is in the list above
+    members = {n for n, v in vars(DatasetPaths).items() if not n.startswith("_")}
+    assert len(expected) == len(members - {"results", "resources", "dataset", "base", "dataset_dir"})
+    text = (REPO / "workflow" / "rules" / "evaluate.smk").read_text()
+    assert (
+        'expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"])' in (text)
+        and len(paper_tables()) == 24
+    )
+    assert 'expand("results/paper/offline.{ext}", ext=["csv", "md", "tex"])' in text
+    assert [p.name for p in offline_tables()] == ["offline.csv", "offline.md", "offline.tex"]
