@@ -1,4 +1,4 @@
-"""The embedded synthetic scene: geometry/depth consistency, determinism, coverage, reader, SfM."""
+"""The embedded synthetic scene: files and formats, reader, determinism, options, SfM."""
 
 from __future__ import annotations
 
@@ -11,14 +11,13 @@ import numpy as np
 import open3d as o3d
 import pandas as pd
 import pytest
+from fixtures.synthetic_files import mesh_raycaster, read_depth, read_poses, read_scanner
 from scipy.spatial import cKDTree
 
 from descloc.datasets import get_reader, write_normalized
 from descloc.datasets.synthetic_scene import read
 from descloc.synthetic.scene import SceneOptions, generate_scene
-from descloc.utils.geometry import Pose
 
-SMALL = SceneOptions(n_train=8, n_query=3, scanner_points=20_000)
 # tiny variant for the determinism checks (three generations)
 TINY = dict(
     n_train=2,
@@ -31,40 +30,6 @@ TINY = dict(
 )
 
 
-@pytest.fixture(scope="module")
-def scene_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return generate_scene(tmp_path_factory.mktemp("synthetic") / "scene", SMALL)
-
-
-def _poses(root: Path) -> dict[str, Pose]:
-    df = pd.read_csv(root / "poses.csv")
-    return {
-        r.image: Pose.from_quat_t([r.qw, r.qx, r.qy, r.qz], [r.tx, r.ty, r.tz])
-        for r in df.itertuples(index=False)
-    }
-
-
-def _depth(root: Path, name: str) -> np.ndarray:
-    mm = cv2.imread(str(root / "depth" / name.replace(".jpg", ".png")), cv2.IMREAD_UNCHANGED)
-    assert mm is not None and mm.dtype == np.uint16
-    return mm.astype(np.float64) / 1000.0
-
-
-def _scanner(root: Path) -> tuple[np.ndarray, np.ndarray]:
-    pc = o3d.t.io.read_point_cloud(str(root / "scanner.ply"))
-    return pc.point.positions.numpy(), pc.point.colors.numpy()
-
-
-def _raycaster(root: Path) -> o3d.t.geometry.RaycastingScene:
-    mesh = o3d.t.io.read_triangle_mesh(str(root / "mesh.ply"))
-    rc = o3d.t.geometry.RaycastingScene()
-    rc.add_triangles(
-        o3d.core.Tensor(mesh.vertex.positions.numpy().astype(np.float32)),
-        o3d.core.Tensor(mesh.triangle.indices.numpy().astype(np.uint32)),
-    )
-    return rc
-
-
 def test_files_and_formats(scene_dir: Path) -> None:
     meta = json.loads((scene_dir / "scene.json").read_text())
     assert (meta["width"], meta["height"]) == (640, 480)
@@ -73,78 +38,13 @@ def test_files_and_formats(scene_dir: Path) -> None:
     header = (scene_dir / "scanner.ply").read_bytes()[:400].decode("latin-1")
     assert "binary_little_endian" in header
     assert "property float x" in header and "property uchar red" in header
-    pts, cols = _scanner(scene_dir)
+    pts, cols = read_scanner(scene_dir)
     assert pts.shape == (20_000, 3) and cols.dtype == np.uint8
     lo, hi = np.array(meta["extent"]["min"]), np.array(meta["extent"]["max"])
     assert np.all(pts >= lo - 1e-3) and np.all(pts <= hi + 1e-3)
     assert hi[0] - lo[0] > 25 and hi[1] - lo[1] > 15 and hi[2] > 8  # ~30 m x 20 m, facades
     img = cv2.imread(str(scene_dir / "images" / "train" / "0000.jpg"))
     assert img is not None and img.shape == (480, 640, 3)
-
-
-def test_depth_agrees_with_mesh(scene_dir: Path) -> None:
-    """Scanner points (on the mesh) projected with the true pose land on the rendered depth.
-
-    Depth is z of the pixel-centre ray, stored in mm. On a plane, inverse depth is affine in
-    the image, so a plane fitted to the inverse depth of the 4x4 pixel centres around a point
-    predicts its depth exactly up to the 0.5 mm quantisation; 5 mm bounds that with margin.
-    Points whose 4x4 neighbourhood is not one plane (depth edges, creases) are left out.
-    Points behind the rendered surface must be occluded (checked by casting a ray to each
-    point in mesh.ply), and points visible that way must agree with the depth map.
-    """
-    rc = _raycaster(scene_dir)
-    pts, _ = _scanner(scene_dir)
-    poses = _poses(scene_dir)
-    K = np.array([[525.0, 0, 320.0], [0, 525.0, 240.0], [0, 0, 1]])
-    oy, ox = np.mgrid[-1:3, -1:3]
-    design = np.stack([np.ones(16), ox.ravel(), oy.ravel()], axis=1)
-    fit = np.linalg.pinv(design)  # (3, 16)
-    fractions = []
-    for name, pose in poses.items():
-        depth = _depth(scene_dir, name)
-        x = pose.transform(pts)
-        z = x[:, 2]
-        front = z > 0.3
-        uv = (x[front] @ K.T)[:, :2] / z[front, None]
-        zz, pp = z[front], pts[front]
-        # pixel centres are at integer + 0.5
-        gx, gy = uv[:, 0] - 0.5, uv[:, 1] - 0.5
-        inside = (gx >= 1) & (gy >= 1) & (gx < 638) & (gy < 478)
-        gx, gy, zz, pp = gx[inside], gy[inside], zz[inside], pp[inside]
-        x0, y0 = np.floor(gx).astype(int), np.floor(gy).astype(int)
-        nb = depth[y0[:, None] + oy.ravel(), x0[:, None] + ox.ravel()]  # (N, 16)
-        inv = 1.0 / np.where(nb > 0, nb, 1.0)
-        coef = inv @ fit.T  # (N, 3) inverse-depth plane
-        resid_m = np.abs(inv - coef @ design.T) * nb**2  # residuals in metres of depth
-        smooth = np.all(nb > 0, axis=1) & (resid_m.max(axis=1) < 0.002)
-        d = 1.0 / (coef[:, 0] + coef[:, 1] * (gx - x0) + coef[:, 2] * (gy - y0))
-        err = (zz - d)[smooth]
-        assert len(err) > 500, name
-        # independent visibility: is the first hit on the way to the point the point itself?
-        centre = pose.center
-        rays = np.concatenate([np.broadcast_to(centre, pp.shape), pp - centre], 1)[smooth]
-        t = rc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
-        dist = np.linalg.norm(rays[:, 3:], axis=1)
-        visible = t * dist > dist - 0.01
-        agree = np.abs(err) < 0.005
-        assert np.mean(agree[visible]) > 0.99, name
-        assert np.mean(~visible[err > 0.02]) > 0.99, name  # behind the depth = occluded
-        assert np.mean(err < -0.02) < 0.005, name  # nothing in front of the rendered surface
-        assert np.median(np.abs(err[agree])) < 0.001, name
-        fractions.append(np.mean(agree))
-    assert np.mean(fractions) > 0.6  # most of the surface in view is visible
-
-
-def test_every_image_sees_the_scene(scene_dir: Path) -> None:
-    for name in _poses(scene_dir):
-        depth = _depth(scene_dir, name)
-        assert np.mean(depth > 0) > 0.6, name
-        valid = depth[depth > 0]
-        assert valid.min() > 0.5 and np.median(valid) < 25.0, name
-        img = cv2.imread(str(scene_dir / "images" / name), cv2.IMREAD_GRAYSCALE)
-        assert img is not None
-        sift = cv2.SIFT_create()
-        assert len(sift.detect(img, None)) > 500, name  # texture rich at 640x480
 
 
 def test_reader(scene_dir: Path, tmp_path: Path) -> None:
@@ -160,8 +60,8 @@ def test_reader(scene_dir: Path, tmp_path: Path) -> None:
         "query/0001.jpg",
         "query/0002.jpg",
     ]
-    poses = _poses(scene_dir)
-    rc = _raycaster(scene_dir)
+    poses = read_poses(scene_dir)
+    rc = mesh_raycaster(scene_dir)
     for r in records.images:
         assert r.source == scene_dir / "images" / r.name and r.source.is_file()
         assert r.depth == scene_dir / "depth" / r.name.replace(".jpg", ".png")
@@ -208,14 +108,14 @@ def test_determinism(tmp_path: Path) -> None:
         ia = cv2.imread(str(a / "images" / name)).astype(int)
         ib = cv2.imread(str(b / "images" / name)).astype(int)
         assert np.abs(ia - ib).max() <= 1, name
-        np.testing.assert_array_equal(_depth(a, name), _depth(b, name))
+        np.testing.assert_array_equal(read_depth(a, name), read_depth(b, name))
         ic = cv2.imread(str(c / "images" / name)).astype(int)
         assert np.abs(ia - ic).mean() > 10, name
-    (xa, ca), (xb, cb) = _scanner(a), _scanner(b)
+    (xa, ca), (xb, cb) = read_scanner(a), read_scanner(b)
     np.testing.assert_array_equal(xa, xb)
     np.testing.assert_array_equal(ca, cb)
     # a different seed gives different textures: compare colours of nearby scanner points
-    xc, cc = _scanner(c)
+    xc, cc = read_scanner(c)
     dist, idx = cKDTree(xa).query(xc)
     near = dist < 0.05
     assert near.sum() > 100
@@ -235,8 +135,8 @@ def test_sfm_registers_default_scene(tmp_path: Path) -> None:
     assert len(records.images) == 90
     names = [r.name for r in records.images]
     cameras = {r.name: r.camera for r in records.images if r.camera is not None}
-    # COLMAP finds ~6k SIFT features per image here with the default 8192 (SfM 5.3 min on
-    # 2 cores, 90/90 registered); 2048 (~2.5k features with orientations) takes 2.9 min
+    # 2048 SIFT features per image rather than COLMAP's default 8192 keep the SfM short
+    # (timings in docs/performance.md)
     rec = reconstruct_sparse(
         root / "images",
         tmp_path / "sfm",

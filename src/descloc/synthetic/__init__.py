@@ -1,3 +1,3 @@
 """The embedded synthetic scene: geometry, procedural textures, a CPU ray caster, camera
-trajectories.
+trajectories. The entry point is :func:`descloc.synthetic.scene.generate_scene`.
 """
