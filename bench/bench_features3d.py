@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from descloc.keypoints3d.features import Features3DOptions, compute_features3d
-from descloc.pointcloud.cloud import read_point_cloud
+from descloc.pointcloud.formats import read_point_cloud
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,8 @@ from descloc.keypoints3d.features import (
     run_features3d,
 )
 from descloc.keypoints3d.sift3d import intensity_from_rgb, intensity_gradient
-from descloc.pointcloud.cloud import PointCloud, median_spacing, write_ply
+from descloc.pointcloud.filters import median_spacing
+from descloc.pointcloud.formats import PointCloud, write_ply
 
 
 def _textured_corner(n: int = 30_000, seed: int = 0) -> PointCloud:

@@ -24,7 +24,7 @@ from descloc.matching.zeta_pairs import (
     run_pairs,
     train_tracks,
 )
-from descloc.pointcloud.cloud import read_point_cloud
+from descloc.pointcloud.formats import read_point_cloud
 from descloc.sfm.sift import read_database_features
 
 pytestmark = pytest.mark.slow

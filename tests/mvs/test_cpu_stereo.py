@@ -1,141 +1,23 @@
-"""Dense step: COLMAP's dense-map format, the CPU stereo backend, COLMAP's fusion and its
-visibility file, on a small synthetic scene with an exact (ground-truth) sparse model."""
+"""The CPU stereo backend's depth and normal maps, on a small synthetic scene with an exact
+(ground-truth) sparse model, against the scene's ground-truth depth."""
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pycolmap
 import pytest
-from fixtures.mvs_scene import (
-    cloud_metrics,
-    ground_truth_model,
-    mesh_distances,
-    read_points,
-)
+from fixtures.mvs_scene import once_per_session, street_dense
 
-from descloc.mvs import (
-    CpuStereoOptions,
-    read_array,
-    read_fused_visibility,
-    read_visibility,
-    run_stereo,
-    write_array,
-)
-from descloc.mvs.colmap_io import array_bytes
-from descloc.mvs.cpu_stereo import workspace_views
-from descloc.mvs.dense import DenseOptions, FusionOptions, reconstruct_dense
-from descloc.synthetic.scene import SceneOptions, generate_scene
-
-# 10 train + 2 query views over the whole street corner (3.3 m apart: wide baselines, little
-# overlap at the ends), at 480x360 to keep the module near a minute.
-SCENE = SceneOptions(
-    n_train=10, n_query=2, scanner_points=200_000, width=480, height=360, focal=393.75
-)
-
-
-# --------------------------------------------------------------------------------------------
-# colmap_io
-
-
-def test_array_round_trip(tmp_path: Path) -> None:
-    rng = np.random.default_rng(0)
-    depth = rng.random((7, 5)).astype(np.float32)
-    normals = rng.standard_normal((7, 5, 3)).astype(np.float32)
-    for a in (depth, normals):
-        path = write_array(tmp_path / "sub" / f"a{a.ndim}.bin", a)
-        b = read_array(path)
-        assert b.dtype == np.float32 and b.shape == a.shape
-        np.testing.assert_array_equal(a, b)
-    assert not [p for p in (tmp_path / "sub").iterdir() if p.name.startswith(".")]  # no temps
-    # float64 input is stored as float32; overwriting replaces the file
-    write_array(tmp_path / "sub" / "a2.bin", depth.astype(np.float64) * 2)
-    np.testing.assert_array_equal(read_array(tmp_path / "sub" / "a2.bin"), depth * 2)
-
-
-def test_array_layout_is_colmaps(tmp_path: Path) -> None:
-    """Header ``width&height&channels&``, then float32 little-endian, channel planes, rows."""
-    h, w, c = 2, 3, 3
-    a = np.arange(h * w * c, dtype=np.float32).reshape(h, w, c)
-    data = array_bytes(a)
-    assert data.startswith(b"3&2&3&")
-    body = data[len(b"3&2&3&") :]
-    assert len(body) == 4 * h * w * c
-    values = struct.unpack(f"<{h * w * c}f", body)
-    for ch in range(c):
-        for row in range(h):
-            for col in range(w):
-                assert values[ch * w * h + row * w + col] == a[row, col, ch]
-    # a file written byte by byte as COLMAP's Mat<float>::Write does
-    depth = [[1.5, -2.0], [0.0, 3.25]]
-    raw = b"2&2&1&" + struct.pack("<4f", 1.5, -2.0, 0.0, 3.25)
-    (tmp_path / "d.bin").write_bytes(raw)
-    np.testing.assert_array_equal(read_array(tmp_path / "d.bin"), np.array(depth, np.float32))
-    assert (tmp_path / "d.bin").read_bytes() == array_bytes(np.array(depth))
-
-
-def test_array_errors(tmp_path: Path) -> None:
-    (tmp_path / "short.bin").write_bytes(b"2&2&1&" + struct.pack("<3f", 1, 2, 3))
-    with pytest.raises(ValueError, match="holds 3"):
-        read_array(tmp_path / "short.bin")
-    (tmp_path / "junk.bin").write_bytes(b"PLY\x00\x01")
-    with pytest.raises(ValueError):
-        read_array(tmp_path / "junk.bin")
-    with pytest.raises(ValueError):
-        write_array(tmp_path / "x.bin", np.zeros(4))
-
-
-def test_read_visibility(tmp_path: Path) -> None:
-    raw = struct.pack("<Q", 2) + struct.pack("<I", 2) + struct.pack("<2I", 3, 0)
-    raw += struct.pack("<I", 1) + struct.pack("<I", 7)
-    (tmp_path / "f.ply.vis").write_bytes(raw)
-    vis = read_visibility(tmp_path / "f.ply.vis")
-    assert [v.tolist() for v in vis] == [[3, 0], [7]]
-    (tmp_path / "bad.vis").write_bytes(raw[:-4])
-    with pytest.raises(ValueError):
-        read_visibility(tmp_path / "bad.vis")
-
-
-def test_run_stereo_backends(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="backend"):
-        run_stereo(tmp_path, CpuStereoOptions(), backend="opencl")  # type: ignore[arg-type]
-    if not pycolmap.has_cuda:
-        with pytest.raises(ValueError, match="CUDA"):
-            run_stereo(tmp_path, CpuStereoOptions(), backend="cuda")
-
-
-# --------------------------------------------------------------------------------------------
-# CPU stereo on the synthetic scene
+from descloc.mvs.colmap_io import read_array
+from descloc.mvs.views import workspace_views
 
 
 @pytest.fixture(scope="module")
 def dense(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    root = tmp_path_factory.mktemp("mvs")
-    scene = generate_scene(root / "scene", SCENE)
-    # image ids in a random order, so that the fusion's image indices (positions in the
-    # workspace model) differ from both the ids and the name order
-    ground_truth_model(scene, root / "sparse", num_points=20_000, permute_ids=True)
-    # the dense stage itself: undistortion, CPU stereo, fusion, fused.ply.images.txt
-    workspace = root / "dense"
-    fused = root / "out" / "fused.ply"
-    reconstruct_dense(
-        model_dir=root / "sparse",
-        image_dir=scene / "images",
-        train=set(),  # used in strict mode only
-        workspace=workspace,
-        fused=fused,
-        options=DenseOptions(
-            backend="cpu",
-            max_image_size=SCENE.width,
-            fusion=FusionOptions(min_num_pixels=3),  # 12 views only
-        ),
-    )
-    rec = pycolmap.Reconstruction(str(workspace / "sparse"))
-    names = [im.name for im in rec.images.values()]
-    return {"scene": scene, "workspace": workspace, "names": names, "fused": fused}
+    return once_per_session("mvs", tmp_path_factory, street_dense)
 
 
 def _gt_depth(scene: Path, name: str) -> np.ndarray:
@@ -243,83 +125,3 @@ def test_normals_point_towards_the_camera(dense: dict) -> None:
     # fusion merges pixels whose normals agree within 10 degrees by default
     assert np.median(angles) < 6.0
     assert np.mean(angles < 15.0) > 0.8
-
-
-def test_fused_cloud_is_accurate(dense: dict) -> None:
-    """Median distance to the scanner cloud near its own sampling limit (200k points on
-    ~1500 m2: nearest-neighbour spacing about 4 cm) and to the true surfaces below 1 cm."""
-    scene, fused = dense["scene"], dense["fused"]
-    assert Path(f"{fused}.vis").is_file()
-    points = read_points(fused)
-    assert len(points) > 20_000
-    m = cloud_metrics(points, read_points(scene / "scanner.ply"))
-    assert m.median_distance < 0.06, m
-    d = mesh_distances(points, scene / "mesh.ply")
-    assert np.median(d) < 0.01
-    assert np.percentile(d, 90) < 0.05
-
-
-def _agreement(point: np.ndarray, view, depth: np.ndarray) -> tuple[bool, bool]:
-    """(in view: in front and within fusion's 2 px reprojection tolerance of the image, as a
-    fused point is the median of its pixels' points; depth agrees: the image's depth map holds
-    the point within 2% near its projection)."""
-    x = view.R @ point + view.t
-    if x[2] <= 0:
-        return False, False
-    u = view.K[0, 0] * x[0] / x[2] + view.K[0, 2]
-    v = view.K[1, 1] * x[1] / x[2] + view.K[1, 2]
-    if not (-3 <= u <= view.width + 2 and -3 <= v <= view.height + 2):
-        return False, False
-    c, r = int(round(u)), int(round(v))
-    patch = depth[max(r - 2, 0) : max(r + 3, 0), max(c - 2, 0) : max(c + 3, 0)]
-    return True, bool(np.any(np.abs(patch - x[2]) < 0.02 * x[2]))
-
-
-def test_fused_visibility_names_images_that_see_the_point(dense: dict) -> None:
-    """The files the dense stage writes (fused.ply.vis and fused.ply.images.txt) read by the
-    map stage's reader name the images that see each point: the .vis indices are positions
-    in the workspace model's registered images (as read from disk: by image id), which the
-    fixture makes differ from the name order."""
-    ws, fused = dense["workspace"], dense["fused"]
-    vis = read_fused_visibility(Path(f"{fused}.vis"), Path(f"{fused}.images.txt"))
-    points = read_points(fused)
-    assert len(vis) == len(points)
-    rec = pycolmap.Reconstruction(str(ws / "sparse"))
-    views = {v.name: v for v in workspace_views(rec)}
-    assert all(1 <= len(v) <= len(views) and set(v) <= set(views) for v in vis)
-    depths = {
-        name: read_array(ws / "stereo" / "depth_maps" / f"{name}.geometric.bin") for name in views
-    }
-    order = [rec.image(i).name for i in rec.reg_image_ids()]
-    by_name = sorted(views)
-    assert order != by_name  # the check below can tell the two orders apart
-    wrong = {a: b for a, b in zip(order, by_name, strict=True)}  # names mapped by name order
-    rng = np.random.default_rng(0)
-    sample = rng.choice(len(points), 2000, replace=False)
-    seen = agree = wrong_agree = total = 0
-    for i in sample:
-        for name in vis[i]:
-            s, a = _agreement(points[i], views[name], depths[name])
-            seen += s
-            agree += a
-            wrong_agree += _agreement(points[i], views[wrong[name]], depths[wrong[name]])[1]
-            total += 1
-    assert seen == total
-    assert agree >= 0.98 * total
-    assert wrong_agree < 0.8 * total
-
-
-def test_fusion_reconstruction_has_no_tracks(dense: dict, tmp_path: Path) -> None:
-    """pycolmap.stereo_fusion's returned model holds the fused points without tracks: the
-    .vis file is the only record of which images made a point."""
-    options = pycolmap.StereoFusionOptions()
-    options.min_num_pixels = 3
-    rec = pycolmap.stereo_fusion(
-        output_path=str(tmp_path / "f.ply"),
-        workspace_path=str(dense["workspace"]),
-        input_type="geometric",
-        options=options,
-        output_type="PLY",
-    )
-    assert rec.num_points3D() > 0
-    assert all(p.track.length() == 0 for p in rec.points3D.values())

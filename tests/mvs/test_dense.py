@@ -1,7 +1,7 @@
 """The dense stage: the MVS workspace belongs to its inputs (rebuilt when the model, the
 images, the mode or the image size change; depth maps cleared when the stereo options change;
-a killed run resumes its own maps), and the map stage (query-only points removed, SOR, scanner
-clouds), all on real COLMAP undistortion, CPU stereo and fusion of a tiny synthetic scene."""
+a killed run resumes its own maps), all on real COLMAP undistortion, CPU stereo and fusion of a
+tiny synthetic scene."""
 
 from __future__ import annotations
 
@@ -13,57 +13,27 @@ import cv2
 import numpy as np
 import pycolmap
 import pytest
-from fixtures.mvs_scene import ground_truth_model
-
-from descloc.errors import InputError
-from descloc.mvs import read_array, read_visibility
-from descloc.mvs.dense import (
-    STEREO_STAMP,
-    WORKSPACE_STAMP,
-    DenseOptions,
-    FusionOptions,
-    MapOptions,
-    build_map,
-    reconstruct_dense,
-    scanner_cloud,
+from fixtures.mvs_scene import (
+    once_per_session,
+    run_tiny,
+    tiny_options,
+    tiny_paper_run,
+    tiny_scene,
 )
-from descloc.pointcloud.cloud import PointCloud, read_point_cloud, write_ply
-from descloc.synthetic.scene import SceneOptions, generate_scene
 
-# 6 train + 2 query views at 160x120: COLMAP's undistortion, our stereo and COLMAP's fusion
-# in a few seconds per run
-TINY = SceneOptions(
-    n_train=6, n_query=2, scanner_points=60_000, width=160, height=120, focal=131.25
-)
+from descloc.mvs.colmap_io import read_array
+from descloc.mvs.dense import STEREO_STAMP, WORKSPACE_STAMP, reconstruct_dense
+from descloc.pointcloud.formats import read_point_cloud
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    root = tmp_path_factory.mktemp("tiny_dense")
-    scene = generate_scene(root / "scene", TINY)
-    # image ids in a random order: the fusion's image indices differ from the name order
-    rec = ground_truth_model(scene, root / "model", num_points=8000, permute_ids=True)
-    names = sorted(im.name for im in rec.images.values())
-    train = {n for n in names if n.startswith("train/")}
-    return {"scene": scene, "model": root / "model", "images": scene / "images", "train": train}
+    return once_per_session("tiny_dense", tmp_path_factory, tiny_scene)
 
 
-def _options(**kw) -> DenseOptions:
-    # deterministic: COLMAP fuses on one thread (on two, the cloud differs from run to run)
-    return DenseOptions(
-        backend="cpu", deterministic=True, fusion=FusionOptions(min_num_pixels=3), **kw
-    )
-
-
-def _run(tiny: dict, out: Path, **kw) -> dict:
-    return reconstruct_dense(
-        model_dir=kw.pop("model", tiny["model"]),
-        image_dir=kw.pop("images", tiny["images"]),
-        train=tiny["train"],
-        workspace=out / "workspace",
-        fused=out / "fused.ply",
-        options=_options(**kw),
-    )
+@pytest.fixture(scope="module")
+def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    return once_per_session("paper_run", tmp_path_factory, lambda out: tiny_paper_run(tiny, out))
 
 
 def _workspace_images(ws: Path) -> list[str]:
@@ -83,13 +53,6 @@ def _assert_same_cloud(a: Path, b: Path) -> None:
     np.testing.assert_allclose(pa, pb, atol=1e-6)
 
 
-@pytest.fixture(scope="module")
-def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
-    out = tmp_path_factory.mktemp("paper_run")
-    report = _run(tiny, out)
-    return {"out": out, "report": report}
-
-
 def test_strict_after_paper_rebuilds_the_workspace_from_train_images(
     tiny: dict, paper_run: dict
 ) -> None:
@@ -100,7 +63,7 @@ def test_strict_after_paper_rebuilds_the_workspace_from_train_images(
     assert len(_workspace_images(ws)) == 8
     strict_out = out.parent / "strict"
     shutil.copytree(out, strict_out)  # the same workspace, as a later run would find it
-    report = _run(tiny, strict_out, mode="strict")
+    report = run_tiny(tiny, strict_out, mode="strict")
     assert report["workspace"] == "built" and report["mode"] == "strict"
     assert _workspace_images(strict_out / "workspace") == sorted(tiny["train"])
     assert report["images"] == 6
@@ -113,7 +76,7 @@ def test_strict_after_paper_rebuilds_the_workspace_from_train_images(
 def test_new_image_size_rebuilds_the_workspace(tiny: dict, paper_run: dict) -> None:
     out = paper_run["out"].parent / "smaller"
     shutil.copytree(paper_run["out"], out)
-    report = _run(tiny, out, max_image_size=120)
+    report = run_tiny(tiny, out, max_image_size=120)
     assert report["workspace"] == "built" and report["maps"] == "new"
     rec = pycolmap.Reconstruction(str(out / "workspace" / "sparse"))
     assert {max(c.width, c.height) for c in rec.cameras.values()} == {120}
@@ -137,7 +100,7 @@ def test_changed_model_or_images_rebuild_the_workspace(
     rec.write_binary(str(model))
     out = tmp_path / "run"
     shutil.copytree(paper_run["out"], out)
-    assert _run(tiny, out, model=model)["workspace"] == "built"
+    assert run_tiny(tiny, out, model=model)["workspace"] == "built"
 
     images = tmp_path / "images"
     shutil.copytree(tiny["images"], images)
@@ -145,7 +108,7 @@ def test_changed_model_or_images_rebuild_the_workspace(
     cv2.imwrite(str(victim), cv2.imread(str(victim))[:, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 80])
     out2 = tmp_path / "run2"
     shutil.copytree(paper_run["out"], out2)
-    assert _run(tiny, out2, images=images)["workspace"] == "built"
+    assert run_tiny(tiny, out2, images=images)["workspace"] == "built"
 
 
 def test_same_inputs_reuse_everything_and_give_the_same_cloud(
@@ -155,7 +118,7 @@ def test_same_inputs_reuse_everything_and_give_the_same_cloud(
     shutil.copytree(paper_run["out"], out)
     before = _maps(out / "workspace", "geometric")
     (out / "fused.ply").unlink()
-    report = _run(tiny, out)
+    report = run_tiny(tiny, out)
     assert report["workspace"] == "reused" and report["maps"] == "complete"
     assert _maps(out / "workspace", "geometric") == before  # nothing recomputed
     _assert_same_cloud(paper_run["out"] / "fused.ply", out / "fused.ply")
@@ -181,7 +144,7 @@ def test_killed_run_resumes_its_photometric_maps(
         p.unlink()
     for p in out.glob("fused.ply*"):
         p.unlink()
-    report = _run(tiny, out)
+    report = run_tiny(tiny, out)
     assert report["workspace"] == "reused" and report["maps"] == "resumed"
     after = _maps(ws, "photometric")
     assert set(after) == set(photometric)
@@ -195,7 +158,7 @@ def test_changed_stereo_options_recompute_every_map(
     out = tmp_path / "stereo"
     shutil.copytree(paper_run["out"], out)
     before = _maps(out / "workspace", "photometric")
-    options = _options()
+    options = tiny_options()
     options.stereo.ncc_threshold = 0.6
     report = reconstruct_dense(
         model_dir=tiny["model"],
@@ -211,81 +174,3 @@ def test_changed_stereo_options_recompute_every_map(
     assert all(after[k] != before[k] for k in before)
     stamp = json.loads((out / "workspace" / "stereo" / STEREO_STAMP).read_text())
     assert stamp["stereo"]["ncc_threshold"] == 0.6 and stamp["complete"] is True
-
-
-# --------------------------------------------------------------------------------------------
-# the map
-
-
-def test_map_drops_the_points_only_queries_made(tiny: dict, paper_run: dict, tmp_path: Path):
-    """Through the files reconstruct_dense wrote: the points removed are exactly those whose
-    images, read independently through the workspace model's image order (the .vis indices
-    are positions in its registered images), are all outside the train set. Here the train
-    set is every other train image, so that many points are made by the others alone."""
-    out = paper_run["out"]
-    fused = out / "fused.ply"
-    train = set(sorted(tiny["train"])[::2])
-    report = build_map(
-        cloud_path=fused,
-        vis_path=Path(f"{fused}.vis"),
-        images_path=Path(f"{fused}.images.txt"),
-        train=train,
-        out=tmp_path / "map.ply",
-        options=MapOptions(),
-    )
-    rec = pycolmap.Reconstruction(str(out / "workspace" / "sparse"))
-    order = [rec.image(i).name for i in rec.reg_image_ids()]
-    assert order != sorted(order)  # the ids are permuted: a name-ordered list would differ
-    visibility = read_visibility(Path(f"{fused}.vis"))
-    query_only = sum(all(order[int(k)] not in train for k in idx) for idx in visibility)
-    by_name = sorted(order)  # what a reader that ignored the file's order would use
-    wrong = sum(all(by_name[int(k)] not in train for k in idx) for idx in visibility)
-    assert query_only > 0 and wrong != query_only  # the check below can fail
-    assert report["query_only_removed"] == query_only
-    assert report["points"] == len(read_point_cloud(tmp_path / "map.ply"))
-    assert report["input_points"] == len(read_point_cloud(fused))
-    with pytest.raises(InputError, match="only 0 points left"):
-        build_map(
-            cloud_path=fused,
-            vis_path=Path(f"{fused}.vis"),
-            images_path=Path(f"{fused}.images.txt"),
-            train=set(),
-            out=tmp_path / "empty.ply",
-            options=MapOptions(),
-        )
-    assert not (tmp_path / "empty.ply").exists()
-
-
-def plane_with_outliers(n: int = 60, outliers: int = 4) -> PointCloud:
-    g = np.linspace(0.0, 1.0, n)
-    xx, yy = np.meshgrid(g, g)
-    pts = np.c_[xx.ravel(), yy.ravel(), np.zeros(n * n)]
-    far = np.array([[0.5, 0.5, 5.0 + i] for i in range(outliers)])
-    pts = np.vstack([pts, far])
-    return PointCloud(pts, np.full((len(pts), 3), 128, np.uint8))
-
-
-def _meta(path: Path, scanner: bool) -> Path:
-    path.write_text(json.dumps({"name": "x", "files": {"scanner": scanner}}))
-    return path
-
-
-def test_scanner_cloud_becomes_the_map(tmp_path: Path) -> None:
-    scanner = write_ply(tmp_path / "scanner.ply", plane_with_outliers())
-    report = build_map(
-        cloud_path=scanner_cloud(_meta(tmp_path / "dataset.json", True), scanner),
-        out=tmp_path / "map.ply",
-        options=MapOptions(),
-    )
-    assert "query_only_removed" not in report
-    assert report["sor_removed"] == 4
-    assert read_point_cloud(tmp_path / "map.ply").points[:, 2].max() < 1e-6
-    assert report["median_spacing"] == pytest.approx(1 / 59, rel=1e-3)
-
-
-def test_missing_scanner_is_a_clear_error(tmp_path: Path) -> None:
-    """dataset.json decides, not the file: a scanner.ply the dataset says it lacks (the
-    empty one ingestion writes, or a stale one) is refused."""
-    scanner = write_ply(tmp_path / "scanner.ply", plane_with_outliers())
-    with pytest.raises(InputError, match="has no scanner point cloud"):
-        scanner_cloud(_meta(tmp_path / "dataset.json", False), scanner)

@@ -22,7 +22,8 @@ from descloc.keypoints3d.sift3d import (
     rift_descriptors,
     sift3d_keypoints,
 )
-from descloc.pointcloud.cloud import PointCloud, median_spacing, read_point_cloud
+from descloc.pointcloud.filters import median_spacing
+from descloc.pointcloud.formats import PointCloud, read_point_cloud
 from descloc.utils.io import write_json, write_npz
 
 logger = logging.getLogger(__name__)

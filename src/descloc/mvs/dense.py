@@ -1,6 +1,6 @@
-"""The dense map: undistortion, multi-view stereo (COLMAP's CUDA PatchMatch or our CPU
-backend), COLMAP's stereo fusion, removal of points made only by query images, and
-statistical outlier removal. Or, where a dataset gives one, a scanner's cloud as the map."""
+"""The dense reconstruction: undistortion into a workspace stamped with its inputs,
+multi-view stereo (COLMAP's CUDA PatchMatch or our CPU backend) and COLMAP's stereo fusion.
+The map built from the fused cloud (or a scanner's) is :mod:`descloc.pointcloud.map_cloud`."""
 
 from __future__ import annotations
 
@@ -17,17 +17,10 @@ from typing import Any, Literal
 import numpy as np
 import pycolmap
 
-from descloc.datasets.base import has_file, read_meta
-from descloc.errors import InputError, MissingInputError
-from descloc.mvs import CpuStereoOptions, fuse, read_fused_visibility, run_stereo
-from descloc.pointcloud.cloud import (
-    PointCloud,
-    keep_train_supported,
-    median_spacing,
-    read_point_cloud,
-    statistical_outlier_removal,
-    write_ply,
-)
+from descloc.errors import MissingInputError
+from descloc.mvs.backend import run_stereo
+from descloc.mvs.cpu_stereo import CpuStereoOptions
+from descloc.mvs.fusion import fuse
 from descloc.utils.io import write_json, write_text
 
 logger = logging.getLogger(__name__)
@@ -251,79 +244,9 @@ def reconstruct_dense(
     return report
 
 
-@dataclass(kw_only=True)
-class MapOptions:
-    """Options of :func:`build_map` (statistical outlier removal)."""
-
-    sor_neighbors: int = 20  # k of the mean neighbour distance
-    sor_std_ratio: float = 2.0  # drop points beyond mean + std_ratio * std
-
-
-def build_map(
-    *,
-    cloud_path: Path,
-    out: Path,
-    options: MapOptions,
-    vis_path: Path | None = None,
-    images_path: Path | None = None,
-    train: set[str] | None = None,
-) -> dict[str, Any]:
-    """``map.ply`` from a fused MVS cloud (dropping points no train image made, then SOR) or
-    from a scanner's cloud (SOR only; pass no visibility). Writes ``out``, returns counts.
-
-    A fused cloud comes with ``vis_path`` (``fused.ply.vis``) and ``images_path``
-    (``fused.ply.images.txt``, the image names its indices refer to), both written by
-    :func:`reconstruct_dense` and read by :func:`descloc.mvs.read_fused_visibility`."""
-    cloud = read_point_cloud(Path(cloud_path))
-    report: dict[str, Any] = {"source": str(cloud_path), "input_points": len(cloud)}
-    if (vis_path is None) != (images_path is None) or (vis_path is None) != (train is None):
-        raise ValueError("build_map: give vis_path, images_path and train together, or none")
-    if vis_path is not None and images_path is not None and train is not None:
-        visibility = read_fused_visibility(Path(vis_path), Path(images_path))
-        if len(visibility) != len(cloud):
-            raise InputError(
-                f"{vis_path} lists {len(visibility)} points but {cloud_path} holds {len(cloud)}"
-            )
-        cloud, keep = keep_train_supported(cloud, visibility, train)
-        report["query_only_removed"] = int((~keep).sum())
-    if len(cloud) < options.sor_neighbors + 1:
-        raise InputError(
-            f"map: only {len(cloud)} points left before outlier removal in {cloud_path}"
-        )
-    cloud, keep = statistical_outlier_removal(
-        cloud, nb_neighbors=options.sor_neighbors, std_ratio=options.sor_std_ratio
-    )
-    report["sor_removed"] = int((~keep).sum())
-    if len(cloud) == 0:
-        raise InputError(f"map: the cloud from {cloud_path} is empty after outlier removal")
-    report["points"] = len(cloud)
-    report["median_spacing"] = median_spacing(cloud.points)
-    report["bounding_box"] = [cloud.points.min(axis=0).tolist(), cloud.points.max(axis=0).tolist()]
-    write_ply(Path(out), cloud)
-    logger.info(
-        "map: %d points (median spacing %.4g) -> %s", len(cloud), report["median_spacing"], out
-    )
-    return report
-
-
-def scanner_cloud(meta_path: Path, scanner_path: Path) -> Path:
-    """The normalised dataset's ``scanner.ply`` where its ``dataset.json`` says it has one;
-    a clear error where it has none."""
-    meta = read_meta(meta_path)
-    if not has_file(meta, "scanner"):
-        raise InputError(
-            f"Dataset {meta.get('name')!r} has no scanner point cloud ({meta_path} says so); "
-            "give one with `scanner:` in its entry, or use dense.map_source mvs"
-        )
-    if not Path(scanner_path).is_file():
-        raise MissingInputError(f"No scanner point cloud at {scanner_path}")
-    return Path(scanner_path)
-
-
-# the keys of the config section dense that each of its two rules reads (a change of the
-# others does not re-run it)
+# the keys of the config section dense that its rule dense_mvs reads (a change of the others
+# does not re-run it; those of the rule dense_map: descloc.pointcloud.map_cloud.DENSE_MAP_KEYS)
 DENSE_MVS_KEYS = ("backend", "mode", "max_image_size", "fusion", "stereo")
-DENSE_MAP_KEYS = ("map_source", "sor_neighbors", "sor_std_ratio")
 
 
 def dense_options(params: Mapping[str, Any], *, threads: int) -> DenseOptions:
@@ -339,12 +262,6 @@ def dense_options(params: Mapping[str, Any], *, threads: int) -> DenseOptions:
         stereo=CpuStereoOptions(**d["stereo"], num_threads=threads),
         fusion=FusionOptions(**d["fusion"]),
     )
-
-
-def map_options(params: Mapping[str, Any]) -> MapOptions:
-    """MapOptions from a dataset's validated ``params`` (section dense)."""
-    d = params["dense"]
-    return MapOptions(sor_neighbors=d["sor_neighbors"], sor_std_ratio=d["sor_std_ratio"])
 
 
 def write_report(path: Path, report: dict[str, Any]) -> Path:
@@ -365,9 +282,6 @@ def write_report(path: Path, report: dict[str, Any]) -> Path:
 __all__ = [
     "DenseOptions",
     "FusionOptions",
-    "MapOptions",
-    "PointCloud",
-    "build_map",
     "reconstruct_dense",
     "write_report",
 ]

@@ -1,4 +1,4 @@
-"""Point-cloud readers/writers (PLY, PCD, LAS/LAZ, E57) and the dense-map filters."""
+"""Point-cloud readers and the PLY writer (PLY, PCD, LAS/LAZ, E57), and PointCloud itself."""
 
 from __future__ import annotations
 
@@ -9,33 +9,9 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
+from fixtures.point_clouds import random_cloud
 
-from descloc.pointcloud.cloud import (
-    PointCloud,
-    distances_to,
-    keep_train_supported,
-    median_spacing,
-    read_point_cloud,
-    statistical_outlier_removal,
-    write_ply,
-)
-
-
-def _cloud(n: int = 50, *, seed: int = 0, colors: bool = True) -> PointCloud:
-    rng = np.random.default_rng(seed)
-    points = rng.uniform(-5.0, 5.0, size=(n, 3))
-    rgb = rng.integers(0, 256, size=(n, 3), dtype=np.uint8) if colors else None
-    if rgb is not None:
-        rgb[0] = (0, 0, 0)
-        rgb[1] = (255, 255, 255)
-    return PointCloud(points, rgb)
-
-
-def _grid(n: int, spacing: float) -> np.ndarray:
-    ax = np.arange(n) * spacing
-    xx, yy = np.meshgrid(ax, ax, indexing="ij")
-    return np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
-
+from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply
 
 # --------------------------------------------------------------------------- PointCloud
 
@@ -55,7 +31,7 @@ def test_pointcloud_coerces_and_validates() -> None:
 
 
 def test_subset_mask_and_index() -> None:
-    cloud = _cloud(10)
+    cloud = random_cloud(10)
     mask = np.zeros(10, bool)
     mask[[2, 5]] = True
     by_mask = cloud.subset(mask)
@@ -68,7 +44,7 @@ def test_subset_mask_and_index() -> None:
     assert cloud.subset(np.array([1])).points.shape == (1, 3)
     with pytest.raises(ValueError, match="mask"):
         cloud.subset(np.ones(3, bool))
-    uncoloured = _cloud(4, colors=False).subset([0, 1])
+    uncoloured = random_cloud(4, colors=False).subset([0, 1])
     assert uncoloured.colors is None
 
 
@@ -76,7 +52,7 @@ def test_subset_mask_and_index() -> None:
 
 
 def test_ply_round_trip_with_colours(tmp_path: Path) -> None:
-    cloud = _cloud(200)
+    cloud = random_cloud(200)
     out = write_ply(tmp_path / "sub" / "map.ply", cloud)
     assert out == tmp_path / "sub" / "map.ply"
     assert [p.name for p in out.parent.iterdir()] == ["map.ply"]  # no temporary left behind
@@ -93,7 +69,7 @@ def test_ply_round_trip_with_colours(tmp_path: Path) -> None:
 
 
 def test_ply_round_trip_without_colours_and_open3d_reads_it(tmp_path: Path) -> None:
-    cloud = _cloud(30, colors=False)
+    cloud = random_cloud(30, colors=False)
     out = write_ply(tmp_path / "plain.ply", cloud)
     back = read_point_cloud(out)
     assert back.colors is None
@@ -106,7 +82,7 @@ def test_write_ply_warns_about_float32_precision(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     cloud = PointCloud(np.array([[500000.123, 4000000.456, 10.0], [1.0, 2.0, 3.0]]))
-    with caplog.at_level(logging.WARNING, logger="descloc.pointcloud.cloud"):
+    with caplog.at_level(logging.WARNING, logger="descloc.pointcloud.formats"):
         write_ply(tmp_path / "utm.ply", cloud)
     assert "float32" in caplog.text
 
@@ -123,7 +99,7 @@ def test_write_ply_rejects_empty_and_keeps_old_file_on_failure(tmp_path: Path) -
 
 
 def test_pcd_round_trip_with_colours(tmp_path: Path) -> None:
-    cloud = _cloud(100)
+    cloud = random_cloud(100)
     assert cloud.colors is not None
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
     pcd.colors = o3d.utility.Vector3dVector(cloud.colors / 255.0)
@@ -347,65 +323,3 @@ def test_empty_las_names_file(tmp_path: Path) -> None:
     las.write(str(path))
     with pytest.raises(ValueError, match=r"empty\.las"):
         read_point_cloud(path)
-
-
-# --------------------------------------------------------------------------- filters
-
-
-def test_median_spacing_regular_grid() -> None:
-    grid = _grid(40, 0.25)
-    assert median_spacing(grid) == pytest.approx(0.25, abs=1e-12)
-    # subsampled query points give the same answer, deterministically
-    assert median_spacing(grid, sample=100, seed=3) == pytest.approx(0.25, abs=1e-12)
-    assert median_spacing(grid, sample=100) == median_spacing(grid, sample=100)
-    with pytest.raises(ValueError, match="at least 2"):
-        median_spacing(np.zeros((1, 3)))
-
-
-def test_sor_removes_planted_outliers_and_keeps_plane() -> None:
-    rng = np.random.default_rng(1)
-    plane = _grid(60, 0.05)
-    plane[:, 2] = rng.normal(0.0, 0.002, len(plane))
-    outliers = np.array(
-        [[1.5, 1.5, 2.0], [-3.0, 0.5, 0.3], [0.2, 4.0, -1.0], [1.0, 1.0, -5.0], [5.0, 5.0, 5.0]]
-    )
-    points = np.vstack([plane, outliers])
-    colors = np.zeros(points.shape, np.uint8)
-    colors[len(plane) :] = 255
-    cloud = PointCloud(points, colors)
-    kept, keep = statistical_outlier_removal(cloud, nb_neighbors=20, std_ratio=2.0)
-    assert keep.dtype == np.bool_ and keep.shape == (len(cloud),)
-    assert not keep[len(plane) :].any()
-    assert keep[: len(plane)].mean() > 0.98
-    assert len(kept) == keep.sum()
-    np.testing.assert_array_equal(kept.points, points[keep])
-    assert kept.colors is not None and not kept.colors.any()
-    with pytest.raises(ValueError, match="nb_neighbors"):
-        statistical_outlier_removal(cloud, nb_neighbors=0)
-
-
-def test_keep_train_supported() -> None:
-    cloud = _cloud(5)
-    visibility = [
-        ["train1.jpg", "query1.jpg"],
-        ["query1.jpg"],
-        ["query1.jpg", "query2.jpg"],
-        ["train2.jpg"],
-        [],
-    ]
-    kept, keep = keep_train_supported(cloud, visibility, {"train1.jpg", "train2.jpg"})
-    np.testing.assert_array_equal(keep, [True, False, False, True, False])
-    np.testing.assert_array_equal(kept.points, cloud.points[[0, 3]])
-    with pytest.raises(ValueError, match="visibility"):
-        keep_train_supported(cloud, visibility[:4], {"train1.jpg"})
-
-
-def test_distances_to_hand_computed() -> None:
-    reference = np.array([[0.0, 0, 0], [10, 0, 0]])
-    points = np.array([[3.0, 4, 0], [10, 0, 2], [6, 0, 0], [0, 0, 0]])
-    np.testing.assert_allclose(distances_to(points, reference), [5.0, 2.0, 4.0, 0.0])
-    assert distances_to(np.empty((0, 3)), reference).shape == (0,)
-    with pytest.raises(ValueError, match="empty"):
-        distances_to(points, np.empty((0, 3)))
-    with pytest.raises(ValueError, match=r"\(N, 3\)"):
-        distances_to(np.zeros((2, 6)), reference)
