@@ -215,7 +215,9 @@ def test_the_paths_module_is_the_rules_layout() -> None:
     assert not missing
     # every public path of DatasetPaths is in the list above
     members = {n for n, v in vars(DatasetPaths).items() if not n.startswith("_")}
-    assert len(expected) == len(members - {"results", "resources", "dataset", "base", "dataset_dir"})
+    assert len(expected) == len(
+        members - {"results", "resources", "dataset", "base", "dataset_dir"}
+    )
     text = (REPO / "workflow" / "rules" / "evaluate.smk").read_text()
     assert (
         'expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"])' in (text)

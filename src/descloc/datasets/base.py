@@ -30,7 +30,7 @@ import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -38,6 +38,9 @@ import pandas as pd
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose
 from descloc.utils.io import read_json, write_csv, write_json
+
+if TYPE_CHECKING:
+    import pycolmap
 
 logger = logging.getLogger(__name__)
 
@@ -76,7 +79,7 @@ class Camera:
         if not all(math.isfinite(p) for p in self.params):
             raise InputError(f"Camera {self.model} has non-finite parameters {self.params}")
 
-    def to_pycolmap(self) -> Any:
+    def to_pycolmap(self) -> pycolmap.Camera:
         """This camera as a ``pycolmap.Camera``."""
         import pycolmap
 

@@ -40,6 +40,7 @@ def _split_options(split: Mapping[str, Any], *, root: Path) -> SplitOptions:
 def main(
     options: Mapping[str, Any],
     *,
+    source: PathLike,
     root: PathLike,
     split: PathLike,
     cameras: PathLike,
@@ -49,7 +50,7 @@ def main(
     meta: PathLike,
     log: PathLike | None = None,
 ) -> Path:
-    """Read the dataset at ``root`` (options: ``dataset``, ``format``, ``split`` (the config
+    """Read the dataset at ``root``, a folder inside the rule's input ``source`` (options: ``dataset``, ``format``, ``split`` (the config
     block), ``seed``, ``link_images``, ``scanner`` (a cloud relative to ``root``, or None)),
     split it and write the six outputs (one folder); returns ``meta``."""
     name = options["dataset"]
@@ -67,6 +68,8 @@ def main(
             if Path(path) != out_dir / _OUTPUTS[key]:
                 raise ValueError(f"ingest writes {key} as {out_dir / _OUTPUTS[key]}, not {path}")
         root = Path(root)
+        if not root.resolve().is_relative_to(Path(source).resolve()):
+            raise ValueError(f"the dataset folder {root} is not inside the input {source}")
         if not root.is_dir():
             raise MissingInputError(f"Dataset {name!r}: no dataset folder at {root}")
         records = get_reader(options["format"])(root)
