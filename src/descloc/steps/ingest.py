@@ -50,9 +50,10 @@ def main(
     meta: PathLike,
     log: PathLike | None = None,
 ) -> Path:
-    """Read the dataset at ``root``, a folder inside the rule's input ``source`` (options: ``dataset``, ``format``, ``split`` (the config
-    block), ``seed``, ``link_images``, ``scanner`` (a cloud relative to ``root``, or None)),
-    split it and write the six outputs (one folder); returns ``meta``."""
+    """Read the dataset at ``root``, a folder inside the rule's input ``source``, split it and
+    write the six outputs (one folder); returns ``meta``. Options: ``dataset``, ``format``,
+    ``split`` (the config block), ``seed``, ``link_images``, ``scanner`` (a cloud relative to
+    ``root``, or None)."""
     name = options["dataset"]
     with job_logging(log, step="ingest", dataset=name):
         outputs = {
