@@ -80,4 +80,5 @@ def main(
                     "caption": caption,
                 }
             )
-        return localization_figure(items, Path(figure), title=f"Descriptor-Matcher: {info['name']}")
+        localization_figure(items, Path(figure), title=f"Descriptor-Matcher: {info['name']}")
+    return items
