@@ -21,23 +21,10 @@ matches (on the synthetic scene, 72 train images, 2-3% of the descriptors need t
 several query keypoints keeps the one with the smallest descriptor distance (ties: the lowest
 keypoint index); the others are dropped, not re-assigned to their second choice.
 
-Default index, measured on the 2-core development machine (shared, so times are +-30%), final
-matches of HNSW that are also exact-search matches ("recall"), per query image:
-
-- herzjesu25 (94,758 observations of 19,860 points, 10-14k query SIFT): exact 2.2-2.7 s;
-  HNSW M 16, efConstruction 80 (build 11.7 s): efSearch 16 0.38 s / 0.9973, efSearch 32
-  0.62 s / 0.9996, efSearch 64 1.04 s / 0.9999 (efConstruction 40: build 4.7 s, 0.9977 at
-  efSearch 32). M 32 was slower at equal recall; IVF (1024 lists) needed nprobe 16 (0.67 s)
-  for 0.9969.
-- templering (37,057 observations, 1.3-1.7k query SIFT): exact 0.29 s, HNSW efSearch 32
-  0.06 s / 0.9996.
-- synthetic (315,686 observations, 4-6k query SIFT): exact 7.2 s, HNSW (build 80 s) efSearch
-  32 0.57 s / 0.9972, efSearch 64 0.94 s / 0.9994.
-
-The position / rotation errors of the poses from HNSW and from exact matches differ by at most
-0.2 mm / 0.001 deg on every query of the three datasets, so HNSW (M 16, efConstruction 80,
-efSearch 32) is the default: 4-13x faster per query at the cost of a one-off build; ``exact``
-suits tiny models or a reference run.
+Default index: HNSW (M 16, efConstruction 80, efSearch 32). Its poses differ from exact
+search's by at most 0.2 mm / 0.001 deg on every query of the synthetic scene, herzjesu25 and
+templering, at a fraction of the time per query (docs/performance.md has the measurements);
+``exact`` suits tiny models or a reference run.
 
 Pose: ``pycolmap.estimate_and_refine_absolute_pose`` (P3P LO-RANSAC + nonlinear refinement),
 inlier threshold ``max_error_px`` in COLMAP pixels (top-left pixel centre at (0.5, 0.5)),
