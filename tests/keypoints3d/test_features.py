@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.feature_clouds import textured_corner
 
 from descloc.keypoints3d.features import (
     Features3DOptions,
@@ -16,35 +17,13 @@ from descloc.keypoints3d.features import (
     read_features3d,
     run_features3d,
 )
-from descloc.keypoints3d.sift3d import intensity_from_rgb, intensity_gradient
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud, write_ply
 
 
-def _textured_corner(n: int = 30_000, seed: int = 0) -> PointCloud:
-    """Two walls and a floor (2 m each), coloured by a smooth random pattern with blobs."""
-    rng = np.random.default_rng(seed)
-    k = n // 3
-    uv = rng.uniform(0, 2, size=(3, k, 2))
-    pts = np.concatenate(
-        [
-            np.column_stack([uv[0, :, 0], uv[0, :, 1], np.zeros(k)]),  # floor z=0
-            np.column_stack([uv[1, :, 0], np.zeros(k), uv[1, :, 1]]),  # wall y=0
-            np.column_stack([np.zeros(k), uv[2, :, 0], uv[2, :, 1]]),  # wall x=0
-        ]
-    )
-    centres = rng.uniform(0, 2, size=(40, 3))
-    widths = rng.uniform(0.05, 0.2, size=40)
-    amp = rng.uniform(-1, 1, size=40)
-    d2 = ((pts[:, None, :] - centres[None]) ** 2).sum(axis=2)
-    grey = 0.5 + 0.5 * np.tanh((amp * np.exp(-d2 / (2 * widths**2))).sum(axis=1))
-    rgb = np.clip(np.round(np.column_stack([grey, grey * 0.9, grey * 0.8]) * 255), 0, 255)
-    return PointCloud(pts, rgb.astype(np.uint8))
-
-
 @pytest.fixture(scope="module")
 def corner() -> PointCloud:
-    return _textured_corner()
+    return textured_corner()
 
 
 def test_lengths_follow_the_spacing_and_descriptors_are_scale_free(corner: PointCloud) -> None:
@@ -83,17 +62,6 @@ def test_absolute_units_and_a_smaller_scale_give_more_keypoints(corner: PointClo
     np.testing.assert_array_equal(absolute.points3D, rel.points3D)
     finer = compute_features3d(corner, Features3DOptions(sift_min_scale=1.0))
     assert len(finer) > len(rel)
-
-
-def test_gradient_at_a_subset_equals_the_full_computation(corner: PointCloud) -> None:
-    inten = intensity_from_rgb(corner.colors) / np.float32(255)
-    h = median_spacing(corner.points)
-    full = intensity_gradient(corner.points, None, inten, radius=3 * h)
-    at = np.arange(0, len(corner), 97)
-    part = intensity_gradient(corner.points, None, inten, radius=3 * h, at=at)
-    np.testing.assert_allclose(part[at], full[at], rtol=1e-9, atol=1e-12)
-    others = np.setdiff1d(np.arange(len(corner)), at)
-    assert np.isnan(part[others]).all()
 
 
 def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path: Path) -> None:

@@ -12,8 +12,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from descloc.keypoints3d import harris3d
-from descloc.keypoints3d.harris3d import Harris3DOptions, estimate_normals, harris3d_keypoints
+from descloc.keypoints3d import harris3d, neighbours
+from descloc.keypoints3d.harris3d import Harris3DOptions, harris3d_keypoints
+from descloc.keypoints3d.neighbours import RadiusSearch, SelfNeighbourhoods
 
 F32 = np.float32
 CORNERS = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
@@ -103,6 +104,18 @@ def _pcl_refine_loop(pts: np.ndarray, nrm: np.ndarray, corner: np.ndarray, radiu
     return c
 
 
+def _estimate_normals(points: np.ndarray, radius: float) -> np.ndarray:
+    """The normals harris3d_keypoints estimates without given ones: (N,3) float32, NaN where a
+    point is not finite or has fewer than 3 radius neighbours."""
+    pts = np.asarray(points, dtype=F32).reshape(-1, 3)
+    out = np.full(pts.shape, np.nan, dtype=F32)
+    fidx = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    if fidx.size:
+        search = RadiusSearch(pts[fidx])
+        out[fidx[search.order]] = harris3d._normals(search, SelfNeighbourhoods(search, radius))
+    return out
+
+
 def _rotation(rng: np.random.Generator) -> np.ndarray:
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
     q = q * np.sign(np.diag(r))
@@ -148,15 +161,6 @@ def test_response_of_exact_cube_faces_edges_and_corner() -> None:
     assert (resp[dist_edge > 0.1] == 0).all()
     near_corner = np.linalg.norm(pts[:, None] - CORNERS[None].astype(F32), axis=2).min(1) < 0.02
     assert resp[near_corner].min() > 0.02 and resp.max() <= 1 / 27 + 1e-6
-
-
-def test_radius_search_is_strict_like_flann() -> None:
-    pts = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0.4999, 0]], dtype=F32)
-    search = harris3d._RadiusSearch(pts)
-    (g,) = list(search.groups(pts, 0.5))
-    rows = g.rows()
-    got = {int(g.idx[r]): sorted(search.order[g.j[rows == r]].tolist()) for r in range(3)}
-    assert got == {0: [0, 2], 1: [1], 2: [0, 2]}
 
 
 # ---------------------------------------------------------------------------- keypoints
@@ -205,7 +209,7 @@ def test_refine_equals_plain_loop_transcription() -> None:
         pts, nrm, Harris3DOptions(radius=radius, threshold=1e-3, refine=False)
     )
     assert raw.shape[0] >= 8
-    search = harris3d._RadiusSearch(pts)
+    search = RadiusSearch(pts)
     got = harris3d._refine_corners(search, nrm[search.order], raw, radius)
     want = np.array([_pcl_refine_loop(pts, nrm, c, radius) for c in raw])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
@@ -244,9 +248,9 @@ def test_non_max_suppression_semantics() -> None:
     # 1 and 2 tie (both kept); 0, 3 and 6 have a strictly greater neighbour; 4 is NaN (never a
     # keypoint, never suppresses 5); 7 ties with its only neighbour 6
     resp = np.array([1, 3, 3, 2, np.nan, 5, 0.5, 0.5], dtype=F32)
-    search = harris3d._RadiusSearch(pts)
+    search = RadiusSearch(pts)
     for warm in (False, True):  # streaming path, then the cached-neighbourhood path
-        hoods = harris3d._SelfNeighbourhoods(search, 1.5)
+        hoods = SelfNeighbourhoods(search, 1.5)
         if warm:
             list(hoods)
             assert hoods.cache is not None
@@ -276,10 +280,10 @@ def test_chunking_and_cache_do_not_change_results(monkeypatch: pytest.MonkeyPatc
     opts = Harris3DOptions(radius=0.12, threshold=1e-3)
     ref = harris3d_keypoints(pts, None, opts)
     ref_all = harris3d_keypoints(pts, None, dataclasses.replace(opts, non_max_suppression=False))
-    monkeypatch.setattr(harris3d, "CHUNK_ENTRIES", 3000)
-    monkeypatch.setattr(harris3d, "SDM_BLOCK_ENTRIES", 500)
-    monkeypatch.setattr(harris3d, "SDM_MAX_ROWS", 16)
-    monkeypatch.setattr(harris3d, "PAIR_CACHE_BYTES", 0)
+    monkeypatch.setattr(neighbours, "PAIR_CHUNK_ENTRIES", 3000)
+    monkeypatch.setattr(neighbours, "SDM_BLOCK_ENTRIES", 500)
+    monkeypatch.setattr(neighbours, "SDM_MAX_ROWS", 16)
+    monkeypatch.setattr(neighbours, "PAIR_CACHE_BYTES", 0)
     got = harris3d_keypoints(pts, None, opts)
     got_all = harris3d_keypoints(pts, None, dataclasses.replace(opts, non_max_suppression=False))
     np.testing.assert_allclose(got[0], ref[0], atol=1e-6, rtol=0)
@@ -307,7 +311,7 @@ def test_estimated_normals_on_sphere() -> None:
     v = rng.normal(size=(3000, 3))
     far = [[5.0, 5.0, 5.0], [5.0, 5.0, 5.05]]  # two points: each has 2 < 3 neighbours
     pts = np.vstack([v / np.linalg.norm(v, axis=1, keepdims=True), far]).astype(F32)
-    n = estimate_normals(pts, 0.2)
+    n = _estimate_normals(pts, 0.2)
     assert np.isnan(n[-2:]).all()
     cos = np.einsum("ij,ij->i", n[:-2].astype(np.float64), pts[:-2])
     assert cos.max() < -0.99  # radial, flipped towards the viewpoint at the origin

@@ -1,5 +1,6 @@
-"""The Descriptor-Matcher: grouped validation, forest grid, CCA shortlist and its recall curve,
-save/load; on synthetic descriptor pairs whose 2D side is a noisy function of the 3D side."""
+"""The Descriptor-Matcher: grouped validation, forest grid, the shortlist's recall curve and
+length, save/load; on synthetic descriptor pairs whose 2D side is a noisy function of the 3D
+side."""
 
 from __future__ import annotations
 
@@ -8,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.descriptor_pairs import toy_pairs
 
 from descloc.matching.matcher import (
+    MATCHER_VERSION,
     MatcherOptions,
-    Shortlist,
     _auto_length,
     load_matcher,
     save_matcher,
@@ -21,33 +23,8 @@ from descloc.matching.matcher import (
 SMALL_GRID = {"n_estimators": [16], "max_depth": [8, 12], "min_samples_leaf": [2]}
 
 
-def _toy_pairs(k: int = 600, obs: int = 6, neg_ratio: int = 4, seed: int = 0):
-    """3D descriptors (K, 32) >= 0 unit-norm; each keypoint's 2D descriptors are a fixed random
-    linear image of its 3D descriptor plus noise (uint8, like COLMAP's SIFT)."""
-    rng = np.random.default_rng(seed)
-    d3 = np.abs(rng.normal(size=(k, 32))).astype(np.float32)
-    d3 /= np.linalg.norm(d3, axis=1, keepdims=True)
-    proj = np.abs(rng.normal(size=(32, 128)))
-
-    def sift(rows: np.ndarray) -> np.ndarray:
-        x = d3[rows] @ proj + 0.05 * np.abs(rng.normal(size=(rows.size, 128)))
-        return np.clip(np.round(255 * x / x.max(axis=1, keepdims=True)), 0, 255).astype(np.uint8)
-
-    pos_kp = np.repeat(np.arange(k), obs)
-    pos_d2 = sift(pos_kp)
-    neg_kp = rng.integers(0, k, pos_kp.size * neg_ratio)
-    other = (neg_kp + rng.integers(1, k, neg_kp.size)) % k  # a different keypoint's 2D side
-    neg_d2 = sift(other)
-    pairs = {
-        "kp_index": np.concatenate([pos_kp, neg_kp]),
-        "label": np.concatenate([np.ones(pos_kp.size, np.uint8), np.zeros(neg_kp.size, np.uint8)]),
-        "desc2d": np.concatenate([pos_d2, neg_d2]),
-    }
-    return d3, pairs, sift
-
-
 def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
-    d3, pairs, sift = _toy_pairs()
+    d3, pairs, sift = toy_pairs()
     options = MatcherOptions(grid=SMALL_GRID, shortlist_fit_pairs=2000, seed=1)
     matcher, report = train_matcher(desc3d=d3, pairs=pairs, options=options)
     assert report["grouped_by"] == "3D keypoint"
@@ -86,8 +63,21 @@ def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
         load_matcher(path, np.zeros((10, 16), np.float32))
 
 
+def test_a_matcher_of_an_older_format_is_refused_by_name(tmp_path: Path) -> None:
+    """Version 1 stored the shortlist as a scikit-learn CCA object: loading names the file, the
+    versions and what to do instead of failing on a missing key."""
+    import joblib
+
+    path = tmp_path / "matcher.joblib"
+    meta = {"version": 1, "layout": {"dims": 160}}
+    joblib.dump({"forest": None, "cca": None, "length": 5, "threshold": 0.5, "meta": meta}, path)
+    want = rf"matcher.joblib: matcher format version 1, but this code reads {MATCHER_VERSION}"
+    with pytest.raises(ValueError, match=want + ".*rerun the train_matcher step"):
+        load_matcher(path, np.zeros((10, 32), np.float32))
+
+
 def test_training_is_seeded() -> None:
-    d3, pairs, sift = _toy_pairs(k=300)
+    d3, pairs, sift = toy_pairs(k=300)
     opts = MatcherOptions(grid={"n_estimators": [8], "max_depth": [6]}, shortlist_fit_pairs=500)
     a, ra = train_matcher(desc3d=d3, pairs=pairs, options=opts)
     b, rb = train_matcher(desc3d=d3, pairs=pairs, options=opts)
@@ -95,12 +85,6 @@ def test_training_is_seeded() -> None:
     rows = np.arange(300)
     fresh = sift(rows)
     np.testing.assert_array_equal(a.score(d3, fresh), b.score(d3, fresh))
-
-
-def test_exhaustive_shortlist_lists_every_keypoint() -> None:
-    sl = Shortlist(None, np.zeros((7, 32), np.float32), 3)
-    cand = sl.candidates(np.zeros((4, 128), np.uint8))
-    assert cand.shape == (4, 7) and (cand[2] == np.arange(7)).all()
 
 
 def test_auto_length_rule() -> None:
@@ -117,25 +101,7 @@ def test_bad_options_and_pairs() -> None:
         MatcherOptions(grid={"n_trees": [3]})
     with pytest.raises(ValueError, match="shortlist"):
         MatcherOptions(shortlist="faiss")  # type: ignore[arg-type]
-    d3, pairs, _ = _toy_pairs(k=50)
+    d3, pairs, _ = toy_pairs(k=50)
     pairs["label"][:] = 1
     with pytest.raises(ValueError, match="positives and negatives"):
         train_matcher(desc3d=d3, pairs=pairs, options=MatcherOptions(grid=SMALL_GRID))
-
-
-def test_shortlist_candidates_are_the_exact_top_l() -> None:
-    """The faiss index returns the L most similar keypoints in the CCA space, best first."""
-    d3, pairs, sift = _toy_pairs(k=300)
-    opts = MatcherOptions(grid={"n_estimators": [4], "max_depth": [4]}, shortlist_fit_pairs=500)
-    matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
-    sl = matcher.shortlist
-    d2 = sift(np.arange(0, 300, 3))
-    sim = sl.embed2d(d2) @ sl.z3.T
-    cand = sl.candidates(d2, 20)
-    got = np.take_along_axis(sim, cand, axis=1)
-    want = -np.sort(-sim, axis=1)[:, :20]
-    np.testing.assert_allclose(got, want, atol=1e-5)  # same similarities, in the same order
-    assert all(len(set(c)) == 20 for c in cand)
-    full = sl.candidates(d2, 10_000)  # longer than the map: every keypoint, best first
-    assert full.shape == (d2.shape[0], 300)
-    np.testing.assert_array_equal(full[:, 0], np.argmax(sim, axis=1))

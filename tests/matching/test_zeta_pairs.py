@@ -150,7 +150,7 @@ def test_bad_pairs_options() -> None:
     with pytest.raises(ValueError, match="alpha < beta"):
         PairsOptions(alpha=10, beta=5)
     with pytest.raises(ValueError, match="units"):
-        PairsOptions(units="feet")
+        PairsOptions(units="feet")  # type: ignore[arg-type]
     with pytest.raises(FileNotFoundError, match="pairs.npz"):
         read_pairs(Path("/nonexistent/pairs.npz"))
 

@@ -11,17 +11,13 @@ import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
-from descloc.keypoints3d.sift3d import (
-    Sift3DOptions,
-    intensity_from_rgb,
-    intensity_gradient,
-    rift_descriptors,
-    sift3d_keypoints,
-)
+from descloc.keypoints3d.gradient import intensity_from_rgb, intensity_gradient
+from descloc.keypoints3d.rift import rift_descriptors
+from descloc.keypoints3d.sift3d import Sift3DOptions, sift3d_keypoints
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud, read_point_cloud
 from descloc.utils.io import write_json, write_npz
@@ -30,6 +26,7 @@ logger = logging.getLogger(__name__)
 
 Detector = Literal["sift3d", "harris3d"]
 Descriptor = Literal["rift"]
+Units = Literal["spacing", "absolute"]  # spacing: lengths are multiples of h
 FEATURES3D_VERSION = 1
 
 
@@ -39,7 +36,7 @@ class Features3DOptions:
 
     detector: Detector = "sift3d"
     descriptor: Descriptor = "rift"
-    units: Literal["spacing", "absolute"] = "spacing"  # spacing: lengths are multiples of h
+    units: Units = "spacing"  # spacing: lengths are multiples of h
     spacing: float | None = None  # h itself; None: the map's median nearest-neighbour spacing
     sift_min_scale: float = 2.0  # 3D SIFT s0
     sift_octaves: int = 4
@@ -57,7 +54,7 @@ class Features3DOptions:
             raise ValueError(f"Unknown 3D detector: {self.detector!r}")
         if self.descriptor != "rift":
             raise ValueError(f"Unknown 3D descriptor: {self.descriptor!r}")
-        if self.units not in ("spacing", "absolute"):
+        if self.units not in get_args(Units):
             raise ValueError(f"Unknown units: {self.units!r} (spacing or absolute)")
         for name in ("sift_min_scale", "harris_radius", "gradient_radius", "rift_radius"):
             if getattr(self, name) <= 0:
@@ -220,6 +217,7 @@ def features3d_options(
 __all__ = [
     "Features3D",
     "Features3DOptions",
+    "Units",
     "compute_features3d",
     "features3d_options",
     "read_features3d",

@@ -1,7 +1,9 @@
 """Port of PCL's 3D Harris keypoints, ``pcl::HarrisKeypoint3D`` with method HARRIS (PCL 1.15).
 
-Followed: ``keypoints/include/pcl/keypoints/harris_3d.h`` (constructor defaults: radius 0.01,
-threshold 0.0, ``refine_ = true``, ``nonmax_ = true``) and
+The algorithm as implemented, its parameters and deviations: docs/pcl_algorithms.md.
+
+Followed: ``keypoints/include/pcl/keypoints/harris_3d.h`` (constructor defaults: radius
+0.01, threshold 0.0, ``refine_ = true``, ``nonmax_ = true``) and
 ``keypoints/include/pcl/keypoints/impl/harris_3d.hpp`` (PCL >= 1.13, after PR #5365), whose
 line numbers below are approximate:
 
@@ -27,7 +29,7 @@ line numbers below are approximate:
   is ``<= 1e-6``. The response is not recomputed.
 
 Radius searches are FLANN's: squared float32 distance ``dx*dx + dy*dy + dz*dz`` strictly below
-``float(r*r)``; the tree holds only finite points.
+``float(r*r)``; the tree holds only finite points (``neighbours.RadiusSearch``).
 
 Deviations (none changes which formula is evaluated):
 
@@ -53,18 +55,19 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from descloc.keypoints3d.neighbours import (
+    Group,
+    RadiusSearch,
+    SelfNeighbourhoods,
+    squared_norms_f32,
+)
 
 F32 = np.float32
-CHUNK_ENTRIES = 1_000_000  # neighbour pairs per chunk (bounds memory)
-SDM_BLOCK_ENTRIES = 65_536  # pairs per dual-tree query block (small blocks are faster)
-SDM_MAX_ROWS = 1024
-CHUNK_MAX_ROWS = 1 << 16  # queries per chunk (row ids fit uint16)
-PAIR_CACHE_BYTES = 512 << 20  # neighbourhoods of the whole cloud are reused below this size
 HARRIS_K = F32(0.04)
 REFINE_MAX_ITERATIONS = 10
 REFINE_MIN_RCOND = 1e-4
@@ -97,158 +100,7 @@ def _validate(options: Harris3DOptions) -> None:
         raise ValueError(f"threshold must be a finite number, got {t!r}")
 
 
-@dataclass(frozen=True, slots=True)
-class _Group:
-    """Radius neighbourhoods of a chunk of queries, grouped by query (CSR layout)."""
-
-    idx: np.ndarray  # (m,) query indices
-    counts: np.ndarray  # (m,) neighbours of each query
-    starts: np.ndarray  # (m,) offset of each query's neighbours in j
-    j: np.ndarray  # (E,) neighbour indices into the search's points
-
-    @property
-    def nbytes(self) -> int:
-        return self.idx.nbytes + self.counts.nbytes + self.starts.nbytes + self.j.nbytes
-
-    def rows(self) -> np.ndarray:
-        """The query row (0..m-1) of each pair."""
-        return np.repeat(np.arange(self.idx.size), self.counts)
-
-    def _reduce(self, ufunc: np.ufunc, values: np.ndarray, dtype: type) -> np.ndarray:
-        out = np.zeros(self.idx.size, dtype=dtype)
-        full = self.counts > 0
-        if full.all():
-            return ufunc.reduceat(values, self.starts, dtype=dtype)
-        if values.size:
-            # empty rows own no pairs, so each non-empty row's segment ends at the next one
-            out[full] = ufunc.reduceat(values, self.starts[full], dtype=dtype)
-        return out
-
-    def sum(self, values: np.ndarray) -> np.ndarray:
-        """Per-query float64 sums of per-pair values (0 for an empty neighbourhood)."""
-        return self._reduce(np.add, values, np.float64)
-
-    def any(self, flags: np.ndarray) -> np.ndarray:
-        """Per-query logical or of per-pair flags."""
-        return self._reduce(np.logical_or, flags, bool)
-
-
-class _RadiusSearch:
-    """FLANN-style radius search over the finite points of a cloud.
-
-    The points are kept in Morton (Z-curve) order so that chunks of queries and their
-    neighbours are spatially coherent. Each small block of queries gets its own tree and one
-    dual-tree ``sparse_distance_matrix`` against the cloud's tree (several times faster than
-    per-point k-NN or ball queries); blocks are gathered into chunks of about
-    ``CHUNK_ENTRIES`` pairs. FLANN's test is then applied exactly: float32
-    ``dx*dx + dy*dy + dz*dz < float(r*r)``, recomputed only for the pairs whose float64 distance
-    is within 1e-5 of the radius.
-    """
-
-    def __init__(self, pts32: np.ndarray) -> None:
-        self.order = _morton_order(pts32)  # internal index -> index into pts32
-        self.pts = np.ascontiguousarray(pts32[self.order], dtype=F32)
-        self.tree = cKDTree(self.pts.astype(np.float64))
-        self.jtype = np.int32 if self.pts.shape[0] < 2**31 else np.int64
-
-    def groups(self, q: np.ndarray, radius: float, *, ordered: bool = False) -> Iterator[_Group]:
-        """Neighbourhoods of the query positions, chunk by chunk (``ordered``: q is already in
-        a spatially coherent order, e.g. a subset of ``self.pts``)."""
-        q32 = np.ascontiguousarray(q, dtype=F32).reshape(-1, 3)
-        nq = q32.shape[0]
-        if nq == 0:
-            return
-        r32 = F32(radius)
-        r2 = F32(float(r32) * float(r32))  # PCL: static_cast<float>(radius * radius), in double
-        r2_lo, r2_hi = float(r2) * (1 - 1e-5), float(r2) * (1 + 1e-5)
-        order = np.arange(nq) if ordered else _morton_order(q32)
-        a, block = 0, 64  # small first block: its pair count sets the block size
-        while a < nq:
-            parts_i, parts_j, parts_v, total, b = [], [], [], 0, a
-            while b < nq and total < CHUNK_ENTRIES and b - a < CHUNK_MAX_ROWS:
-                e = min(nq, b + block, a + CHUNK_MAX_ROWS)
-                pairs = cKDTree(q32[order[b:e]].astype(np.float64)).sparse_distance_matrix(
-                    self.tree, math.sqrt(r2_hi), output_type="ndarray"
-                )
-                parts_i.append(pairs["i"] + (b - a))
-                parts_j.append(pairs["j"])
-                parts_v.append(pairs["v"])
-                total += pairs.size
-                per_row = max(pairs.size / (e - b), 1.0)
-                block = int(min(max(SDM_BLOCK_ENTRIES / per_row, 16), SDM_MAX_ROWS))
-                b = e
-            idx = order[a:b]
-            i, j, v = (np.concatenate(x) for x in (parts_i, parts_j, parts_v))
-            v2 = v * v
-            inside = v2 < r2_lo
-            edge = np.flatnonzero(~inside)
-            if edge.size:
-                diff = self.pts[j[edge]] - q32[idx[i[edge]]]
-                d2 = diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1] + diff[:, 2] * diff[:, 2]
-                inside[edge] = d2 < r2
-            i, j = i[inside], j[inside]
-            o = np.argsort(i.astype(np.uint16), kind="stable")  # radix sort: b - a <= 2**16
-            counts = np.bincount(i, minlength=b - a)
-            yield _Group(idx, counts, np.cumsum(counts) - counts, j[o].astype(self.jtype))
-            a = b
-
-
-class _SelfNeighbourhoods:
-    """Radius neighbourhoods of all the search's own points; kept for reuse when they fit."""
-
-    def __init__(self, search: _RadiusSearch, radius: float) -> None:
-        self.search = search
-        self.radius = radius
-        self.cache: list[_Group] | None = None
-
-    def __iter__(self) -> Iterator[_Group]:
-        if self.cache is not None:
-            yield from self.cache
-            return
-        kept: list[_Group] | None = []
-        used = 0
-        for g in self.search.groups(self.search.pts, self.radius, ordered=True):
-            if kept is not None:
-                used += g.nbytes
-                if used <= PAIR_CACHE_BYTES:
-                    kept.append(g)
-                else:
-                    kept = None
-            yield g
-        self.cache = kept
-
-
-def _morton_order(p: np.ndarray) -> np.ndarray:
-    """Indices sorting points along a 3D Z-order curve (21 bits per axis)."""
-    if p.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
-    lo = p.min(axis=0).astype(np.float64)
-    span = max(float((p.max(axis=0) - lo).max()), 1e-30)
-    cell = np.clip(((p - lo) / span * ((1 << 21) - 1)).astype(np.int64), 0, (1 << 21) - 1)
-    code = np.zeros(p.shape[0], dtype=np.uint64)
-    for axis in range(3):
-        v = cell[:, axis].astype(np.uint64)
-        v = (v | (v << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
-        v = (v | (v << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
-        v = (v | (v << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
-        v = (v | (v << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
-        v = (v | (v << np.uint64(2))) & np.uint64(0x1249249249249249)
-        code |= v << np.uint64(axis)
-    return np.argsort(code, kind="stable")
-
-
-def estimate_normals(points: np.ndarray, radius: float) -> np.ndarray:
-    """pcl::NormalEstimation with radius search: (N,3) float32 unit normals, NaN if < 3 points."""
-    pts = np.asarray(points, dtype=F32).reshape(-1, 3)
-    out = np.full(pts.shape, np.nan, dtype=F32)
-    fidx = np.flatnonzero(np.isfinite(pts).all(axis=1))
-    if fidx.size:
-        search = _RadiusSearch(pts[fidx])
-        out[fidx[search.order]] = _normals(search, _SelfNeighbourhoods(search, radius))
-    return out
-
-
-def _normals(search: _RadiusSearch, hoods: Iterable[_Group]) -> np.ndarray:
+def _normals(search: RadiusSearch, hoods: Iterable[Group]) -> np.ndarray:
     """PCA normals of the search's own points (moments about the query point, float64 sums)."""
     pts = search.pts
     cols = [np.ascontiguousarray(pts[:, k]) for k in range(3)]
@@ -273,7 +125,7 @@ def _normals(search: _RadiusSearch, hoods: Iterable[_Group]) -> np.ndarray:
     return out
 
 
-def _harris_response(nrm: np.ndarray, hoods: Iterable[_Group], n: int) -> np.ndarray:
+def _harris_response(nrm: np.ndarray, hoods: Iterable[Group], n: int) -> np.ndarray:
     """responseHarris (calculateNormalCovar + HARRIS) for n queries, as float32."""
     nx, ny, nz = (np.ascontiguousarray(nrm[:, k], dtype=F32) for k in range(3))
     out = np.zeros(n, dtype=F32)
@@ -300,7 +152,7 @@ def _harris_formula(c0, c1, c2, c5, c6, c7) -> np.ndarray:
 
 
 def _non_max_suppression(
-    search: _RadiusSearch, hoods: _SelfNeighbourhoods, resp: np.ndarray, threshold: float
+    search: RadiusSearch, hoods: SelfNeighbourhoods, resp: np.ndarray, threshold: float
 ) -> np.ndarray:
     """Indices (into the search's points) that survive PCL's non-maximum suppression."""
     cand = np.isfinite(resp) & ~(resp < F32(threshold))  # PCL skips intensity < threshold
@@ -317,7 +169,7 @@ def _non_max_suppression(
 
 
 def _refine_corners(
-    search: _RadiusSearch, nrm: np.ndarray, corners: np.ndarray, radius: float
+    search: RadiusSearch, nrm: np.ndarray, corners: np.ndarray, radius: float
 ) -> np.ndarray:
     """PCL refineCorners: iterate corner = (sum n n^T)^-1 (sum n n^T p) over radius neighbours."""
     cur = np.array(corners, dtype=F32, copy=True).reshape(-1, 3)
@@ -346,7 +198,7 @@ def _refine_corners(
         if good.any():
             new[good] = np.linalg.solve(nnt[good], nntp[good][..., None])[..., 0].astype(F32)
         delta = new - q
-        sq = (delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1]) + delta[:, 2] * delta[:, 2]
+        sq = squared_norms_f32(delta)
         cur[active] = new
         active = active[~(sq <= F32(REFINE_CONVERGED_SQ))]
     return cur
@@ -378,13 +230,13 @@ def harris3d_keypoints(
         if not options.non_max_suppression:
             return pts.copy(), resp_all
         return np.zeros((0, 3), dtype=F32), np.zeros(0, dtype=F32)
-    search = _RadiusSearch(pts[fidx])
+    search = RadiusSearch(pts[fidx])
     orig = fidx[search.order]  # internal index -> caller's index
-    hoods = _SelfNeighbourhoods(search, radius)
+    hoods = SelfNeighbourhoods(search, radius)
     if normals is None:
         sr = radius if options.search_radius is None else float(options.search_radius)
         same = F32(sr) == F32(radius)
-        nrm = _normals(search, hoods if same else _SelfNeighbourhoods(search, sr))
+        nrm = _normals(search, hoods if same else SelfNeighbourhoods(search, sr))
     else:
         nrm = np.ascontiguousarray(nrm_all[orig])
     resp = _harris_response(nrm, hoods, search.pts.shape[0])
@@ -397,3 +249,6 @@ def harris3d_keypoints(
     if options.refine and keep.size:
         kp = _refine_corners(search, nrm, kp, radius)
     return np.ascontiguousarray(kp, dtype=F32), resp[keep]
+
+
+__all__ = ["Harris3DOptions", "harris3d_keypoints"]

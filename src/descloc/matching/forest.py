@@ -2,7 +2,7 @@
 
 scikit-learn's ``predict_proba`` needs the pairs materialised as rows [3D descriptor,
 2D descriptor] (640 bytes each) and walks every tree over all rows, one tree per thread, so at
-query time it is memory-bound: about 3 us per pair for the 32-tree forests of herzjesu25.
+query time it is memory-bound (measured: docs/performance.md).
 :class:`CompiledForest` holds the same trees as flat arrays (breadth-first, the two children of
 a node side by side) and a Numba kernel walks all trees for one pair at a time, reading the 3D
 descriptor and the 2D descriptor in place, in parallel over the 2D features. The result equals

@@ -1,7 +1,7 @@
 """The Descriptor-Matcher: a Random Forest on concatenated [3D descriptor, 2D descriptor] pairs
-(paper section 3.2), tuned on a validation split grouped by 3D keypoint, and the candidate
-shortlist that keeps scoring linear: a canonical-correlation space shared by both descriptor
-types, where each 2D descriptor's nearest 3D keypoints are the forest's candidates."""
+(paper section 3.2; docs/method.md, step 8), tuned on a validation split grouped by 3D keypoint,
+with the candidate shortlist of :mod:`descloc.matching.shortlist` that keeps scoring linear;
+training, saving and loading."""
 
 from __future__ import annotations
 
@@ -17,11 +17,12 @@ from typing import Any, Literal
 import numpy as np
 
 from descloc.matching.forest import CompiledForest
+from descloc.matching.shortlist import CCASpace, Shortlist
 from descloc.utils.io import atomic_path, write_json
 
 logger = logging.getLogger(__name__)
 
-MATCHER_VERSION = 1
+MATCHER_VERSION = 2  # 2: the shortlist's CCA space is stored as arrays, not a CCA object
 RECALL_LENGTHS = (5, 10, 25, 50, 100, 200, 400, 800)
 TOP1_TOLERANCE = 0.01
 
@@ -71,87 +72,11 @@ class MatcherOptions:
             raise ValueError(f"matcher.grid: unknown forest settings {sorted(unknown)}")
 
 
-def _t3(x: np.ndarray) -> np.ndarray:
-    """3D descriptors for the linear shortlist: square root (Hellinger-like) of RIFT."""
-    return np.sqrt(np.maximum(np.asarray(x, dtype=np.float32), 0))
-
-
-def _t2(x: np.ndarray) -> np.ndarray:
-    """2D descriptors for the linear shortlist: RootSIFT of COLMAP's uint8 SIFT."""
-    x = np.asarray(x, dtype=np.float32)
-    return np.sqrt(x / np.maximum(x.sum(axis=1, keepdims=True), 1e-9))
-
-
 def pair_features(desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
     """The forest's input: (M, D3 + 128) float32 [3D descriptor, 2D descriptor]."""
     return np.concatenate(
         [np.asarray(desc3d, dtype=np.float32), np.asarray(desc2d, dtype=np.float32)], axis=1
     )
-
-
-class Shortlist:
-    """Candidate 3D keypoints per 2D descriptor: cosine nearest neighbours in a CCA space."""
-
-    def __init__(self, cca: Any | None, keypoints: np.ndarray, length: int) -> None:
-        self.cca = cca
-        self.length = int(length)
-        self.set_keypoints(keypoints)
-
-    def set_keypoints(self, desc3d: np.ndarray) -> None:
-        """Embed the map's 3D descriptors once (K, D3), into an exact inner-product index."""
-        self.num_keypoints = int(desc3d.shape[0])
-        self.index = None
-        if self.cca is None:
-            self.z3 = None
-            return
-        z = self._x_scores(_t3(desc3d))
-        self.z3 = np.ascontiguousarray(
-            z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12), dtype=np.float32
-        )
-        import faiss
-
-        self.index = faiss.IndexFlatIP(self.z3.shape[1])  # brute force (BLAS), exact
-        self.index.add(self.z3)
-
-    def _x_scores(self, x: np.ndarray) -> np.ndarray:
-        c = self.cca
-        return (x - c._x_mean) / c._x_std @ c.x_rotations_
-
-    def _y_scores(self, y: np.ndarray) -> np.ndarray:
-        c = self.cca
-        return (y - c._y_mean) / c._y_std @ c.y_rotations_
-
-    def embed2d(self, desc2d: np.ndarray) -> np.ndarray:
-        z = self._y_scores(_t2(desc2d))
-        return (z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)).astype(np.float32)
-
-    def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
-        """(N, L) indices of the L best 3D keypoints per 2D descriptor, best first (all K if
-        exhaustive)."""
-        n = desc2d.shape[0]
-        if self.z3 is None:
-            return np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
-        ell = min(int(length or self.length), self.num_keypoints)
-        z2 = np.ascontiguousarray(self.embed2d(desc2d), dtype=np.float32)
-        if ell < self.num_keypoints:
-            _, idx = self.index.search(z2, ell)  # best first
-            return idx.astype(np.int64)
-        out = np.empty((n, ell), dtype=np.int64)
-        step = max(1, 4_000_000 // max(self.num_keypoints, 1))
-        for a in range(0, n, step):
-            out[a : a + step] = np.argsort(-(z2[a : a + step] @ self.z3.T), axis=1, kind="stable")
-        return out
-
-    def ranks(self, desc2d: np.ndarray, true_kp: np.ndarray) -> np.ndarray:
-        """Rank (0 = first) of each 2D descriptor's true 3D keypoint among all keypoints."""
-        z2 = self.embed2d(desc2d)
-        out = np.empty(desc2d.shape[0], dtype=np.int64)
-        step = max(1, 4_000_000 // max(self.num_keypoints, 1))
-        for a in range(0, desc2d.shape[0], step):
-            s = z2[a : a + step] @ self.z3.T
-            t = s[np.arange(s.shape[0]), true_kp[a : a + step]]
-            out[a : a + step] = (s > t[:, None]).sum(axis=1)
-        return out
 
 
 @dataclass
@@ -307,7 +232,6 @@ def train_matcher(
     ``points3D`` (K, 3), ``alpha`` and ``beta`` (the pairs' α and β, map units) let hard
     negatives respect β and count a candidate within 2α of the true keypoint as correct."""
     import sklearn
-    from sklearn.cross_decomposition import CCA
     from sklearn.model_selection import GroupShuffleSplit
 
     rng = np.random.default_rng(options.seed)
@@ -330,16 +254,16 @@ def train_matcher(
     }
 
     # shortlist: CCA on positive train pairs, recall of the true 3D keypoint on validation
-    cca = None
+    space = None
     curve: dict[int, float] = {}
     length = desc3d.shape[0]
     pos_va = _subset(rng, va[label[va] == 1], 20_000)
     if options.shortlist == "cca":
         pos_tr = _subset(rng, tr[label[tr] == 1], options.shortlist_fit_pairs)
-        cca = CCA(n_components=options.shortlist_components, max_iter=1000).fit(
-            _t3(desc3d[kp[pos_tr]]), _t2(d2[pos_tr])
+        space = CCASpace.fit(
+            desc3d[kp[pos_tr]], d2[pos_tr], components=options.shortlist_components
         )
-        ranks = Shortlist(cca, desc3d, 1).ranks(d2[pos_va], kp[pos_va])
+        ranks = Shortlist(space, desc3d, 1).ranks(d2[pos_va], kp[pos_va])
         curve = {n: float((ranks < n).mean()) for n in RECALL_LENGTHS if n <= desc3d.shape[0]}
         length = (
             _auto_length(curve, desc3d.shape[0], options.shortlist_max_length)
@@ -359,7 +283,7 @@ def train_matcher(
         }
     else:
         report["shortlist"] = {"method": "exhaustive", "length": int(length)}
-    sl = Shortlist(cca, desc3d, length)
+    sl = Shortlist(space, desc3d, length)
 
     # hard negatives (shortlist candidates) beside the random beta negatives of pairs.npz
     def with_hard(rows: np.ndarray, n_pos_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -470,19 +394,21 @@ def train_matcher(
             "scikit-learn": sklearn.__version__,
         },
     }
-    matcher = Matcher(forest, Shortlist(cca, desc3d, length), best["threshold"], meta)
+    matcher = Matcher(forest, Shortlist(space, desc3d, length), best["threshold"], meta)
     return matcher, report
 
 
 def save_matcher(path: Path, matcher: Matcher) -> Path:
-    """joblib dump, atomically."""
+    """joblib dump, atomically: the forest, the shortlist's CCA space as arrays (None when
+    exhaustive), its length, the threshold and the metadata."""
     import joblib
 
+    space = matcher.shortlist.space
     with atomic_path(path) as tmp:
         joblib.dump(
             {
                 "forest": matcher.forest,
-                "cca": matcher.shortlist.cca,
+                "shortlist": None if space is None else space.to_dict(),
                 "length": matcher.shortlist.length,
                 "threshold": matcher.threshold,
                 "meta": matcher.meta,
@@ -501,12 +427,20 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
     if not path.is_file():
         raise FileNotFoundError(f"No matcher at {path}")
     d = joblib.load(path)
+    version = d.get("meta", {}).get("version") if isinstance(d, dict) else None
+    if version != MATCHER_VERSION:
+        raise ValueError(
+            f"{path}: matcher format version {version}, but this code reads "
+            f"{MATCHER_VERSION} (version 2 stores the shortlist's CCA space as arrays instead "
+            "of a scikit-learn CCA object); delete the file and rerun the train_matcher step"
+        )
     if desc3d.shape[1] + 128 != d["meta"]["layout"]["dims"]:
         raise ValueError(
             f"{path}: trained on {d['meta']['layout']['dims'] - 128}-D 3D descriptors, "
             f"got {desc3d.shape[1]}-D"
         )
-    return Matcher(d["forest"], Shortlist(d["cca"], desc3d, d["length"]), d["threshold"], d["meta"])
+    space = None if d["shortlist"] is None else CCASpace(**d["shortlist"])
+    return Matcher(d["forest"], Shortlist(space, desc3d, d["length"]), d["threshold"], d["meta"])
 
 
 def run_train_matcher(
@@ -547,9 +481,9 @@ def matcher_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Ma
 
 
 __all__ = [
+    "MATCHER_VERSION",
     "Matcher",
     "MatcherOptions",
-    "Shortlist",
     "load_matcher",
     "matcher_options",
     "pair_features",

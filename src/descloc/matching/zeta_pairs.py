@@ -12,14 +12,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 import pycolmap
 from scipy.spatial import cKDTree
 
 from descloc.errors import InputError, MissingInputError
-from descloc.keypoints3d.features import Features3D
+from descloc.keypoints3d.features import Features3D, Units
 from descloc.sfm.sift import read_database_features
 from descloc.utils.io import read_json, write_json, write_npz
 
@@ -31,7 +31,7 @@ class PairsOptions:
     """Options of :func:`build_training_pairs`; α and β in units of h unless ``units`` is
     absolute (h: the spacing the 3D features were computed with)."""
 
-    units: str = "spacing"  # spacing or absolute
+    units: Units = "spacing"  # spacing: alpha and beta are multiples of h; or absolute
     alpha: float = 3.0  # ζ: a 3D keypoint pairs with every sparse point closer than α
     beta: float = 50.0  # negatives: 3D keypoint and 2D observation's point farther than β
     negative_ratio: float = 8.0  # negatives per positive
@@ -39,7 +39,7 @@ class PairsOptions:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.units not in ("spacing", "absolute"):
+        if self.units not in get_args(Units):
             raise ValueError(f"Unknown units: {self.units!r} (spacing or absolute)")
         if not 0 < self.alpha < self.beta:
             raise ValueError(f"pairs: need 0 < alpha < beta, got {self.alpha}, {self.beta}")

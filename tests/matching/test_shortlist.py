@@ -1,0 +1,51 @@
+"""The candidate shortlist: the CCA space, exact top-L candidates, the exhaustive list."""
+
+from __future__ import annotations
+
+import numpy as np
+from fixtures.descriptor_pairs import toy_pairs
+
+from descloc.matching.matcher import MatcherOptions, train_matcher
+from descloc.matching.shortlist import CCA_MAX_ITER, CCASpace, Shortlist, _t2, _t3
+
+
+def test_exhaustive_shortlist_lists_every_keypoint() -> None:
+    sl = Shortlist(None, np.zeros((7, 32), np.float32), 3)
+    cand = sl.candidates(np.zeros((4, 128), np.uint8))
+    assert cand.shape == (4, 7) and (cand[2] == np.arange(7)).all()
+
+
+def test_shortlist_candidates_are_the_exact_top_l() -> None:
+    """The faiss index returns the L most similar keypoints in the CCA space, best first."""
+    d3, pairs, sift = toy_pairs(k=300)
+    opts = MatcherOptions(grid={"n_estimators": [4], "max_depth": [4]}, shortlist_fit_pairs=500)
+    matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
+    sl = matcher.shortlist
+    d2 = sift(np.arange(0, 300, 3))
+    sim = sl.embed2d(d2) @ sl.z3.T
+    cand = sl.candidates(d2, 20)
+    got = np.take_along_axis(sim, cand, axis=1)
+    want = -np.sort(-sim, axis=1)[:, :20]
+    np.testing.assert_allclose(got, want, atol=1e-5)  # same similarities, in the same order
+    assert all(len(set(c)) == 20 for c in cand)
+    full = sl.candidates(d2, 10_000)  # longer than the map: every keypoint, best first
+    assert full.shape == (d2.shape[0], 300)
+    np.testing.assert_array_equal(full[:, 0], np.argmax(sim, axis=1))
+
+
+def test_cca_space_scores_equal_scikit_learns_cca_transform() -> None:
+    """The space keeps its own centring and scaling, computed from the training rows: the scores
+    equal those of scikit-learn's fitted CCA (bit for bit), whose transform uses its own."""
+    from sklearn.cross_decomposition import CCA
+
+    d3, pairs, sift = toy_pairs(k=300)
+    pos = np.flatnonzero(pairs["label"] == 1)[::2]
+    x3, x2 = d3[pairs["kp_index"][pos]], pairs["desc2d"][pos]
+    space = CCASpace.fit(x3, x2, components=8)
+    cca = CCA(n_components=8, max_iter=CCA_MAX_ITER).fit(_t3(x3), _t2(x2))
+    fresh = sift(np.arange(0, 300, 2))
+    want3, want2 = cca.transform(_t3(d3).astype(np.float64), _t2(fresh).astype(np.float64))
+    np.testing.assert_array_equal(space.scores3d(d3), want3)
+    np.testing.assert_array_equal(space.scores2d(fresh), want2)
+    assert space.x_rotations.shape == (32, 8) and space.y_rotations.shape == (128, 8)
+    assert np.ptp(want3) > 0.1  # the scores are not trivial
