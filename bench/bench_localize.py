@@ -68,9 +68,10 @@ def main() -> None:
             pairs = statistics.median(r["pairs"] for r in rows)
             per_pair = med["forest"] / max(pairs, 1)
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
-    from descloc.sfm.sift import extract_sift
+    from descloc.sfm.sift import SiftExtractor
 
-    feats = extract_sift(out.images, queries[:1], options=opts.sift)[queries[0]]
+    sift = SiftExtractor(opts.sift)
+    feats = sift.extract(sift.read(out.images / queries[0]))
     length = max(1, min(opts.pair_budget // len(feats), len(f)))
     cand = matcher.shortlist.candidates(feats.descriptors, length)
     t_cf, t_sk = [], []

@@ -12,7 +12,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pycolmap
 
 from descloc.datasets.base import read_cameras, read_gt_poses
 from descloc.keypoints3d.features import read_features3d
@@ -38,7 +37,7 @@ def main() -> None:
     for i, name in enumerate(names):
         sel = np.flatnonzero(pairs["image_index"][pos] == i)
         c, pose = cams[name], gt[name]
-        cam = pycolmap.Camera(model=c.model, width=c.width, height=c.height, params=c.params)
+        cam = c.to_pycolmap()
         x = (pose.R @ kp[pairs["kp_index"][pos[sel]]].T).T + pose.t
         front = x[:, 2] > 0
         uv = np.full((sel.size, 2), np.nan)

@@ -9,16 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fixtures.feature_clouds import textured_corner
+from fixtures.options import step_options
 
 from descloc.keypoints3d.features import (
     Features3DOptions,
     compute_features3d,
     features3d_options,
     read_features3d,
-    run_features3d,
 )
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud, write_ply
+from descloc.steps import features3d
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +68,8 @@ def test_absolute_units_and_a_smaller_scale_give_more_keypoints(corner: PointClo
 def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path: Path) -> None:
     map_path = write_ply(tmp_path / "map.ply", corner)
     out = tmp_path / "features3d" / "sift3d_rift.npz"
-    report = run_features3d(
-        map_path=map_path, out=out, report_out=out.with_suffix(".json"), options=Features3DOptions()
-    )
+    options = step_options(detector="sift3d", descriptor="rift")  # the defaults
+    report = features3d.main(options, map=map_path, features=out, report=out.with_suffix(".json"))
     back = read_features3d(out)
     assert report["keypoints"] == len(back) > 0
     assert back.points3D.dtype == np.float32 and back.descriptors.shape == (len(back), 32)
@@ -110,71 +110,3 @@ def test_options_from_config_params() -> None:
     )
     opts = features3d_options(cfg.params("synthetic"), detector="sift3d", descriptor="rift")
     assert opts == Features3DOptions()  # the schema's defaults are the dataclass's
-
-
-def test_query_sift_equals_the_sparse_stage_features(
-    small_synthetic: Path, small_sparse: Path
-) -> None:
-    from descloc.datasets.base import read_split
-    from descloc.sfm.incremental import SparseOptions
-    from descloc.sfm.sift import extract_sift, read_database_features
-
-    split = read_split(small_synthetic / "split.csv")
-    names = [
-        split.image[split.split == "train"].iloc[3],
-        split.image[split.split == "query"].iloc[0],
-    ]
-    import hashlib
-
-    before = hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest()
-    stored = read_database_features(small_sparse / "database.db", names)
-    # reading must not write: a touched database.db would re-run every later step
-    assert hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest() == before
-    fresh = extract_sift(
-        small_synthetic / "images", names, options=SparseOptions(max_num_features=4096)
-    )
-    for name in names:
-        assert len(fresh[name]) == len(stored[name]) > 500
-        np.testing.assert_array_equal(fresh[name].points2D, stored[name].points2D)
-        np.testing.assert_array_equal(fresh[name].descriptors, stored[name].descriptors)
-    other = extract_sift(
-        small_synthetic / "images", names[:1], options=SparseOptions(max_num_features=1024)
-    )
-    assert len(other[names[0]]) < len(stored[names[0]])  # the setting matters: same one needed
-
-
-def test_query_sift_equals_colmaps_extraction_when_downscaled(
-    small_synthetic: Path, tmp_path: Path
-) -> None:
-    """The in-process extractor against COLMAP's own controller (image reader, downscaling,
-    SIFT, keypoints scaled back, database) with a max_image_size below the image size."""
-    import pycolmap
-
-    from descloc.datasets.base import read_split
-    from descloc.sfm.incremental import SparseOptions, sift_extraction_options
-    from descloc.sfm.sift import SiftExtractor, read_database_features
-
-    split = read_split(small_synthetic / "split.csv")
-    names = split.image.iloc[:2].tolist()
-    opts = SparseOptions(max_image_size=400, max_num_features=2048)
-    pycolmap.extract_features(
-        tmp_path / "db.db",
-        small_synthetic / "images",
-        image_names=names,
-        camera_mode=pycolmap.CameraMode.PER_IMAGE,
-        extraction_options=sift_extraction_options(opts),
-        device=pycolmap.Device.cpu,
-    )
-    stored = read_database_features(tmp_path / "db.db", names)
-    extractor = SiftExtractor(opts)
-    for name in names:
-        bitmap = extractor.read(small_synthetic / "images" / name)
-        assert max(bitmap.width, bitmap.height) > 400  # the downscaling path is exercised
-        fresh = extractor.extract(bitmap)
-        assert len(fresh) == len(stored[name]) > 100
-        np.testing.assert_array_equal(fresh.points2D, stored[name].points2D)
-        np.testing.assert_array_equal(fresh.scales, stored[name].scales)
-        np.testing.assert_array_equal(fresh.descriptors, stored[name].descriptors)
-        assert fresh.points2D[:, 0].max() > 400  # in original pixels, not the thumbnail's
-    with pytest.raises(FileNotFoundError, match="missing.jpg"):
-        extractor.read(small_synthetic / "images" / "missing.jpg")

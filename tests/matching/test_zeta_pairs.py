@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
+from fixtures.options import step_options
 
-from descloc.datasets.base import read_cameras, read_gt_poses, read_split
+from descloc.datasets.base import images_in, read_cameras, read_gt_poses, read_split
 from descloc.keypoints3d.features import (
     Features3DOptions,
     compute_features3d,
@@ -21,13 +22,15 @@ from descloc.matching.zeta_pairs import (
     PairsOptions,
     build_training_pairs,
     read_pairs,
-    run_pairs,
     train_tracks,
 )
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.sfm.sift import read_database_features
+from descloc.steps import train_matcher, train_pairs
 
 pytestmark = pytest.mark.slow
+# alpha = 3 h and beta = 50 h of the full scene's map (h 2.25 cm), in metres
+ABSOLUTE = {"units": "absolute", "alpha": 0.0675, "beta": 1.125}
 
 
 @pytest.fixture(scope="module")
@@ -40,23 +43,23 @@ def scene_features(small_synthetic: Path, tmp_path_factory: pytest.TempPathFacto
 
 def _train(small_synthetic: Path) -> set[str]:
     split = read_split(small_synthetic / "split.csv")
-    return set(split.loc[split.split == "train", "image"])
+    return set(images_in(split, "train"))
 
 
 def test_pairs_stage_and_positives_project_onto_their_keypoints(
     small_synthetic: Path, small_sparse: Path, scene_features: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "train" / "pairs.npz"
-    report = run_pairs(
-        features_path=scene_features,
-        model_dir=small_sparse / "model",
-        database=small_sparse / "database.db",
-        split=small_synthetic / "split.csv",
-        out=out,
-        report_out=out.with_suffix(".json"),
+    report = train_pairs.main(
         # the reduced scene's 200k-point scanner cloud is ~2x sparser than the full scene's
         # MVS map (h 2.25 cm); alpha = 3 h of the full scene keeps the test at its geometry
-        options=PairsOptions(units="absolute", alpha=0.0675, beta=1.125),
+        step_options(pairs=ABSOLUTE),
+        features=scene_features,
+        model=small_sparse / "model",
+        database=small_sparse / "database.db",
+        split=small_synthetic / "split.csv",
+        pairs=out,
+        report=out.with_suffix(".json"),
     )
     print(f"reduced scene: h {report['spacing']:.4f} m, {report['keypoints_3d']} keypoints")
     saved = json.loads(out.with_suffix(".json").read_text())
@@ -90,7 +93,7 @@ def test_pairs_stage_and_positives_project_onto_their_keypoints(
     for j, row in enumerate(np.flatnonzero(pos)):
         name = names[pairs["image_index"][row]]
         pose, c = gt[name], cams[name]
-        cam = pycolmap.Camera(model=c.model, width=c.width, height=c.height, params=c.params)
+        cam = c.to_pycolmap()
         x = pose.R @ kp[pairs["kp_index"][row]] + pose.t
         err[j] = np.linalg.norm(cam.img_from_cam(x[None])[0] - pairs["points2D"][row])
     within = float(np.mean(err <= 6.0))
@@ -170,25 +173,25 @@ def test_chain_localizes_queries_of_the_reduced_scene(
         localize_queries,
     )
     from descloc.localization.sfm_baseline import BaselineIndex, BaselineOptions
-    from descloc.matching.matcher import MatcherOptions, run_train_matcher
     from descloc.sfm.incremental import SparseOptions
 
-    run_pairs(
-        features_path=scene_features,
-        model_dir=small_sparse / "model",
+    train_pairs.main(
+        step_options(pairs=ABSOLUTE),
+        features=scene_features,
+        model=small_sparse / "model",
         database=small_sparse / "database.db",
         split=small_synthetic / "split.csv",
-        out=tmp_path / "pairs.npz",
-        report_out=tmp_path / "pairs.json",
-        options=PairsOptions(units="absolute", alpha=0.0675, beta=1.125),
+        pairs=tmp_path / "pairs.npz",
+        report=tmp_path / "pairs.json",
     )
-    report = run_train_matcher(
-        features_path=scene_features,
-        pairs_path=tmp_path / "pairs.npz",
+    report = train_matcher.main(
+        step_options(matcher={"grid": {"n_estimators": [32], "max_depth": [24]}}),
+        features=scene_features,
+        pairs=tmp_path / "pairs.npz",
         pairs_report=tmp_path / "pairs.json",
-        out=tmp_path / "matcher.joblib",
-        validation_out=tmp_path / "validation.json",
-        options=MatcherOptions(grid={"n_estimators": [32], "max_depth": [24]}),
+        matcher=tmp_path / "matcher.joblib",
+        validation=tmp_path / "validation.json",
+        threads=2,
     )
     print(f"validation: {report['validation']}, shortlist {report['shortlist']['recall']}")
     from descloc.matching.matcher import load_matcher
@@ -199,7 +202,7 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     # fresh SfM run registered 1 of 4 (inlier ratios 0.028, 0.029 < 0.03), at 800k 4 of 4
     options = LocalizeOptions(sift=SparseOptions(max_num_features=4096), pair_budget=800_000)
     split = read_split(small_synthetic / "split.csv")
-    queries = split.loc[split.split == "query", "image"].tolist()
+    queries = images_in(split, "query")
     gt = read_gt_poses(small_synthetic / "gt_poses.csv")
     cams = read_cameras(small_synthetic / "cameras.csv")
     dm = DescriptorMatcherLocalizer(

@@ -165,7 +165,7 @@ def _check_records(name: str, images: Sequence[ImageRecord], scanner: Path | Non
         if pose is not None and not (np.isfinite(pose.R).all() and np.isfinite(pose.t).all()):
             raise InputError(f"Dataset {name!r}: image {r.name!r} has a non-finite pose")
     if any(r.cam_from_world is not None for r in images):
-        bare = [r.name for r in images if r.split == "query" and r.cam_from_world is None]
+        bare = [r.name for r in records_in(images, "query") if r.cam_from_world is None]
         if bare:
             raise InputError(
                 f"Dataset {name!r}: {len(bare)} query image(s) have no ground-truth pose "
@@ -252,7 +252,7 @@ def write_normalized(
     else:  # PCD / LAS / LAZ / E57 -> PLY
         write_ply(staging / "scanner.ply", read_point_cloud(records.scanner))
 
-    n_train = sum(r.split == "train" for r in images)
+    n_train = len(records_in(images, "train"))
     meta: dict[str, Any] = {
         "name": name,
         "format": fmt,
@@ -330,6 +330,13 @@ def read_split(path: str | os.PathLike[str]) -> pd.DataFrame:
             f"{bad.split.iloc[0]!r} (expected train or query)"
         )
     return df
+
+
+def records_in(images: Sequence[ImageRecord], split: Split) -> list[ImageRecord]:
+    """The records of ``split`` ("train" or "query") among ``images``, in order."""
+    if split not in SPLITS:
+        raise ValueError(f"Unknown split: {split!r} (one of {SPLITS})")
+    return [r for r in images if r.split == split]
 
 
 def images_in(table: pd.DataFrame, split: Split) -> list[str]:

@@ -34,7 +34,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split
+from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, records_in
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose, rotmat_from_quat
@@ -218,7 +218,7 @@ def read(root: Path) -> DatasetRecords:
             )
         if missing:
             logger.warning("cambridge: %d images have no focal length in %s", missing, nvm)
-    n_train = sum(r.split == "train" for r in images)
+    n_train = len(records_in(images, "train"))
     logger.info(
         "cambridge %s: %d images (%d train, %d query), %d with intrinsics",
         root,

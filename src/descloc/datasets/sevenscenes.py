@@ -37,7 +37,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split
+from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, records_in
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose
@@ -203,14 +203,14 @@ def read(root: Path) -> DatasetRecords:
             )
     if no_pose:
         logger.warning("7scenes %s: %d frames without a pose file (no ground truth)", root, no_pose)
-    n_train = sum(r.split == "train" for r in images)
+    n_train = len(records_in(images, "train"))
     logger.info(
         "7scenes %s: %d frames in %d sequences (%d train, %d query), %d with depth",
         root,
         len(images),
         len(seqs),
         n_train,
-        sum(r.split == "query" for r in images),
+        len(records_in(images, "query")),
         sum(r.depth is not None for r in images),
     )
     return DatasetRecords(

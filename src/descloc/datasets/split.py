@@ -9,7 +9,7 @@ from typing import Literal
 
 import numpy as np
 
-from descloc.datasets.base import ImageRecord
+from descloc.datasets.base import SPLITS, ImageRecord, records_in
 from descloc.errors import InputError, MissingInputError
 
 logger = logging.getLogger(__name__)
@@ -87,14 +87,13 @@ def assign_split(
         raise InputError(f"Unknown split method: {method}")
 
     kept: list[ImageRecord] = []
-    for split in ("train", "query"):
+    for split in SPLITS:
         k = int(options.stride.get(split, 1))
         if k < 1:
             raise InputError(f"Dataset {dataset!r}: split.stride.{split} must be >= 1")
-        members = [r for r in images if r.split == split]
-        kept.extend(members[::k])
+        kept.extend(records_in(images, split)[::k])
     kept.sort(key=lambda r: r.name)
-    n_query = sum(r.split == "query" for r in kept)
+    n_query = len(records_in(kept, "query"))
     if n_query == 0 or n_query == len(kept):
         raise InputError(
             f"Dataset {dataset!r}: the split leaves {len(kept) - n_query} train and "

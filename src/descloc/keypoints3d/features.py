@@ -19,8 +19,8 @@ from descloc.keypoints3d.gradient import intensity_from_rgb, intensity_gradient
 from descloc.keypoints3d.rift import rift_descriptors
 from descloc.keypoints3d.sift3d import Sift3DOptions, sift3d_keypoints
 from descloc.pointcloud.filters import median_spacing
-from descloc.pointcloud.formats import PointCloud, read_point_cloud
-from descloc.utils.io import write_json, write_npz
+from descloc.pointcloud.formats import PointCloud
+from descloc.utils.io import write_npz
 
 logger = logging.getLogger(__name__)
 
@@ -192,18 +192,6 @@ def read_features3d(path: Path) -> Features3D:
         return Features3D(z["points3D"], z["scales"], z["descriptors"], json.loads(str(z["meta"])))
 
 
-def run_features3d(
-    *, map_path: Path, out: Path, report_out: Path, options: Features3DOptions
-) -> dict[str, Any]:
-    """The stage: read ``map.ply``, compute features, write ``out`` (.npz) and ``report_out``
-    (.json)."""
-    features = compute_features3d(read_point_cloud(Path(map_path)), options)
-    write_features3d(Path(out), features)
-    report = {"map": str(map_path), **features.meta}
-    write_json(Path(report_out), report)
-    return report
-
-
 def features3d_options(
     params: Mapping[str, Any], *, detector: str, descriptor: str
 ) -> Features3DOptions:
@@ -221,6 +209,5 @@ __all__ = [
     "compute_features3d",
     "features3d_options",
     "read_features3d",
-    "run_features3d",
     "write_features3d",
 ]

@@ -31,7 +31,6 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-
 @dataclass(kw_only=True)
 class LocalizeOptions:
     """Options of the query step (both methods)."""
@@ -82,9 +81,7 @@ class Localizer(Protocol):
     def warm_up(self) -> None:
         """One-time set-up before the first timed query."""
 
-    def localize(
-        self, name: str, features: Features2D, camera: pycolmap.Camera
-    ) -> QueryResult: ...
+    def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult: ...
 
 
 class DescriptorMatcherLocalizer:
@@ -269,12 +266,8 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
     )
 
 
-def baseline_options(
-    params: Mapping[str, Any], *, threads: int, seed: int
-) -> BaselineOptions:
+def baseline_options(params: Mapping[str, Any], *, threads: int, seed: int) -> BaselineOptions:
     """BaselineOptions from a dataset's validated ``params`` (section localize.baseline)."""
     from descloc.localization.sfm_baseline import BaselineOptions
 
     return BaselineOptions(**params["localize"]["baseline"], num_threads=threads, seed=seed)
-
-

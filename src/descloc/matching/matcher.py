@@ -18,7 +18,7 @@ import numpy as np
 
 from descloc.matching.forest import CompiledForest
 from descloc.matching.shortlist import CCASpace, Shortlist
-from descloc.utils.io import atomic_path, write_json
+from descloc.utils.io import atomic_path
 
 logger = logging.getLogger(__name__)
 
@@ -443,38 +443,6 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
     return Matcher(d["forest"], Shortlist(space, desc3d, d["length"]), d["threshold"], d["meta"])
 
 
-def run_train_matcher(
-    *,
-    features_path: Path,
-    pairs_path: Path,
-    pairs_report: Path,
-    out: Path,
-    validation_out: Path,
-    options: MatcherOptions,
-) -> dict[str, Any]:
-    """The stage: ``model/matcher.joblib`` and ``model/validation.json`` from the 3D features,
-    the training pairs and their report (``pairs.json``: the α and β the pairs were made
-    with, which the hard negatives must respect; no default stands in for them)."""
-    from descloc.keypoints3d.features import read_features3d
-    from descloc.matching.zeta_pairs import read_pairs, read_pairs_report
-
-    f = read_features3d(Path(features_path))
-    info = read_pairs_report(Path(pairs_report))
-    matcher, report = train_matcher(
-        desc3d=f.descriptors,
-        pairs=read_pairs(Path(pairs_path)),
-        options=options,
-        points3D=f.points3D.astype(np.float64),
-        alpha=info["alpha"],
-        beta=info["beta"],
-    )
-    save_matcher(Path(out), matcher)
-    write_json(
-        Path(validation_out), {"features3d": str(features_path), **report, "meta": matcher.meta}
-    )
-    return report
-
-
 def matcher_options(params: Mapping[str, Any], *, seed: int, threads: int) -> MatcherOptions:
     """MatcherOptions from a dataset's validated ``params`` (section matcher)."""
     return MatcherOptions(**params["matcher"], seed=seed, num_threads=threads)
@@ -487,7 +455,6 @@ __all__ = [
     "load_matcher",
     "matcher_options",
     "pair_features",
-    "run_train_matcher",
     "save_matcher",
     "train_matcher",
 ]

@@ -238,34 +238,6 @@ def write_pairs(npz: Path, report_json: Path, arrays: dict[str, np.ndarray], rep
     write_json(report_json, report)
 
 
-def run_pairs(
-    *,
-    features_path: Path,
-    model_dir: Path,
-    database: Path,
-    split: Path,
-    out: Path,
-    report_out: Path,
-    options: PairsOptions,
-) -> dict[str, Any]:
-    """The stage: ``out`` (``train/pairs.npz``) and ``report_out`` (``train/pairs.json``)."""
-    from descloc.datasets.base import read_split
-    from descloc.keypoints3d.features import read_features3d
-
-    table = read_split(Path(split))
-    train = set(table.loc[table.split == "train", "image"])
-    arrays, report = build_training_pairs(
-        features=read_features3d(Path(features_path)),
-        model_dir=Path(model_dir),
-        database=Path(database),
-        train=train,
-        options=options,
-    )
-    report = {"features3d": str(features_path), **report}
-    write_pairs(Path(out), Path(report_out), arrays, report)
-    return report
-
-
 def pairs_options(params: Mapping[str, Any], *, seed: int) -> PairsOptions:
     """PairsOptions from a dataset's validated ``params`` (section pairs)."""
     return PairsOptions(**params["pairs"], seed=seed)
@@ -297,7 +269,6 @@ __all__ = [
     "pairs_options",
     "read_pairs",
     "read_pairs_report",
-    "run_pairs",
     "train_tracks",
     "write_pairs",
 ]

@@ -116,16 +116,4 @@ class SiftExtractor:
         return _from_rows(rows.tobytes(), 6, desc.tobytes())
 
 
-def extract_sift(
-    image_dir: Path, names: list[str], *, options: SparseOptions
-) -> dict[str, Features2D]:
-    """COLMAP SIFT of ``names`` (relative to ``image_dir``) with the sparse stage's settings."""
-    image_dir = Path(image_dir)
-    for name in names:
-        if not (image_dir / name).is_file():
-            raise FileNotFoundError(f"No image at {image_dir / name}")
-    extractor = SiftExtractor(options)
-    return {name: extractor.extract(extractor.read(image_dir / name)) for name in names}
-
-
-__all__ = ["Features2D", "SiftExtractor", "extract_sift", "read_database_features"]
+__all__ = ["Features2D", "SiftExtractor", "read_database_features"]

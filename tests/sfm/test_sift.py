@@ -1,0 +1,82 @@
+"""2D features: the query-time SIFT extractor gives the sparse stage's keypoints and
+descriptors bit for bit (same COLMAP steps, same settings)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from descloc.sfm.incremental import SparseOptions
+from descloc.sfm.sift import Features2D, SiftExtractor
+
+
+def _extract(image_dir: Path, names: list[str], options: SparseOptions) -> dict[str, Features2D]:
+    """What a query's localization does: read, then extract, with the sparse stage's settings."""
+    extractor = SiftExtractor(options)
+    return {n: extractor.extract(extractor.read(image_dir / n)) for n in names}
+
+
+def test_query_sift_equals_the_sparse_stage_features(
+    small_synthetic: Path, small_sparse: Path
+) -> None:
+    from descloc.datasets.base import images_in, read_split
+    from descloc.sfm.incremental import SparseOptions
+    from descloc.sfm.sift import read_database_features
+
+    split = read_split(small_synthetic / "split.csv")
+    names = [
+        images_in(split, "train")[3],
+        images_in(split, "query")[0],
+    ]
+    import hashlib
+
+    before = hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest()
+    stored = read_database_features(small_sparse / "database.db", names)
+    # reading must not write: a touched database.db would re-run every later step
+    assert hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest() == before
+    fresh = _extract(small_synthetic / "images", names, SparseOptions(max_num_features=4096))
+    for name in names:
+        assert len(fresh[name]) == len(stored[name]) > 500
+        np.testing.assert_array_equal(fresh[name].points2D, stored[name].points2D)
+        np.testing.assert_array_equal(fresh[name].descriptors, stored[name].descriptors)
+    other = _extract(small_synthetic / "images", names[:1], SparseOptions(max_num_features=1024))
+    assert len(other[names[0]]) < len(stored[names[0]])  # the setting matters: same one needed
+
+
+def test_query_sift_equals_colmaps_extraction_when_downscaled(
+    small_synthetic: Path, tmp_path: Path
+) -> None:
+    """The in-process extractor against COLMAP's own controller (image reader, downscaling,
+    SIFT, keypoints scaled back, database) with a max_image_size below the image size."""
+    import pycolmap
+
+    from descloc.datasets.base import read_split
+    from descloc.sfm.incremental import SparseOptions, sift_extraction_options
+    from descloc.sfm.sift import SiftExtractor, read_database_features
+
+    split = read_split(small_synthetic / "split.csv")
+    names = split.image.iloc[:2].tolist()
+    opts = SparseOptions(max_image_size=400, max_num_features=2048)
+    pycolmap.extract_features(
+        tmp_path / "db.db",
+        small_synthetic / "images",
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        extraction_options=sift_extraction_options(opts),
+        device=pycolmap.Device.cpu,
+    )
+    stored = read_database_features(tmp_path / "db.db", names)
+    extractor = SiftExtractor(opts)
+    for name in names:
+        bitmap = extractor.read(small_synthetic / "images" / name)
+        assert max(bitmap.width, bitmap.height) > 400  # the downscaling path is exercised
+        fresh = extractor.extract(bitmap)
+        assert len(fresh) == len(stored[name]) > 100
+        np.testing.assert_array_equal(fresh.points2D, stored[name].points2D)
+        np.testing.assert_array_equal(fresh.scales, stored[name].scales)
+        np.testing.assert_array_equal(fresh.descriptors, stored[name].descriptors)
+        assert fresh.points2D[:, 0].max() > 400  # in original pixels, not the thumbnail's
+    with pytest.raises(FileNotFoundError, match="missing.jpg"):
+        extractor.read(small_synthetic / "images" / "missing.jpg")
