@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import yaml
+from _timing import print_repeat
 
 from descloc.config import load_config
 from descloc.mvs.dense import FusionOptions
@@ -82,11 +83,7 @@ def main() -> None:
                     digest(*(model / f for f in ("cameras.bin", "images.bin", "points3D.bin")))
                 )
                 digests.setdefault(f"fusion, {key}", set()).add(digest(out / "fused.ply"))
-        print(
-            f"repeat {rep + 1}/{args.repeats}: "
-            + ", ".join(f"{k} {v[-1]:.1f} s" for k, v in times.items()),
-            flush=True,
-        )
+        print_repeat(rep, args.repeats, times)
     print(f"\nmedian seconds over {args.repeats} runs, {args.results}")
     for k, v in times.items():
         n = len(digests[k])

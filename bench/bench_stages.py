@@ -14,22 +14,16 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import yaml
+from _timing import print_repeat, timed
 
 from descloc.config import load_config
 from descloc.paths import DatasetPaths
 from descloc.steps import dense_map, dense_mvs, ingest, sparse
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def timed(fn, *args, **kwargs) -> float:
-    t0 = time.perf_counter()
-    fn(*args, **kwargs)
-    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -101,14 +95,9 @@ def main() -> None:
                 )
             dense_repeats = args.repeats if args.dense_repeats is None else args.dense_repeats
             if rep >= dense_repeats:
-                print(
-                    f"repeat {rep + 1}/{args.repeats}: "
-                    + ", ".join(
-                        f"{k} {v[-1]:.1f} s" for k, v in times.items() if not k.startswith("dense")
-                    ),
-                    flush=True,
-                )
+                print_repeat(rep, args.repeats, times, skip="dense")
                 continue
+            fused = {"fused": d.fused, "vis": d.fused_vis, "fused_images": d.fused_images}
             times.setdefault("dense_mvs", []).append(
                 timed(
                     dense_mvs.main,
@@ -117,9 +106,7 @@ def main() -> None:
                     split=d.split,
                     images=d.images,
                     workspace=d.workspace,
-                    fused=d.fused,
-                    vis=d.fused_vis,
-                    fused_images=d.fused_images,
+                    **fused,
                     report=d.mvs_report,
                     threads=args.threads,
                 )
@@ -128,19 +115,15 @@ def main() -> None:
                 timed(
                     dense_map.main,
                     options(dense={**params["dense"], "map_source": "mvs"}),
-                    cloud=d.fused,
-                    vis=d.fused_vis,
-                    fused_images=d.fused_images,
+                    cloud=fused["fused"],
+                    vis=fused["vis"],
+                    fused_images=fused["fused_images"],
                     split=d.split,
                     map=d.map,
                     report=d.map_report,
                 )
             )
-        print(
-            f"repeat {rep + 1}/{args.repeats}: "
-            + ", ".join(f"{k} {v[-1]:.1f} s" for k, v in times.items()),
-            flush=True,
-        )
+        print_repeat(rep, args.repeats, times)
 
     print(f"\n{name}: median seconds over {args.repeats} runs ({args.threads} threads)")
     for stage, values in times.items():

@@ -19,11 +19,8 @@ from _outputs import load_outputs
 
 from descloc.datasets.base import read_gt_poses
 from descloc.evaluation.metrics import localization_errors
-from descloc.localization.localizers import (
-    DescriptorMatcherLocalizer,
-    localize_queries,
-    write_results,
-)
+from descloc.localization.localizers import DescriptorMatcherLocalizer, localize_queries
+from descloc.localization.results import write_results
 
 
 def main() -> None:

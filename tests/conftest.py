@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from fixtures.dataset_files import dataset_inputs, normalized_outputs, sparse_outputs
-from fixtures.options import step_options
+from fixtures.options import split_config, step_options
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -95,13 +95,7 @@ def server(tmp_path: Path) -> Iterator[tuple[Path, str]]:
         thread.join(timeout=5)
 
 
-OFFICIAL_SPLIT = {
-    "method": "official",
-    "fraction": 0.1,
-    "step": 5,
-    "offset": 0,
-    "stride": {"train": 1, "query": 1},
-}
+OFFICIAL_SPLIT = split_config("official")
 
 
 @pytest.fixture(scope="session")

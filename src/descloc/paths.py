@@ -23,6 +23,18 @@ METHOD_LABELS: dict[str, str] = {
 }
 
 
+class _File:
+    """A path below a dataset's ``results/{dataset}`` (or ``resources/{dataset}``) folder."""
+
+    def __init__(self, *parts: str, root: str = "results") -> None:
+        self.parts, self.root = parts, root
+
+    def __get__(self, obj: DatasetPaths | None, owner: type) -> Path:
+        if obj is None:
+            raise AttributeError("a DatasetPaths path needs an instance")
+        return Path(obj.base, self.root, obj.dataset, *self.parts)
+
+
 @dataclass(frozen=True)
 class DatasetPaths:
     """The files of one dataset (or of the pattern ``"{dataset}"``) below ``base``."""
@@ -33,129 +45,55 @@ class DatasetPaths:
     def __post_init__(self) -> None:
         object.__setattr__(self, "base", Path(self.base))
 
-    @property
-    def results(self) -> Path:
-        return self.base / "results" / self.dataset
-
-    @property
-    def resources(self) -> Path:
-        return self.base / "resources" / self.dataset
-
+    results = _File()
+    resources = _File(root="resources")
     # download and extract
+    extracted = _File("extracted", root="resources")
+    # synthesize_scene and ingest (the normalised layout, see descloc.datasets.base)
+    scene = _File("scene")
+    dataset_dir = _File("dataset")
+    split = _File("dataset", "split.csv")
+    cameras = _File("dataset", "cameras.csv")
+    gt_poses = _File("dataset", "gt_poses.csv")
+    scanner = _File("dataset", "scanner.ply")
+    images = _File("dataset", "images")
+    meta = _File("dataset", "dataset.json")
+    # sparse
+    model = _File("sparse", "model")
+    database = _File("sparse", "database.db")
+    unregistered = _File("sparse", "unregistered.txt")
+    alignment = _File("sparse", "alignment.json")
+    # dense_mvs (the workspace is kept between runs) and dense_map
+    fused = _File("dense", "fused.ply")
+    fused_vis = _File("dense", "fused.ply.vis")
+    fused_images = _File("dense", "fused.ply.images.txt")
+    mvs_report = _File("dense", "mvs.json")
+    workspace = _File("dense", "workspace")
+    map = _File("dense", "map.ply")
+    map_report = _File("dense", "map.json")
+    # train_pairs, train_matcher, baseline_index
+    pairs = _File("train", "pairs.npz")
+    pairs_report = _File("train", "pairs.json")
+    matcher = _File("model", "matcher.joblib")
+    validation = _File("model", "validation.json")
+    baseline_index = _File("model", "baseline_index.npz")
+    # evaluate, plots, localization_figure
+    errors = _File("errors.csv")
+    table = _File("table.csv")
+    table_all = _File("table_all.csv")
+    cumulative_plot = _File("plots", "cumulative_errors.png")
+    top_view_plot = _File("plots", "top_view.png")
+    localization_plot = _File("plots", "localization.png")
+
     def download(self, filename: str) -> Path:
         return self.resources / "downloads" / filename
 
-    @property
-    def extracted(self) -> Path:
-        return self.resources / "extracted"
-
-    # synthesize_scene and ingest
-    @property
-    def scene(self) -> Path:
-        return self.results / "scene"
-
-    @property
-    def dataset_dir(self) -> Path:
-        return self.results / "dataset"
-
-    @property
-    def split(self) -> Path:
-        return self.dataset_dir / "split.csv"
-
-    @property
-    def cameras(self) -> Path:
-        return self.dataset_dir / "cameras.csv"
-
-    @property
-    def gt_poses(self) -> Path:
-        return self.dataset_dir / "gt_poses.csv"
-
-    @property
-    def scanner(self) -> Path:
-        return self.dataset_dir / "scanner.ply"
-
-    @property
-    def images(self) -> Path:
-        return self.dataset_dir / "images"
-
-    @property
-    def meta(self) -> Path:
-        return self.dataset_dir / "dataset.json"
-
-    # sparse
-    @property
-    def model(self) -> Path:
-        return self.results / "sparse" / "model"
-
-    @property
-    def database(self) -> Path:
-        return self.results / "sparse" / "database.db"
-
-    @property
-    def unregistered(self) -> Path:
-        return self.results / "sparse" / "unregistered.txt"
-
-    @property
-    def alignment(self) -> Path:
-        return self.results / "sparse" / "alignment.json"
-
-    # dense_mvs and dense_map
-    @property
-    def fused(self) -> Path:
-        return self.results / "dense" / "fused.ply"
-
-    @property
-    def fused_vis(self) -> Path:
-        return self.results / "dense" / "fused.ply.vis"
-
-    @property
-    def fused_images(self) -> Path:
-        return self.results / "dense" / "fused.ply.images.txt"
-
-    @property
-    def mvs_report(self) -> Path:
-        return self.results / "dense" / "mvs.json"
-
-    @property
-    def workspace(self) -> Path:
-        return self.results / "dense" / "workspace"
-
-    @property
-    def map(self) -> Path:
-        return self.results / "dense" / "map.ply"
-
-    @property
-    def map_report(self) -> Path:
-        return self.results / "dense" / "map.json"
-
-    # features3d, train_pairs, train_matcher, baseline_index
     def features3d(self, detector: str, descriptor: str) -> Path:
         return self.results / "features3d" / f"{detector}_{descriptor}.npz"
 
     def features3d_report(self, detector: str, descriptor: str) -> Path:
         return self.results / "features3d" / f"{detector}_{descriptor}.json"
 
-    @property
-    def pairs(self) -> Path:
-        return self.results / "train" / "pairs.npz"
-
-    @property
-    def pairs_report(self) -> Path:
-        return self.results / "train" / "pairs.json"
-
-    @property
-    def matcher(self) -> Path:
-        return self.results / "model" / "matcher.joblib"
-
-    @property
-    def validation(self) -> Path:
-        return self.results / "model" / "validation.json"
-
-    @property
-    def baseline_index(self) -> Path:
-        return self.results / "model" / "baseline_index.npz"
-
-    # localize_chunk and localize
     def chunk(self, method: str, chunk: int | str) -> Path:
         return self.results / "localize" / method / "chunks" / f"{chunk}.csv"
 
@@ -167,31 +105,6 @@ class DatasetPaths:
 
     def details(self, method: str) -> Path:
         return self.results / "localize" / method / "details.csv"
-
-    # evaluate, plots, localization_figure
-    @property
-    def errors(self) -> Path:
-        return self.results / "errors.csv"
-
-    @property
-    def table(self) -> Path:
-        return self.results / "table.csv"
-
-    @property
-    def table_all(self) -> Path:
-        return self.results / "table_all.csv"
-
-    @property
-    def cumulative_plot(self) -> Path:
-        return self.results / "plots" / "cumulative_errors.png"
-
-    @property
-    def top_view_plot(self) -> Path:
-        return self.results / "plots" / "top_view.png"
-
-    @property
-    def localization_plot(self) -> Path:
-        return self.results / "plots" / "localization.png"
 
 
 def paper_tables(base: str | os.PathLike[str] = ".") -> list[Path]:

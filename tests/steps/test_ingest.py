@@ -10,18 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 from fixtures.dataset_files import normalized_outputs
+from fixtures.options import split_config
 
 from descloc.datasets.base import images_in, read_cameras, read_gt_poses, read_split
 from descloc.steps import ingest
 from descloc.utils.geometry import project
 
-EVERY_5TH = {
-    "method": "every_nth",
-    "step": 5,
-    "offset": 0,
-    "fraction": 0.1,
-    "stride": {"train": 1, "query": 1},
-}
+EVERY_5TH = split_config("every_nth", step=5)
 
 
 def ingest_real(data_root: Path, rel: str, fmt: str, out: Path) -> Path:

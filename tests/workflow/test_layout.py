@@ -76,6 +76,7 @@ def test_the_parser_finds_the_pipeline() -> None:
     assert {"ingest", "sparse", "dense_mvs", "localize_chunk", "evaluate"} <= set(SCRIPTED)
     assert RULES["sparse"].names("output") == ["model", "database", "unregistered", "alignment"]
     assert RULES["dense_map"].unpacks("input")
+    assert RULES["paper_tables"].names("output") == ["out"]
 
 
 def test_rules_without_a_script_only_gather_targets() -> None:
@@ -114,6 +115,9 @@ def _attr_path(node: ast.AST) -> str:
 
 @pytest.mark.parametrize("name", SCRIPTED)
 def test_script_calls_only_its_steps_main_with_every_input_and_output(name: str) -> None:
+    """The script imports only its step's main and calls it once, forwarding the rule's named
+    inputs and outputs (``**sm.input, **sm.output``); main takes exactly those names (every
+    input and output a keyword, no unnamed one), plus the log and what the script adds."""
     rule = RULES[name]
     script = rule.script
     assert script is not None and script.name == f"{name}.py", "script named as its rule"
@@ -124,25 +128,27 @@ def test_script_calls_only_its_steps_main_with_every_input_and_output(name: str)
     ]
     call = _main_call(tree)
     assert len(call.args) == 1 and _attr_path(call.args[0]).endswith("params.options")
-    used = " ".join(ast.unparse(k) for k in call.keywords)
+    spread = [_attr_path(k.value) for k in call.keywords if k.arg is None]
+    assert spread == ["sm.input", "sm.output"]
+    extra = {k.arg for k in call.keywords if k.arg is not None}
+    assert "log" in extra
     for section in ("input", "output"):
-        forwarded = f"dict(sm.{section}.items())" in used or f"list(sm.{section})" in used
-        if rule.unpacks(section):
-            assert f"dict(sm.{section}.items())" in used, f"{section}: forward all of unpack"
-        for key in rule.names(section):
-            assert forwarded or f"sm.{section}.{key}" in used, f"{section}.{key} not passed"
-    assert any(k.arg == "log" and _attr_path(k.value) == "sm.log" for k in call.keywords) or (
-        "log=sm.log[0]" in used
-    )
+        lines = rule.sections.get(section, [])
+        top = [ln for ln in lines if re.match(r"^        [^\s)\]}]", ln)]  # not a closing line
+        unnamed = [ln for ln in top if not (NAMED.match(ln) or "unpack(" in ln)]
+        assert not unnamed, f"{section}: every entry is named (forwarded by name): {unnamed}"
     main = importlib.import_module(f"descloc.steps.{name}").main
     params = inspect.signature(main).parameters
     assert list(params)[0] == "options"
-    keywords = [p for p in params.values() if p.name != "options"]
-    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in keywords)
-    assert {"log"} <= {p.name for p in keywords}
-    for k in call.keywords:
-        if k.arg is not None:
-            assert k.arg in params, f"main() of step {name} takes no {k.arg}="
+    keywords = {p.name for p in params.values() if p.name != "options"}
+    assert all(
+        p.kind is inspect.Parameter.KEYWORD_ONLY for p in params.values() if p.name in keywords
+    )
+    named = set(rule.names("input")) | set(rule.names("output"))
+    if rule.unpacks("input"):  # an input function's names: main takes them as keywords
+        assert named | extra <= keywords
+    else:
+        assert keywords == named | extra, f"main() of step {name} vs rule {name}"
 
 
 @pytest.mark.parametrize("name", SCRIPTED)
@@ -172,52 +178,21 @@ def test_the_paths_module_is_the_rules_layout() -> None:
     for rule in RULES.values():
         written |= rule.literals("output") | rule.literals("params")
     d = DatasetPaths("{dataset}")
-    expected = [
-        d.download("{filename}"),
-        d.extracted,
-        d.scene,
-        d.split,
-        d.cameras,
-        d.gt_poses,
-        d.scanner,
-        d.images,
-        d.meta,
-        d.model,
-        d.database,
-        d.unregistered,
-        d.alignment,
-        d.fused,
-        d.fused_vis,
-        d.fused_images,
-        d.mvs_report,
-        d.workspace,
-        d.map,
-        d.map_report,
-        d.features3d("{detector}", "{descriptor}"),
-        d.features3d_report("{detector}", "{descriptor}"),
-        d.pairs,
-        d.pairs_report,
-        d.matcher,
-        d.validation,
-        d.baseline_index,
-        d.chunk("{method}", "{chunk}"),
-        d.chunk_inliers("{method}", "{chunk}"),
-        d.poses("{method}"),
-        d.details("{method}"),
-        d.errors,
-        d.table,
-        d.table_all,
-        d.cumulative_plot,
-        d.top_view_plot,
-        d.localization_plot,
-    ]
-    missing = [str(p) for p in expected if str(p) not in written]
-    assert not missing
-    # every public path of DatasetPaths is in the list above
-    members = {n for n, v in vars(DatasetPaths).items() if not n.startswith("_")}
-    assert len(expected) == len(
-        members - {"results", "resources", "dataset", "base", "dataset_dir"}
+    files = {n for n, v in vars(DatasetPaths).items() if type(v).__name__ == "_File"}
+    patterns = {n: getattr(d, n) for n in files - {"results", "resources", "dataset_dir"}}
+    patterns.update(
+        download=d.download("{filename}"),
+        features3d=d.features3d("{detector}", "{descriptor}"),
+        features3d_report=d.features3d_report("{detector}", "{descriptor}"),
+        chunk=d.chunk("{method}", "{chunk}"),
+        chunk_inliers=d.chunk_inliers("{method}", "{chunk}"),
+        poses=d.poses("{method}"),
+        details=d.details("{method}"),
     )
+    methods = {n for n, v in vars(DatasetPaths).items() if callable(v) and n[0] != "_"}
+    assert methods <= set(patterns), "a path that takes arguments must be listed above"
+    missing = {n: str(p) for n, p in patterns.items() if str(p) not in written}
+    assert not missing
     text = (REPO / "workflow" / "rules" / "evaluate.smk").read_text()
     assert (
         'expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"])' in (text)

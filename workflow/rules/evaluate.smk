@@ -55,7 +55,7 @@ rule paper_tables:
     input:
         tables=expand("results/{dataset}/table_all.csv", dataset=PAPER_DATASETS),
     output:
-        expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"]),
+        out=expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"]),
     log:
         "logs/paper_tables/paper.log",
     params:
@@ -68,7 +68,7 @@ rule offline_tables:
     input:
         tables=expand("results/{dataset}/table_all.csv", dataset=OFFLINE_DATASETS),
     output:
-        expand("results/paper/offline.{ext}", ext=["csv", "md", "tex"]),
+        out=expand("results/paper/offline.{ext}", ext=["csv", "md", "tex"]),
     log:
         "logs/paper_tables/offline.log",
     params:

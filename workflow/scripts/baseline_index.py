@@ -1,15 +1,6 @@
-"""Rule baseline_index: descloc.steps.baseline_index.main."""
+"""Rule baseline_index: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.baseline_index import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    model=sm.input.model,
-    database=sm.input.database,
-    split=sm.input.split,
-    index=sm.output.index,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

@@ -1,14 +1,6 @@
-"""Rule dense_map: descloc.steps.dense_map.main."""
+"""Rule dense_map: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.dense_map import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    **dict(sm.input.items()),  # the MVS cloud's files or the scanner's (map_input)
-    map=sm.output.map,
-    report=sm.output.report,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

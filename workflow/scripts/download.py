@@ -1,12 +1,6 @@
-"""Rule download: descloc.steps.download.main."""
+"""Rule download: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.download import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    archive=sm.output.archive,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

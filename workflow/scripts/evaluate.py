@@ -1,18 +1,6 @@
-"""Rule evaluate: descloc.steps.evaluate.main."""
+"""Rule evaluate: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.evaluate import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    poses=list(sm.input.poses),
-    split=sm.input.split,
-    gt_poses=sm.input.gt_poses,
-    meta=sm.input.meta,
-    errors=sm.output.errors,
-    table=sm.output.table,
-    table_all=sm.output.table_all,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

@@ -1,13 +1,6 @@
-"""Rule extract: descloc.steps.extract.main."""
+"""Rule extract: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.extract import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    archives=list(sm.input.archives),
-    extracted=sm.output.extracted,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

@@ -1,14 +1,6 @@
-"""Rule features3d: descloc.steps.features3d.main."""
+"""Rule features3d: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.features3d import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    map=sm.input.map,
-    features=sm.output.features,
-    report=sm.output.report,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

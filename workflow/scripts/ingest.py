@@ -1,19 +1,6 @@
-"""Rule ingest: descloc.steps.ingest.main."""
+"""Rule ingest: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.ingest import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    source=sm.input.source,
-    root=sm.params.root,
-    split=sm.output.split,
-    cameras=sm.output.cameras,
-    gt_poses=sm.output.gt_poses,
-    scanner=sm.output.scanner,
-    images=sm.output.images,
-    meta=sm.output.meta,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, root=sm.params.root, log=sm.log[0])

@@ -1,20 +1,6 @@
-"""Rule localization_figure: descloc.steps.localization_figure.main."""
+"""Rule localization_figure: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.localization_figure import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    map=sm.input.map,
-    poses=sm.input.poses,
-    inliers=list(sm.input.inliers),
-    errors=sm.input.errors,
-    cameras=sm.input.cameras,
-    images=sm.input.images,
-    meta=sm.input.meta,
-    model=sm.input.model,
-    figure=sm.output.figure,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

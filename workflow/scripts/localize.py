@@ -1,14 +1,6 @@
-"""Rule localize: descloc.steps.localize.main."""
+"""Rule localize: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.localize import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    chunks=list(sm.input.chunks),
-    poses=sm.output.poses,
-    details=sm.output.details,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

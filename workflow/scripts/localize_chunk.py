@@ -1,15 +1,6 @@
-"""Rule localize_chunk: descloc.steps.localize_chunk.main."""
+"""Rule localize_chunk: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.localize_chunk import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    **dict(sm.input.items()),  # the method's inputs (localize_input)
-    chunk=sm.output.chunk,
-    inliers=sm.output.inliers,
-    threads=sm.threads,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, threads=sm.threads, log=sm.log[0])

@@ -1,13 +1,6 @@
-"""Rule offline_tables: descloc.steps.offline_tables.main."""
+"""Rule offline_tables: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.offline_tables import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    tables=list(sm.input.tables),
-    out=list(sm.output),
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

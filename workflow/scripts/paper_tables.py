@@ -1,13 +1,6 @@
-"""Rule paper_tables: descloc.steps.paper_tables.main."""
+"""Rule paper_tables: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.paper_tables import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    tables=list(sm.input.tables),
-    out=list(sm.output),
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

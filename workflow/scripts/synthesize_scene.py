@@ -1,12 +1,6 @@
-"""Rule synthesize_scene: descloc.steps.synthesize_scene.main."""
+"""Rule synthesize_scene: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.synthesize_scene import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    scene=sm.output.scene,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

@@ -1,17 +1,6 @@
-"""Rule train_pairs: descloc.steps.train_pairs.main."""
+"""Rule train_pairs: its step's main, given the rule's named inputs and outputs."""
 
 from descloc.steps.train_pairs import main
 
-snakemake = snakemake  # noqa: F821  (injected by Snakemake)
-sm = snakemake
-
-main(
-    sm.params.options,
-    features=sm.input.features,
-    model=sm.input.model,
-    database=sm.input.database,
-    split=sm.input.split,
-    pairs=sm.output.pairs,
-    report=sm.output.report,
-    log=sm.log[0],
-)
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])

@@ -140,6 +140,15 @@ def _place(src: Path, dst: Path, link: bool) -> None:
         shutil.copy2(src, dst)
 
 
+# the files of the layout, by the names the steps give them (rule ingest's outputs)
+LAYOUT: dict[str, str] = {
+    "split": "split.csv",
+    "cameras": "cameras.csv",
+    "gt_poses": "gt_poses.csv",
+    "scanner": "scanner.ply",
+    "images": "images",
+    "meta": "dataset.json",
+}
 CAMERA_COLUMNS = ["image", "model", "width", "height", "params"]
 POSE_COLUMNS = ["image", "qw", "qx", "qy", "qz", "tx", "ty", "tz"]
 EMPTY_PLY = (
@@ -224,7 +233,8 @@ def write_normalized(
             _place(r.depth, staging / "depth" / (r.name + ".png"), link)
 
     write_csv(
-        staging / "split.csv", pd.DataFrame({"image": names, "split": [r.split for r in images]})
+        staging / LAYOUT["split"],
+        pd.DataFrame({"image": names, "split": [r.split for r in images]}),
     )
     cams = [r for r in images if r.camera is not None]
     rows = [
@@ -238,19 +248,19 @@ def write_normalized(
         for r in cams
         if r.camera is not None
     ]
-    write_csv(staging / "cameras.csv", pd.DataFrame(rows, columns=CAMERA_COLUMNS))
+    write_csv(staging / LAYOUT["cameras"], pd.DataFrame(rows, columns=CAMERA_COLUMNS))
     posed = [r for r in images if r.cam_from_world is not None]
     rows = [{"image": r.name, **r.cam_from_world.as_row()} for r in posed if r.cam_from_world]
-    write_csv(staging / "gt_poses.csv", pd.DataFrame(rows, columns=POSE_COLUMNS))
+    write_csv(staging / LAYOUT["gt_poses"], pd.DataFrame(rows, columns=POSE_COLUMNS))
 
     from descloc.pointcloud.formats import read_point_cloud, write_ply
 
     if records.scanner is None:  # a valid PLY without points: dataset.json says "no scanner"
-        (staging / "scanner.ply").write_text(EMPTY_PLY)
+        (staging / LAYOUT["scanner"]).write_text(EMPTY_PLY)
     elif records.scanner.suffix.lower() == ".ply":
-        _place(records.scanner, staging / "scanner.ply", link=False)
+        _place(records.scanner, staging / LAYOUT["scanner"], link=False)
     else:  # PCD / LAS / LAZ / E57 -> PLY
-        write_ply(staging / "scanner.ply", read_point_cloud(records.scanner))
+        write_ply(staging / LAYOUT["scanner"], read_point_cloud(records.scanner))
 
     n_train = len(records_in(images, "train"))
     meta: dict[str, Any] = {
@@ -274,7 +284,7 @@ def write_normalized(
     if records.depth_scale is not None:
         meta["depth_scale_m"] = records.depth_scale
     meta.update(records.extra)
-    write_json(staging / "dataset.json", meta)
+    write_json(staging / LAYOUT["meta"], meta)
     _replace_dir(staging, out)
     logger.info("dataset %s: %d images (%d train) -> %s", name, len(images), n_train, out)
     return out
@@ -337,6 +347,12 @@ def records_in(images: Sequence[ImageRecord], split: Split) -> list[ImageRecord]
     if split not in SPLITS:
         raise ValueError(f"Unknown split: {split!r} (one of {SPLITS})")
     return [r for r in images if r.split == split]
+
+
+def split_summary(images: Sequence[ImageRecord], what: str = "images") -> str:
+    """ "N images (a train, b query)", for the log."""
+    n_train, n_query = (len(records_in(images, s)) for s in SPLITS)
+    return f"{len(images)} {what} ({n_train} train, {n_query} query)"
 
 
 def images_in(table: pd.DataFrame, split: Split) -> list[str]:

@@ -34,7 +34,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, records_in
+from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, split_summary
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose, rotmat_from_quat
@@ -218,13 +218,6 @@ def read(root: Path) -> DatasetRecords:
             )
         if missing:
             logger.warning("cambridge: %d images have no focal length in %s", missing, nvm)
-    n_train = len(records_in(images, "train"))
-    logger.info(
-        "cambridge %s: %d images (%d train, %d query), %d with intrinsics",
-        root,
-        len(images),
-        n_train,
-        len(images) - n_train,
-        sum(r.camera is not None for r in images),
-    )
+    with_camera = sum(r.camera is not None for r in images)
+    logger.info("cambridge %s: %s, %d with intrinsics", root, split_summary(images), with_camera)
     return DatasetRecords(images=images, units="m")

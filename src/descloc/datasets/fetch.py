@@ -101,6 +101,18 @@ def download(
     return dest
 
 
+def _progress_bar(total: int | None, dest: Path, progress: bool) -> tqdm:
+    """A byte counter for the download of ``dest`` (``total`` bytes, where known)."""
+    return tqdm(
+        total=total,
+        unit="B",
+        unit_scale=True,
+        unit_divisor=1024,
+        desc=dest.name,
+        disable=not progress,
+    )
+
+
 def _fetch_http(
     url: str,
     dest: Path,
@@ -123,14 +135,7 @@ def _fetch_http(
             total = None if encoded else _content_length(resp)
             with (
                 open(tmp, "wb") as fh,
-                tqdm(
-                    total=total,
-                    unit="B",
-                    unit_scale=True,
-                    unit_divisor=1024,
-                    desc=dest.name,
-                    disable=not progress,
-                ) as bar,
+                _progress_bar(total, dest, progress) as bar,
             ):
                 for chunk in resp.iter_content(chunk_size=_CHUNK):
                     fh.write(chunk)
@@ -178,14 +183,7 @@ def _fetch_file(
     with (
         fin,
         open(tmp, "wb") as fout,
-        tqdm(
-            total=os.fstat(fin.fileno()).st_size,
-            unit="B",
-            unit_scale=True,
-            unit_divisor=1024,
-            desc=dest.name,
-            disable=not progress,
-        ) as bar,
+        _progress_bar(os.fstat(fin.fileno()).st_size, dest, progress) as bar,
     ):
         while chunk := fin.read(_CHUNK):
             fout.write(chunk)

@@ -37,7 +37,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, records_in
+from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, split_summary
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose
@@ -203,15 +203,10 @@ def read(root: Path) -> DatasetRecords:
             )
     if no_pose:
         logger.warning("7scenes %s: %d frames without a pose file (no ground truth)", root, no_pose)
-    n_train = len(records_in(images, "train"))
+    with_depth = sum(r.depth is not None for r in images)
+    summary = split_summary(images, what="frames")
     logger.info(
-        "7scenes %s: %d frames in %d sequences (%d train, %d query), %d with depth",
-        root,
-        len(images),
-        len(seqs),
-        n_train,
-        len(records_in(images, "query")),
-        sum(r.depth is not None for r in images),
+        "7scenes %s: %s in %d sequences, %d with depth", root, summary, len(seqs), with_depth
     )
     return DatasetRecords(
         images=images,

@@ -140,15 +140,11 @@ class DescriptorMatcherLocalizer:
         )  # fmt: skip
         timing["pose"] = time.perf_counter() - t2
         mask = np.asarray(res.inliers, dtype=bool) if res.registered else np.zeros(0, bool)
-        return QueryResult(
-            image=name,
-            registered=res.registered,
-            R=res.cam_from_world_R,
-            t=res.cam_from_world_t,
-            inliers=res.num_inliers,
+        return QueryResult.of_pose(
+            name,
+            res,
             matches=int(keep.size),
             timing=timing,
-            reason=res.reason,
             inlier_points2D=features.points2D[idx[keep]][mask] if mask.size else None,
             inlier_points3D=self.points3D[kp[keep]][mask] if mask.size else None,
         )
@@ -168,16 +164,7 @@ class BaselineLocalizer:
         from descloc.localization.sfm_baseline import localize_baseline
 
         r = localize_baseline(self.index, features, camera, self.options)
-        return QueryResult(
-            image=name,
-            registered=r.registered,
-            R=r.cam_from_world_R,
-            t=r.cam_from_world_t,
-            inliers=r.num_inliers,
-            matches=r.num_matches,
-            timing=dict(r.seconds),
-            reason=r.reason,
-        )
+        return QueryResult.of_pose(name, r, matches=r.num_matches, timing=dict(r.seconds))
 
 
 def localize_queries(

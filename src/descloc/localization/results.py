@@ -44,6 +44,24 @@ class QueryResult:
     inlier_points2D: np.ndarray | None = None  # (I, 2) COLMAP pixels (as extracted)
     inlier_points3D: np.ndarray | None = None  # (I, 3) the 3D keypoints they matched
 
+    @classmethod
+    def of_pose(
+        cls, image: str, pose: Any, *, matches: int, timing: dict[str, float], **extra: Any
+    ) -> QueryResult:
+        """From an estimator's result (its ``registered``, ``cam_from_world_R``,
+        ``cam_from_world_t``, ``num_inliers`` and ``reason``)."""
+        return cls(
+            image=image,
+            registered=pose.registered,
+            R=pose.cam_from_world_R,
+            t=pose.cam_from_world_t,
+            inliers=pose.num_inliers,
+            matches=matches,
+            timing=timing,
+            reason=pose.reason,
+            **extra,
+        )
+
     def row(self) -> dict[str, Any]:
         q = quat_from_rotmat(self.R) if self.registered else [np.nan] * 4
         t = self.t if self.registered else [np.nan] * 3

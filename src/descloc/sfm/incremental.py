@@ -95,29 +95,26 @@ def reconstruct_sparse(
     t0 = time.perf_counter()
 
     extraction = sift_extraction_options(options)
-    if cameras is None:
-        pycolmap.extract_features(
-            database,
-            image_dir,
-            image_names=image_names,
-            camera_mode=pycolmap.CameraMode.AUTO,
-            extraction_options=extraction,
-            device=pycolmap.Device.cpu,
-        )
-    else:
-        for camera, names in _camera_groups(image_names, cameras):
+    # without intrinsics COLMAP estimates a camera per image; with them, one fixed camera per
+    # group of images that share intrinsics
+    groups: list[tuple[Camera | None, list[str]]] = [(None, image_names)]
+    if cameras is not None:
+        groups = list(_camera_groups(image_names, cameras))
+    for camera, names in groups:
+        extra: dict[str, Any] = {"camera_mode": pycolmap.CameraMode.AUTO}
+        if camera is not None:
             reader = pycolmap.ImageReaderOptions()
             reader.camera_model = camera.model
             reader.camera_params = ",".join(f"{p:.17g}" for p in camera.params)
-            pycolmap.extract_features(
-                database,
-                image_dir,
-                image_names=names,
-                camera_mode=pycolmap.CameraMode.SINGLE,
-                reader_options=reader,
-                extraction_options=extraction,
-                device=pycolmap.Device.cpu,
-            )
+            extra = {"camera_mode": pycolmap.CameraMode.SINGLE, "reader_options": reader}
+        pycolmap.extract_features(
+            database,
+            image_dir,
+            image_names=names,
+            extraction_options=extraction,
+            device=pycolmap.Device.cpu,
+            **extra,
+        )
     t1 = time.perf_counter()
 
     matching = pycolmap.FeatureMatchingOptions()

@@ -9,20 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from descloc.datasets import get_reader, write_normalized
+from descloc.datasets.base import LAYOUT
 from descloc.datasets.split import SplitOptions, assign_split
 from descloc.errors import MissingInputError
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
-# the files ingestion writes, all in one folder (write_normalized owns that folder whole)
-_OUTPUTS = {
-    "split": "split.csv",
-    "cameras": "cameras.csv",
-    "gt_poses": "gt_poses.csv",
-    "scanner": "scanner.ply",
-    "images": "images",
-    "meta": "dataset.json",
-}
 
 
 def _split_options(split: Mapping[str, Any], *, root: Path) -> SplitOptions:
@@ -66,8 +58,8 @@ def main(
         }
         out_dir = Path(meta).parent
         for key, path in outputs.items():
-            if Path(path) != out_dir / _OUTPUTS[key]:
-                raise ValueError(f"ingest writes {key} as {out_dir / _OUTPUTS[key]}, not {path}")
+            if Path(path) != out_dir / LAYOUT[key]:
+                raise ValueError(f"ingest writes {key} as {out_dir / LAYOUT[key]}, not {path}")
         root = Path(root)
         if not root.resolve().is_relative_to(Path(source).resolve()):
             raise ValueError(f"the dataset folder {root} is not inside the input {source}")

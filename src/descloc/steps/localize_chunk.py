@@ -12,16 +12,7 @@ from typing import Any
 import pycolmap
 
 from descloc.datasets.base import has_file, read_cameras, read_meta
-from descloc.localization.localizers import (
-    BaselineLocalizer,
-    DescriptorMatcherLocalizer,
-    LocalizeOptions,
-    Localizer,
-    baseline_options,
-    localize_options,
-    localize_queries,
-    sift_options,
-)
+from descloc.localization import localizers as loc
 from descloc.localization.results import QueryResult, chunk_queries, write_inliers, write_results
 from descloc.paths import METHODS
 from descloc.utils.logs import job_logging
@@ -60,16 +51,16 @@ def main(
         if not names:
             logger.warning("chunk %d of %d has no queries (fewer queries than chunks)", k, n)
         known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
-        localizer: Localizer
+        localizer: loc.Localizer
         if method == "descriptor_matcher":
             from descloc.keypoints3d.features import read_features3d
             from descloc.matching.matcher import load_matcher
 
             if matcher is None or features is None:
                 raise ValueError("the Descriptor-Matcher needs matcher= and features=")
-            opts = localize_options(options, threads=threads, seed=seed)
+            opts = loc.localize_options(options, threads=threads, seed=seed)
             f = read_features3d(Path(features))
-            localizer = DescriptorMatcherLocalizer(
+            localizer = loc.DescriptorMatcherLocalizer(
                 load_matcher(Path(matcher), f.descriptors), f.points3D, f.descriptors, opts
             )
         elif method == "sfm_baseline":
@@ -77,14 +68,14 @@ def main(
 
             if index is None:
                 raise ValueError("the SfM baseline needs index=")
-            opts = LocalizeOptions(sift=sift_options(options, threads=threads, seed=seed))
-            localizer = BaselineLocalizer(
+            opts = loc.LocalizeOptions(sift=loc.sift_options(options, threads=threads, seed=seed))
+            localizer = loc.BaselineLocalizer(
                 BaselineIndex.load(Path(index)),
-                baseline_options(options, threads=threads, seed=seed),
+                loc.baseline_options(options, threads=threads, seed=seed),
             )
         else:
             raise ValueError(f"Unknown localization method: {method!r} (one of {METHODS})")
-        results = localize_queries(
+        results = loc.localize_queries(
             localizer,
             image_dir=Path(images),
             names=names,

@@ -21,12 +21,9 @@ def main(
     out: Sequence[PathLike],
     log: PathLike | None = None,
 ) -> list[Path]:
-    """``out`` (offline.csv, .md and .tex in one folder) from the ``table_all.csv`` of each
-    dataset of ``options["datasets"]``."""
+    """``out`` (offline.csv, .md and .tex in one folder)
+    from the ``table_all.csv`` of each dataset of ``options["datasets"]``, in that order
+    (a missing file: not run yet)."""
     with job_logging(log, step="offline_tables", dataset="paper"):
         ours = dict(zip(options["datasets"], map(Path, tables), strict=True))
-        written = write_offline_tables(ours, Path(out[0]).parent)
-        missing = sorted(set(map(Path, out)) - set(map(Path, written)))
-        if missing:
-            raise RuntimeError(f"offline tables not written: {[str(p) for p in missing]}")
-    return written
+        return write_offline_tables(ours, Path(out[0]).parent)

@@ -20,16 +20,9 @@ def main(
     out: Sequence[PathLike],
     log: PathLike | None = None,
 ) -> list[Path]:
-    """``out`` (table1..table8 as csv, md and tex, in one folder) from the ``table_all.csv``
-    of each dataset of ``options["datasets"]`` (the paper's, in its order)."""
+    """``out`` (table1..table8 as csv, md and tex, in one folder)
+    from the ``table_all.csv`` of each dataset of ``options["datasets"]``, in that order
+    (a missing file: not run yet)."""
     with job_logging(log, step="paper_tables", dataset="paper"):
         ours = dict(zip(options["datasets"], map(Path, tables), strict=True))
-        written = write_paper_tables(ours, Path(out[0]).parent)
-        _check_written(written, out)
-    return written
-
-
-def _check_written(written: Sequence[Path], expected: Sequence[PathLike]) -> None:
-    missing = sorted(set(map(Path, expected)) - set(map(Path, written)))
-    if missing:
-        raise RuntimeError(f"paper tables not written: {[str(p) for p in missing]}")
+        return write_paper_tables(ours, Path(out[0]).parent)
