@@ -42,7 +42,7 @@ wildcard_constraints:
 
 
 def step_options(*sections, keys=None, seed=False, extra=None):
-    """The ``options`` params function of a rule (what its step's ``main`` gets first): the
+    """The ``options`` params function (the first argument of the step's ``main``), giving the
     dataset's name, only the config sections the step reads (and, for a section named in
     ``keys``, only those of its keys), the seed where the step draws random numbers, and the
     entries of ``extra(wildcards)``; so that a change elsewhere in the configuration does
