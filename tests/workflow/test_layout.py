@@ -193,10 +193,8 @@ def test_the_paths_module_is_the_rules_layout() -> None:
     assert methods <= set(patterns), "a path that takes arguments must be listed above"
     missing = {n: str(p) for n, p in patterns.items() if str(p) not in written}
     assert not missing
-    text = (REPO / "workflow" / "rules" / "evaluate.smk").read_text()
-    assert (
-        'expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"])' in (text)
-        and len(paper_tables()) == 24
-    )
-    assert 'expand("results/paper/offline.{ext}", ext=["csv", "md", "tex"])' in text
+    text = re.sub(r"\s+", "", (REPO / "workflow" / "rules" / "evaluate.smk").read_text())
+    tables = 'expand("results/paper/table{n}.{ext}",n=range(1,9),ext=["csv","md","tex"])'
+    assert tables in text and len(paper_tables()) == 24
+    assert 'expand("results/paper/offline.{ext}",ext=["csv","md","tex"])' in text
     assert [p.name for p in offline_tables()] == ["offline.csv", "offline.md", "offline.tex"]

@@ -55,7 +55,9 @@ rule paper_tables:
     input:
         tables=expand("results/{dataset}/table_all.csv", dataset=PAPER_DATASETS),
     output:
-        out=expand("results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"]),
+        out=expand(
+            "results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"]
+        ),
     log:
         "logs/paper_tables/paper.log",
     params:
