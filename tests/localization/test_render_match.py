@@ -56,7 +56,10 @@ def test_depth_at_is_bilinear_and_refuses_edges_and_holes() -> None:
 
 
 @pytest.mark.slow
-def test_verification_rejects_a_wrong_pose_and_keeps_the_true_one(tmp_path) -> None:
+def test_refinement_on_the_synthetic_scene(tmp_path) -> None:
+    """On the synthetic scene's coloured 1M-point scan (spacing h about 1.8 cm): a pose 4 cm
+    and 1 degree off is refined to within half the spacing and 0.1 degree; a pose 2 m and
+    5 degrees off is rejected by the verification, with the reason; the true pose passes."""
     from scipy.spatial.transform import Rotation
 
     from descloc.datasets import get_reader
@@ -67,28 +70,36 @@ def test_verification_rejects_a_wrong_pose_and_keeps_the_true_one(tmp_path) -> N
     from descloc.sfm.incremental import SparseOptions
     from descloc.sfm.sift import SiftExtractor
     from descloc.synthetic.scene import SceneOptions, generate_scene
-    from descloc.utils.geometry import Pose
+    from descloc.utils.geometry import Pose, rotation_error_deg
 
     root = generate_scene(tmp_path / "scene", SceneOptions(n_train=2, n_query=3))
-    cloud = read_point_cloud(root / "scanner.ply")  # the scene's 1M-point coloured scan
+    cloud = read_point_cloud(root / "scanner.ply")
     spacing = median_spacing(cloud.points)
     sift = SiftExtractor(SparseOptions(max_num_features=8192))
     rng = np.random.default_rng(0)
-    options = RenderMatchOptions(max_rounds=1)
+
+    def perturbed(gt: Pose, metres: float, degrees: float) -> Pose:
+        axis, offset = rng.normal(size=3), rng.normal(size=3)
+        turn = Rotation.from_rotvec(np.radians(degrees) * axis / np.linalg.norm(axis))
+        return Pose.from_center(
+            turn.as_matrix() @ gt.R, gt.center + metres * offset / np.linalg.norm(offset)
+        )
+
+    def refine(features, camera, pose: Pose, rounds: int):
+        return refine_by_rendering(
+            features, camera, pose, points3D=cloud.points, colors=cloud.colors,
+            spacing=spacing, sift=sift, options=RenderMatchOptions(max_rounds=rounds),
+        )  # fmt: skip
+
     for rec in records_in(get_reader("synthetic")(root).images, "query"):
         camera, gt = rec.camera.to_pycolmap(), rec.cam_from_world
         features = sift.extract(sift.read(rec.source))
-        offset = rng.normal(size=3)
-        wrong = Pose.from_center(
-            Rotation.from_rotvec(np.radians(5.0) * offset / np.linalg.norm(offset)).as_matrix()
-            @ gt.R,
-            gt.center + 2.0 * offset / np.linalg.norm(offset),
-        )
-        for pose, should_pass in ((gt, True), (wrong, False)):
-            res = refine_by_rendering(
-                features, camera, pose, points3D=cloud.points, colors=cloud.colors,
-                spacing=spacing, sift=sift, options=options,
-            )  # fmt: skip
-            assert res.registered == should_pass, (rec.name, should_pass, res.reason)
-            if not should_pass:
-                assert res.reason.startswith("render check") and res.cam_from_world is None
+        near = refine(features, camera, perturbed(gt, 0.04, 1.0), rounds=4)
+        assert near.registered, (rec.name, near.reason)
+        error = np.linalg.norm(near.cam_from_world.center - gt.center)
+        assert error < 0.5 * spacing, (rec.name, error)
+        assert rotation_error_deg(gt.R, near.cam_from_world.R) < 0.1
+        far = refine(features, camera, perturbed(gt, 2.0, 5.0), rounds=1)
+        assert not far.registered and far.cam_from_world is None
+        assert far.reason.startswith("render check"), far.reason
+        assert refine(features, camera, gt, rounds=1).registered

@@ -55,3 +55,19 @@ def test_occluder_wins_and_does_not_bleed() -> None:
     # the splats of the square reach at most their radius past its silhouette
     radius = 8.0
     assert (img[60, : int(80 - 15 - radius)] == 50).all()
+
+
+def test_small_splats_with_filled_holes_keep_colour_and_depth() -> None:
+    rng = np.random.default_rng(2)
+    step = 0.02
+    pts = _plane(5.0, 0.5, 6.0, step, rng)
+    colors = np.full((len(pts), 3), 120, np.uint8)
+    pose = Pose(np.eye(3), np.zeros(3))
+    _, holes = render_splats(pts, colors, CAMERA, pose, spacing=step, scale=1.0)
+    img, depth = render_splats(pts, colors, CAMERA, pose, spacing=step, scale=1.0, fill=3.0)
+    assert (~np.isfinite(holes)).mean() > 0.01  # these splats alone leave holes ...
+    assert np.isfinite(depth).all() and (img == 120).all()  # ... that the fill closes
+    u = np.arange(160) + 0.5
+    expected = 5.0 / (1 - 0.5 * (u - 80) / 150)
+    err = np.abs(depth - expected[None, :]) / expected[None, :]
+    assert np.median(err) < 0.002

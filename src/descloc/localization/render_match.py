@@ -40,7 +40,8 @@ class RenderMatchOptions:
     """Options of :func:`refine_by_rendering`."""
 
     max_rounds: int = 4  # render-match-estimate rounds at most
-    splat_scale: float = 6.0  # splat diameter / the median spacing's footprint in pixels
+    splat_scale: float = 3.0  # splat diameter / the median spacing's footprint in pixels
+    fill_px: float = 3.0  # holes between splats filled up to this many pixels from a splat
     max_splat_radius: float = 8.0  # pixels
     ratio: float = 0.8  # Lowe's ratio between the best and second-best render keypoint
     search_radius_rel: float = 0.02  # guided matching radius, a share of the larger side
@@ -178,7 +179,7 @@ def refine_by_rendering(
         t0 = time.perf_counter()
         image, depth = render_splats(
             points3D, colors, camera, current, spacing=spacing,
-            scale=options.splat_scale, max_radius=options.max_splat_radius,
+            scale=options.splat_scale, max_radius=options.max_splat_radius, fill=options.fill_px,
         )  # fmt: skip
         t1 = time.perf_counter()
         grey = pycolmap.Bitmap.from_array(image).clone_as_grey()

@@ -99,12 +99,17 @@ def render_splats(
     max_radius: float = 8.0,
     background: int = 0,
     blend: float | None = 0.02,
+    fill: float = 0.0,
 ) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
     """The (H, W, 3) uint8 view of the cloud (``points3D`` (N, 3), ``colors`` (N, 3)) and its
     (H, W) depth along the optical axis (``inf`` where nothing was drawn), at the camera's
     resolution. With ``blend`` (a relative depth tolerance) a pixel's colour is the
     Gaussian-weighted mean of the splats of the visible surface there (surface splatting: no
-    blocky discs), otherwise the nearest splat's colour."""
+    blocky discs), otherwise the nearest splat's colour. ``fill`` > 0 fills the holes left
+    between splats (pixels at most that many pixels from a covered one) by normalised
+    convolution, an isotropic average of the covered pixels around (nearest-pixel filling
+    shifts image content towards the side the ties favour); smaller splats filled this way
+    bleed less across depth edges than large ones."""
     if not spacing > 0:
         raise ValueError(f"spacing must be positive, got {spacing}")
     w, h = int(camera.width), int(camera.height)
@@ -143,4 +148,27 @@ def render_splats(
     img[covered] = np.clip(mean[:, :3] + 0.5, 0, 255).astype(np.uint8)
     depth_map = np.full((h, w), np.inf)
     depth_map[covered] = mean[:, 3]  # the visible surface's mean depth, not the nearest splat's
+    if fill > 0:
+        _fill_holes(img, depth_map, covered, fill)
     return img, depth_map
+
+
+def _fill_holes(
+    img: NDArray[np.uint8], depth: NDArray[np.float64], covered: NDArray[np.bool_], reach: float
+) -> None:
+    """Fill, in place, the uncovered pixels within ``reach`` pixels of covered ones with the
+    Gaussian-weighted mean of the covered pixels around them (colour and depth)."""
+    from scipy import ndimage
+
+    hole = ~covered
+    near = hole & (ndimage.distance_transform_edt(hole) <= reach)
+    if not near.any():
+        return
+    sigma = max(reach / 2.0, 0.5)
+    w = ndimage.gaussian_filter(covered.astype(np.float64), sigma)
+    ok = near & (w > 1e-6)
+    for c in range(3):
+        v = ndimage.gaussian_filter(np.where(covered, img[..., c], 0).astype(np.float64), sigma)
+        img[..., c][ok] = np.clip(v[ok] / w[ok] + 0.5, 0, 255).astype(np.uint8)
+    z = ndimage.gaussian_filter(np.where(covered, depth, 0.0), sigma)
+    depth[ok] = z[ok] / w[ok]
