@@ -1,0 +1,108 @@
+"""Benchmark: render-and-match refinement of a finished run's Descriptor-Matcher poses against
+its dense map (``descloc.localization.render_match``), per query: position and rotation
+error before and after, whether the verification kept the pose, and the time split (render,
+SIFT, matching, pose), with medians over ``--repeats`` runs.
+
+    .venv/bin/python bench/bench_refine.py --results results/synthetic_ci --repeats 1
+
+``--results`` is a finished run's ``results/<dataset>`` (its dataset, dense map and
+localize/descriptor_matcher/poses.csv are read, nothing is written). Not a test: these
+machines are shared and noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from descloc.config import load_config
+from descloc.datasets.base import (
+    has_file,
+    images_in,
+    read_cameras,
+    read_gt_poses,
+    read_meta,
+    read_split,
+)
+from descloc.evaluation.error_plots import registered_poses
+from descloc.localization.localizers import query_camera
+from descloc.localization.render_match import RenderMatchOptions, refine_by_rendering
+from descloc.paths import DatasetPaths
+from descloc.pointcloud.filters import median_spacing
+from descloc.pointcloud.formats import read_point_cloud
+from descloc.sfm.incremental import SparseOptions
+from descloc.sfm.sift import SiftExtractor
+from descloc.utils.geometry import rotation_error_deg
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--results", type=Path, required=True, help="results/<dataset> of a run")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=4)
+    args = ap.parse_args()
+    d = DatasetPaths(args.results.name, base=args.results.parent.parent)
+    with open(REPO / "config" / "datasets.yaml") as fh:
+        sparse = load_config(yaml.safe_load(fh), base_dir=REPO).raw["params"]["sparse"]
+    sift = SiftExtractor(
+        SparseOptions(max_image_size=sparse["max_image_size"],
+                      max_num_features=sparse["max_num_features"])
+    )  # fmt: skip
+    cloud = read_point_cloud(d.map)
+    spacing = median_spacing(cloud.points)
+    gt = read_gt_poses(d.gt_poses)
+    cams = read_cameras(d.cameras) if has_file(read_meta(d.meta), "cameras") else None
+    import pycolmap
+
+    model = pycolmap.Reconstruction(str(d.model))
+    dm = registered_poses(d.poses("descriptor_matcher"))
+    options = RenderMatchOptions(max_rounds=args.rounds)
+    print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
+    rows = []
+    for name in images_in(read_split(d.split), "query"):
+        if name not in dm:
+            print(f"  {name}: not registered by the Descriptor-Matcher")
+            continue
+        camera = query_camera(name, cams, model)
+        features = sift.extract(sift.read(d.images / name))
+        times: dict[str, list[float]] = {}
+        for _ in range(args.repeats):
+            res = refine_by_rendering(
+                features, camera, dm[name], points3D=cloud.points, colors=cloud.colors,
+                spacing=spacing, sift=sift, options=options,
+            )  # fmt: skip
+            for k, v in res.seconds.items():
+                times.setdefault(k, []).append(v)
+        before = float(np.linalg.norm(dm[name].center - gt[name].center))
+        rot0 = rotation_error_deg(gt[name].R, dm[name].R)
+        if res.registered:
+            after = float(np.linalg.norm(res.cam_from_world.center - gt[name].center))
+            rot1 = rotation_error_deg(gt[name].R, res.cam_from_world.R)
+        else:
+            after = rot1 = float("nan")
+        med = {k: statistics.median(v) for k, v in times.items()}
+        rows.append((before, after, sum(med.values())))
+        print(
+            f"  {name}: {before:.4f} -> {after:.4f} m, {rot0:.3f} -> {rot1:.3f} deg, "
+            f"{res.inliers}/{res.matches} inliers (first round {res.first_inliers}), "
+            f"{res.rounds} rounds, {sum(med.values()):.2f} s "
+            f"{ {k: round(v, 2) for k, v in med.items()} } {res.reason}"
+        )
+    if rows:
+        b, a, t = (np.array(c, dtype=float) for c in zip(*rows, strict=True))
+        kept = np.isfinite(a)
+        print(
+            f"median position error: DM {np.median(b):.4f}, refined {np.nanmedian(a):.4f} "
+            f"({kept.sum()}/{len(a)} kept; worse on {(a[kept] > b[kept]).sum()}); "
+            f"median refinement time {np.median(t):.2f} s per query"
+        )
+
+
+if __name__ == "__main__":
+    main()
