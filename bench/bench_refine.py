@@ -20,14 +20,7 @@ import numpy as np
 import yaml
 
 from descloc.config import load_config
-from descloc.datasets.base import (
-    has_file,
-    images_in,
-    read_cameras,
-    read_gt_poses,
-    read_meta,
-    read_split,
-)
+from descloc.datasets import base as dataset
 from descloc.evaluation.error_plots import registered_poses
 from descloc.localization.localizers import query_camera
 from descloc.localization.render_match import RenderMatchOptions, refine_by_rendering
@@ -56,8 +49,12 @@ def main() -> None:
     )  # fmt: skip
     cloud = read_point_cloud(d.map)
     spacing = median_spacing(cloud.points)
-    gt = read_gt_poses(d.gt_poses)
-    cams = read_cameras(d.cameras) if has_file(read_meta(d.meta), "cameras") else None
+    gt = dataset.read_gt_poses(d.gt_poses)
+    cams = (
+        dataset.read_cameras(d.cameras)
+        if dataset.has_file(dataset.read_meta(d.meta), "cameras")
+        else None
+    )
     import pycolmap
 
     model = pycolmap.Reconstruction(str(d.model))
@@ -65,7 +62,7 @@ def main() -> None:
     options = RenderMatchOptions(max_rounds=args.rounds)
     print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
     rows = []
-    for name in images_in(read_split(d.split), "query"):
+    for name in dataset.images_in(dataset.read_split(d.split), "query"):
         if name not in dm:
             print(f"  {name}: not registered by the Descriptor-Matcher")
             continue

@@ -23,56 +23,39 @@ from descloc.utils.geometry import Pose
 
 
 @numba.njit(cache=True)
-def _splat(
-    uv: NDArray[np.float64],
-    depth: NDArray[np.float64],
-    radius: NDArray[np.float64],
-    width: int,
-    height: int,
-    zbuf: NDArray[np.float64],
-    index: NDArray[np.int64],
-) -> None:
-    for k in range(depth.shape[0]):
-        r = radius[k]
-        z = depth[k]
-        cu, cv = uv[k, 0], uv[k, 1]
-        lo_x = max(int(np.floor(cu - r)), 0)
-        hi_x = min(int(np.floor(cu + r)), width - 1)
-        lo_y = max(int(np.floor(cv - r)), 0)
-        hi_y = min(int(np.floor(cv + r)), height - 1)
-        r2 = r * r
-        for y in range(lo_y, hi_y + 1):
-            dy = y + 0.5 - cv
-            for x in range(lo_x, hi_x + 1):
-                dx = x + 0.5 - cu
-                if dx * dx + dy * dy <= r2 and z < zbuf[y, x]:
-                    zbuf[y, x] = z
-                    index[y, x] = k
+def _box(cu: float, cv: float, r: float, width: int, height: int) -> tuple[int, int, int, int]:
+    """The pixel columns and rows (inclusive) a disc of radius ``r`` at (cu, cv) can touch."""
+    lo_x = max(int(np.floor(cu - r)), 0)
+    hi_x = min(int(np.floor(cu + r)), width - 1)
+    lo_y = max(int(np.floor(cv - r)), 0)
+    hi_y = min(int(np.floor(cv + r)), height - 1)
+    return lo_x, hi_x, lo_y, hi_y
 
 
 @numba.njit(cache=True)
-def _blend(
+def _splat(
     uv: NDArray[np.float64],
     depth: NDArray[np.float64],
     radius: NDArray[np.float64],
     colors: NDArray[np.uint8],
     zbuf: NDArray[np.float64],
-    tolerance: float,
+    index: NDArray[np.int64],
     out: NDArray[np.float64],
     weight: NDArray[np.float64],
+    blend: bool,
+    tolerance: float,
 ) -> None:
-    """Second pass: every splat of the visible surface (within ``tolerance`` of the pixel's
-    nearest depth) adds its colour and depth with a Gaussian weight of its distance to the
-    centre (the nearest depth alone is biased towards the camera where splats overlap)."""
+    """Draw every splat. First pass (``blend`` False): the z-buffer ``zbuf`` and the nearest
+    splat ``index`` per pixel. Second pass: every splat of the visible surface (within
+    ``tolerance`` of the pixel's nearest depth) adds its colour and depth to ``out`` with a
+    Gaussian weight of its distance to the centre (``weight``): the nearest depth alone is
+    biased towards the camera where splats overlap."""
     height, width = zbuf.shape
     for k in range(depth.shape[0]):
         r = radius[k]
         z = depth[k]
         cu, cv = uv[k, 0], uv[k, 1]
-        lo_x = max(int(np.floor(cu - r)), 0)
-        hi_x = min(int(np.floor(cu + r)), width - 1)
-        lo_y = max(int(np.floor(cv - r)), 0)
-        hi_y = min(int(np.floor(cv + r)), height - 1)
+        lo_x, hi_x, lo_y, hi_y = _box(cu, cv, r, width, height)
         r2 = r * r
         s2 = 2.0 * (0.5 * r) ** 2
         for y in range(lo_y, hi_y + 1):
@@ -80,7 +63,13 @@ def _blend(
             for x in range(lo_x, hi_x + 1):
                 dx = x + 0.5 - cu
                 d2 = dx * dx + dy * dy
-                if d2 <= r2 and z <= zbuf[y, x] * (1.0 + tolerance):
+                if d2 > r2:
+                    continue
+                if not blend:
+                    if z < zbuf[y, x]:
+                        zbuf[y, x] = z
+                        index[y, x] = k
+                elif z <= zbuf[y, x] * (1.0 + tolerance):
                     w = np.exp(-d2 / s2)
                     for c in range(3):
                         out[y, x, c] += w * colors[k, c]
@@ -133,16 +122,15 @@ def render_splats(
     )
     uv, depth, radius, col = uv[inside], pc[inside, 2], radius[inside], col[inside]
     index = np.full((h, w), -1, dtype=np.int64)
-    _splat(np.ascontiguousarray(uv), depth, radius, w, h, zbuf, index)
+    uv, col = np.ascontiguousarray(uv), np.ascontiguousarray(col)
+    acc = np.zeros((h, w, 4) if blend is not None else (1, 1, 4))  # colour and depth
+    weight = np.zeros((h, w) if blend is not None else (1, 1))
+    _splat(uv, depth, radius, col, zbuf, index, acc, weight, False, 0.0)
     hit = index >= 0
     if blend is None:
         img[hit] = col[index[hit]]
         return img, zbuf
-    acc = np.zeros((h, w, 4))  # colour and depth
-    weight = np.zeros((h, w))
-    _blend(
-        np.ascontiguousarray(uv), depth, radius, np.ascontiguousarray(col), zbuf, blend, acc, weight
-    )
+    _splat(uv, depth, radius, col, zbuf, index, acc, weight, True, blend)
     covered = weight > 0
     mean = acc[covered] / weight[covered, None]
     img[covered] = np.clip(mean[:, :3] + 0.5, 0, 255).astype(np.uint8)
