@@ -20,6 +20,7 @@ reported unregistered, with the reason. Only the map is used: no database image.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field, replace
 
@@ -152,6 +153,18 @@ def _lift(
     return (cam - pose.t) @ pose.R  # R^T (x_cam - t), row-wise
 
 
+def _sift_sized(camera: pycolmap.Camera, max_size: int) -> pycolmap.Camera:
+    """The camera at the size COLMAP's SIFT reads the image (``Bitmap.thumbnail``)."""
+    side = max(camera.width, camera.height)
+    if side <= max_size:
+        return camera
+    small = copy.copy(camera)
+    bitmap = pycolmap.Bitmap.from_array(np.zeros((camera.height, camera.width), np.uint8))
+    bitmap.thumbnail(max_size)  # its rounding of the size, not ours
+    small.rescale(bitmap.width, bitmap.height)
+    return small
+
+
 def refine_by_rendering(
     query: Features2D,
     camera: pycolmap.Camera,
@@ -166,6 +179,10 @@ def refine_by_rendering(
     """Refine ``cam_from_world`` (world-to-camera) of the query whose SIFT is ``query`` against
     the coloured map (``points3D`` (N, 3), ``colors`` (N, 3), median point ``spacing``)."""
     seconds = {"render": 0.0, "sift": 0.0, "match": 0.0, "pose": 0.0}
+    # render at the size SIFT sees the query (its extractor downscales to max_image_size):
+    # the same scale space for both images, and a fraction of the pixels of a large photo
+    view = _sift_sized(camera, sift.options.max_image_size)
+    to_full = np.array([camera.width / view.width, camera.height / view.height], np.float32)
     radius = options.search_radius_rel * max(camera.width, camera.height)
     side = max(camera.width, camera.height)
     threshold = max(options.inlier_threshold_min_px, options.inlier_threshold_rel * side)
@@ -178,18 +195,19 @@ def refine_by_rendering(
     for rounds in range(1, options.max_rounds + 1):
         t0 = time.perf_counter()
         image, depth = render_splats(
-            points3D, colors, camera, current, spacing=spacing,
+            points3D, colors, view, current, spacing=spacing,
             scale=options.splat_scale, max_radius=options.max_splat_radius, fill=options.fill_px,
         )  # fmt: skip
         t1 = time.perf_counter()
         grey = pycolmap.Bitmap.from_array(image).clone_as_grey()
-        rendered = sift.extract(grey)
+        rendered = sift.extract(grey)  # keypoints in the render's pixels
+        full = Features2D(rendered.points2D * to_full, rendered.scales, rendered.descriptors)
         t2 = time.perf_counter()
-        qi, ri, score = guided_matches(query, rendered, radius=radius, ratio=options.ratio)
+        qi, ri, score = guided_matches(query, full, radius=radius, ratio=options.ratio)
         z = depth_at(depth, rendered.points2D[ri], options.depth_tolerance)
         ok = np.isfinite(z)
         qi, ri, score, z = qi[ok], ri[ok], score[ok], z[ok]
-        X = _lift(camera, current, rendered.points2D[ri], z)
+        X = _lift(view, current, rendered.points2D[ri], z)
         t3 = time.perf_counter()
         uv, K = pinhole_view(camera, query.points2D[qi])
         result = estimate_pose(
