@@ -61,6 +61,15 @@ def step_options(*sections, keys=None, seed=False, extra=None):
     return options
 
 
+def run_cores(wildcards):
+    """A heavy rule's threads: all the cores of this run (--cores; Snakemake never gives a job
+    more); a dry run without --cores plans with one."""
+    try:
+        return workflow.cores
+    except WorkflowError:
+        return 1
+
+
 def download_item(wildcards):
     """The configured archive of ``wildcards.dataset`` saved as ``wildcards.filename``."""
     for item in CFG.downloads(wildcards.dataset):

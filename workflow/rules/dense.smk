@@ -12,7 +12,7 @@ rule dense_mvs:
         "logs/dense_mvs/{dataset}.log",
     benchmark:
         "benchmarks/dense_mvs/{dataset}.tsv"
-    threads: 2
+    threads: run_cores
     resources:
         mem_mb=12000,
     params:

@@ -5,7 +5,7 @@ rule synthesize_scene:
         "logs/synthesize_scene/{dataset}.log",
     benchmark:
         "benchmarks/synthesize_scene/{dataset}.tsv"
-    threads: 2
+    threads: run_cores
     resources:
         mem_mb=4000,
     params:

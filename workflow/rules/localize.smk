@@ -23,7 +23,7 @@ rule localize_chunk:
         "logs/localize/{dataset}_{method}_{chunk}.log",
     benchmark:
         "benchmarks/localize/{dataset}_{method}_{chunk}.tsv"
-    threads: 2
+    threads: run_cores
     resources:
         mem_mb=6000,
     params:

@@ -10,7 +10,7 @@ rule train_matcher:
         "logs/train_matcher/{dataset}.log",
     benchmark:
         "benchmarks/train_matcher/{dataset}.tsv"
-    threads: 2
+    threads: run_cores
     resources:
         mem_mb=8000,
     params:

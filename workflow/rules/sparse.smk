@@ -14,7 +14,7 @@ rule sparse:
         "logs/sparse/{dataset}.log",
     benchmark:
         "benchmarks/sparse/{dataset}.tsv"
-    threads: 2
+    threads: run_cores
     resources:
         mem_mb=8000,
     params:
