@@ -52,7 +52,7 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
         ]
     ).to_csv(tmp_path / "errors.csv", index=False)  # fmt: skip
     (item,) = localization_figure.main(
-        {"dataset": "x"},
+        {"dataset": "x", "max_queries": 3},
         cameras=ds / "cameras.csv",
         meta=ds / "dataset.json",
         images=ds / "images",

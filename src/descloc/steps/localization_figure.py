@@ -39,7 +39,7 @@ def main(
     figure: PathLike,
     log: PathLike | None = None,
 ) -> list[dict[str, Any]]:
-    """The first ``options["max_queries"]`` (default 3) registered queries of the
+    """The first ``options["max_queries"]`` registered queries of the
     Descriptor-Matcher (by name) that have inlier matches, each captioned with its errors
     from ``errors``; intrinsics from ``cameras`` where ``meta`` says the dataset has them,
     else from the SfM ``model``. Returns the rows drawn (name, image, render, points2D,
@@ -59,7 +59,7 @@ def main(
         errs = {r.image: (r.position_error, r.rotation_error_deg) for r in e.itertuples()}
         unit = info.get("units", "model units")
         items = []
-        chosen = sorted(set(estimated) & set(matches))[: int(options.get("max_queries", 3))]
+        chosen = sorted(set(estimated) & set(matches))[: int(options["max_queries"])]
         for name in chosen:
             camera = query_camera(name, cams, sfm)
             pose = estimated[name]
