@@ -17,18 +17,14 @@ import statistics
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from descloc.config import load_config
 from descloc.datasets import base as dataset
 from descloc.evaluation.error_plots import registered_poses
 from descloc.localization.localizers import query_camera
-from descloc.localization.render_match import RenderMatchOptions, refine_by_rendering
+from descloc.localization.render_match import RenderMatcher, RenderMatchOptions, read_grey
 from descloc.paths import DatasetPaths
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import read_point_cloud
-from descloc.sfm.incremental import SparseOptions
-from descloc.sfm.sift import SiftExtractor
 from descloc.utils.geometry import rotation_error_deg
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,15 +34,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--results", type=Path, required=True, help="results/<dataset> of a run")
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--rounds", type=int, default=RenderMatchOptions.max_rounds)
+    ap.add_argument("--max-image-size", type=int, default=RenderMatchOptions.max_image_size)
+    ap.add_argument("--extractor", default=RenderMatchOptions.extractor)
     args = ap.parse_args()
     d = DatasetPaths(args.results.name, base=args.results.parent.parent)
-    with open(REPO / "config" / "datasets.yaml") as fh:
-        sparse = load_config(yaml.safe_load(fh), base_dir=REPO).raw["params"]["sparse"]
-    sift = SiftExtractor(
-        SparseOptions(max_image_size=sparse["max_image_size"],
-                      max_num_features=sparse["max_num_features"])
-    )  # fmt: skip
     cloud = read_point_cloud(d.map)
     spacing = median_spacing(cloud.points)
     gt = dataset.read_gt_poses(d.gt_poses)
@@ -59,7 +51,10 @@ def main() -> None:
 
     model = pycolmap.Reconstruction(str(d.model))
     dm = registered_poses(d.poses("descriptor_matcher"))
-    options = RenderMatchOptions(max_rounds=args.rounds)
+    options = RenderMatchOptions(
+        max_rounds=args.rounds, max_image_size=args.max_image_size, extractor=args.extractor
+    )
+    matcher = RenderMatcher(cloud.points, cloud.colors, spacing, options)
     print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
     rows = []
     for name in dataset.images_in(dataset.read_split(d.split), "query"):
@@ -67,13 +62,10 @@ def main() -> None:
             print(f"  {name}: not registered by the Descriptor-Matcher")
             continue
         camera = query_camera(name, cams, model)
-        features = sift.extract(sift.read(d.images / name))
+        image = read_grey(d.images / name)
         times: dict[str, list[float]] = {}
         for _ in range(args.repeats):
-            res = refine_by_rendering(
-                features, camera, dm[name], points3D=cloud.points, colors=cloud.colors,
-                spacing=spacing, sift=sift, options=options,
-            )  # fmt: skip
+            res = matcher.refine(image, camera, dm[name])
             for k, v in res.seconds.items():
                 times.setdefault(k, []).append(v)
         before = float(np.linalg.norm(dm[name].center - gt[name].center))

@@ -25,6 +25,8 @@ OURS_ROWS = [
     # method, error, median, p25, p50, p75, p90, p95, registered, queries, unit
     ("descriptor_matcher", "position", 0.5, 0.2, 0.5, 1.0, 2.0, 3.0, 90, 103, "m"),
     ("descriptor_matcher", "angle", 2.5, 1.0, 2.5, 5.0, 10.0, 20.0, 90, 103, "deg"),
+    ("descriptor_matcher_refined", "position", 0.25, 0.1, 0.25, 0.5, 1.0, 1.5, 85, 103, "m"),
+    ("descriptor_matcher_refined", "angle", 1.25, 0.5, 1.25, 2.5, 5.0, 10.0, 85, 103, "deg"),
     ("sfm_baseline", "position", 0.125, 0.05, 0.125, 0.2, 0.3, 0.4, 100, 103, "m"),
     ("sfm_baseline", "angle", 0.375, 0.1, 0.375, 0.5, 0.8, 1.0, 100, 103, "deg"),
 ]
@@ -54,7 +56,7 @@ def test_write_paper_tables(tmp_path: Path) -> None:
     assert all(p.is_file() for p in written)
 
     t3 = pd.read_csv(out / "table3.csv")
-    assert len(t3) == 8
+    assert len(t3) == 10  # paper, ours, refined, baseline, difference; two errors
     for error, row in (("position", OURS_ROWS[0]), ("angle", OURS_ROWS[1])):
         mine, paper = _pick(t3, "ours", error), _pick(t3, "paper", error)
         diff = _pick(t3, "difference", error)
@@ -63,7 +65,9 @@ def test_write_paper_tables(tmp_path: Path) -> None:
             assert mine[c] == pytest.approx(row[2 + i])
             assert paper[c] == PAPER_TABLES["shopfacade"][error][c]
             assert diff[c] == pytest.approx(row[2 + i] - PAPER_TABLES["shopfacade"][error][c])
-            assert base[c] == pytest.approx(OURS_ROWS[2 if error == "position" else 3][2 + i])
+            assert base[c] == pytest.approx(OURS_ROWS[4 if error == "position" else 5][2 + i])
+            refined = _pick(t3, "ours", error, "descriptor_matcher_refined")
+            assert refined[c] == pytest.approx(OURS_ROWS[2 if error == "position" else 3][2 + i])
         assert (mine.registered, mine.queries, mine.status) == (90, 103, "ok")
         assert (paper.registered, paper.queries) == (103, 103)
     assert _pick(t3, "difference", "position")["median"] == pytest.approx(0.27)
@@ -134,7 +138,7 @@ def test_write_offline_tables(tmp_path: Path) -> None:
     written = write_offline_tables({"templering": path, "synthetic": None}, tmp_path / "out")
     assert sorted(p.name for p in written) == ["offline.csv", "offline.md", "offline.tex"]
     t = pd.read_csv(tmp_path / "out" / "offline.csv")
-    assert len(t) == 2 * len(OFFLINE_DATASETS)
+    assert len(t) == 3 * len(OFFLINE_DATASETS)
     r = t[(t.dataset == "templering") & (t.method == "descriptor_matcher")].iloc[0]
     assert (r.position_median, r.position_p90, r.angle_median_deg, r.angle_p90_deg) == (
         0.5,
@@ -145,13 +149,15 @@ def test_write_offline_tables(tmp_path: Path) -> None:
     assert (r.registered, r.queries, r.position_unit, r.status) == (90, 103, "m", "ok")
     b = t[(t.dataset == "templering") & (t.method == "sfm_baseline")].iloc[0]
     assert (b.position_median, b.angle_p90_deg, b.registered) == (0.125, 0.8, 100)
+    f = t[(t.dataset == "templering") & (t.method == "descriptor_matcher_refined")].iloc[0]
+    assert (f.position_median, f.angle_p90_deg, f.registered) == (0.25, 5.0, 85)
     rest = t[t.dataset != "templering"]
     assert (rest.status == "not run").all() and rest.position_median.isna().all()
     for ext in ("md", "tex"):
         text = (tmp_path / "out" / f"offline.{ext}").read_text()
         assert "paper has no numbers" in text
         assert "not run" in text and "herzjesu25" in text
-        for s in ("0.50", "2.00", "10.00", "90/103", "100/103"):
+        for s in ("0.50", "2.00", "10.00", "90/103", "100/103", "85/103", "refined"):
             assert s in text, s
 
 

@@ -64,18 +64,15 @@ def test_refinement_on_the_synthetic_scene(tmp_path) -> None:
 
     from descloc.datasets import get_reader
     from descloc.datasets.base import records_in
-    from descloc.localization.render_match import RenderMatchOptions, refine_by_rendering
+    from descloc.localization.render_match import RenderMatcher, RenderMatchOptions, read_grey
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud
-    from descloc.sfm.incremental import SparseOptions
-    from descloc.sfm.sift import SiftExtractor
     from descloc.synthetic.scene import SceneOptions, generate_scene
     from descloc.utils.geometry import Pose, rotation_error_deg
 
     root = generate_scene(tmp_path / "scene", SceneOptions(n_train=2, n_query=3))
     cloud = read_point_cloud(root / "scanner.ply")
     spacing = median_spacing(cloud.points)
-    sift = SiftExtractor(SparseOptions(max_num_features=8192))
     rng = np.random.default_rng(0)
 
     def perturbed(gt: Pose, metres: float, degrees: float) -> Pose:
@@ -85,15 +82,15 @@ def test_refinement_on_the_synthetic_scene(tmp_path) -> None:
             turn.as_matrix() @ gt.R, gt.center + metres * offset / np.linalg.norm(offset)
         )
 
-    def refine(features, camera, pose: Pose, rounds: int):
-        return refine_by_rendering(
-            features, camera, pose, points3D=cloud.points, colors=cloud.colors,
-            spacing=spacing, sift=sift, options=RenderMatchOptions(max_rounds=rounds),
-        )  # fmt: skip
+    def refine(image, camera, pose: Pose, rounds: int):
+        options = RenderMatchOptions(max_rounds=rounds)
+        return RenderMatcher(cloud.points, cloud.colors, spacing, options).refine(
+            image, camera, pose
+        )
 
     for rec in records_in(get_reader("synthetic")(root).images, "query"):
         camera, gt = rec.camera.to_pycolmap(), rec.cam_from_world
-        features = sift.extract(sift.read(rec.source))
+        features = read_grey(rec.source)
         near = refine(features, camera, perturbed(gt, 0.04, 1.0), rounds=4)
         assert near.registered, (rec.name, near.reason)
         error = np.linalg.norm(near.cam_from_world.center - gt.center)

@@ -202,11 +202,16 @@ READS = {
     "train_matcher": ["features3d/sift3d_rift.npz", "train/pairs.npz", "train/pairs.json"],
     "localize_chunk": ["dataset/split.csv", "dataset/cameras.csv", "dataset/images",
                        "dataset/dataset.json", "sparse/model"],
-    "evaluate": ["dataset/split.csv", "dataset/gt_poses.csv", "dataset/dataset.json"],
+    "refine_chunk": ["localize/descriptor_matcher/chunks/0.csv", "dense/map.ply",
+                     "dense/map.json", "dataset/cameras.csv", "dataset/images",
+                     "dataset/dataset.json", "sparse/model"],
+    "evaluate": ["dataset/split.csv", "dataset/gt_poses.csv", "dataset/dataset.json",
+                 "localize/descriptor_matcher_refined/poses.csv"],
     "plots": ["errors.csv", "dense/map.ply", "dataset/split.csv", "dataset/gt_poses.csv",
               "dataset/dataset.json"],
     "localization_figure": ["dense/map.ply", "errors.csv", "dataset/cameras.csv",
-                            "dataset/images", "dataset/dataset.json", "sparse/model"],
+                            "dataset/images", "dataset/dataset.json", "sparse/model",
+                            "localize/descriptor_matcher_refined/poses.csv"],
 }  # fmt: skip
 
 

@@ -11,7 +11,7 @@ from descloc.config import ConfigError, load_config, missing_source
 from descloc.evaluation import paper_numbers
 from descloc.localization.localizers import localize_params
 from descloc.mvs.dense import DENSE_MVS_KEYS
-from descloc.paths import METHODS, DatasetPaths
+from descloc.paths import LOCALIZERS, METHODS, REFINED, DatasetPaths
 from descloc.pointcloud.map_cloud import DENSE_MAP_KEYS
 
 try:
@@ -172,6 +172,27 @@ def localize_options(wildcards):
         "seed": CFG.seed,
         **localize_params(CFG.params(wildcards.dataset), wildcards.method),
     }
+
+
+def dataset_methods(wildcards):
+    """The methods a dataset's tables, plots and figure show: all three, or the two
+    localizers where its config switches the refinement off (refine.enabled)."""
+    on = CFG.params(wildcards.dataset)["refine"]["enabled"]
+    return [m for m in METHODS if on or m != REFINED]
+
+
+def method_poses(wildcards):
+    """Every shown method's poses.csv."""
+    d = DatasetPaths(wildcards.dataset)
+    return [str(d.poses(m)) for m in dataset_methods(wildcards)]
+
+
+def refined_figure_input(wildcards):
+    """The refined method's poses for the localization figure's third column (none when the
+    refinement is switched off)."""
+    if REFINED not in dataset_methods(wildcards):
+        return {}
+    return {"refined": str(DatasetPaths(wildcards.dataset).poses(REFINED))}
 
 
 def localize_chunks(wildcards):

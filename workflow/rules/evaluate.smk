@@ -1,6 +1,6 @@
 rule evaluate:
     input:
-        poses=[str(P.poses(m)) for m in METHODS],
+        poses=method_poses,
         split="results/{dataset}/dataset/split.csv",
         gt_poses="results/{dataset}/dataset/gt_poses.csv",
         meta="results/{dataset}/dataset/dataset.json",
@@ -19,7 +19,7 @@ rule evaluate:
     log:
         "logs/evaluate/{dataset}.log",
     params:
-        options=lambda wc: {"dataset": wc.dataset, "methods": list(METHODS)},
+        options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
     script:
         "../scripts/evaluate.py"
 
@@ -28,7 +28,7 @@ rule plots:
     input:
         errors="results/{dataset}/errors.csv",
         map="results/{dataset}/dense/map.ply",
-        poses=[str(P.poses(m)) for m in METHODS],
+        poses=method_poses,
         split="results/{dataset}/dataset/split.csv",
         gt_poses="results/{dataset}/dataset/gt_poses.csv",
         meta="results/{dataset}/dataset/dataset.json",
@@ -46,7 +46,7 @@ rule plots:
     log:
         "logs/plots/{dataset}.log",
     params:
-        options=lambda wc: {"dataset": wc.dataset, "methods": list(METHODS)},
+        options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
     script:
         "../scripts/plots.py"
 
@@ -81,6 +81,7 @@ rule offline_tables:
 
 rule localization_figure:
     input:
+        unpack(refined_figure_input),
         map="results/{dataset}/dense/map.ply",
         poses="results/{dataset}/localize/descriptor_matcher/poses.csv",
         inliers=figure_inliers,

@@ -23,6 +23,8 @@ rule localize_chunk:
         "logs/localize/{dataset}_{method}_{chunk}.log",
     benchmark:
         "benchmarks/localize/{dataset}_{method}_{chunk}.tsv"
+    wildcard_constraints:
+        method="|".join(LOCALIZERS),
     threads: run_cores
     resources:
         mem_mb=6000,
@@ -30,6 +32,33 @@ rule localize_chunk:
         options=localize_options,
     script:
         "../scripts/localize_chunk.py"
+
+
+rule refine_chunk:
+    input:
+        located="results/{dataset}/localize/descriptor_matcher/chunks/{chunk}.csv",
+        map="results/{dataset}/dense/map.ply",
+        map_report="results/{dataset}/dense/map.json",
+        cameras="results/{dataset}/dataset/cameras.csv",
+        meta="results/{dataset}/dataset/dataset.json",
+        images="results/{dataset}/dataset/images",
+        model="results/{dataset}/sparse/model",
+    output:
+        chunk="results/{dataset}/localize/descriptor_matcher_refined/chunks/{chunk}.csv",
+        inliers="results/{dataset}/localize/descriptor_matcher_refined/chunks/{chunk}.inliers.npz",
+    log:
+        "logs/refine/{dataset}_{chunk}.log",
+    benchmark:
+        "benchmarks/refine/{dataset}_{chunk}.tsv"
+    threads: run_cores
+    resources:
+        mem_mb=4000,
+    params:
+        options=step_options(
+            "refine", seed=True, extra=lambda wc: {"chunk": int(wc.chunk)}
+        ),
+    script:
+        "../scripts/refine_chunk.py"
 
 
 rule localize:

@@ -13,7 +13,11 @@ from descloc.localization.results import is_registered
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
 
-COLOURS = {"descriptor_matcher": "tab:red", "sfm_baseline": "tab:blue"}
+COLOURS = {
+    "descriptor_matcher": "tab:red",
+    "descriptor_matcher_refined": "tab:green",
+    "sfm_baseline": "tab:blue",
+}
 
 
 def _figure():

@@ -212,6 +212,7 @@ TABLE_CSV_COLUMNS = (
 ROW_LABELS = {
     "paper": "paper Descriptor-Matcher",
     "ours": "ours Descriptor-Matcher",
+    "refined": "ours Descriptor-Matcher, refined",
     "baseline": "ours SfM baseline",
     "difference": "ours - paper",
 }
@@ -241,7 +242,11 @@ def paper_table_frame(dataset: str, ours: pd.DataFrame | None) -> pd.DataFrame:
             }
         )
         mine: dict[str, dict[str, Any] | None] = {m: _our_row(ours, m, error) for m in METHODS}
-        for method, key in (("descriptor_matcher", "ours"), ("sfm_baseline", "baseline")):
+        for method, key in (
+            ("descriptor_matcher", "ours"),
+            ("descriptor_matcher_refined", "refined"),
+            ("sfm_baseline", "baseline"),
+        ):
             r = mine[method]
             records.append(
                 {

@@ -77,18 +77,20 @@ def localization_figure(
 
 def localization_figure_of(items: list[dict], *, title: str = ""):
     """One row per query: the query image with its inlier matches (green: 2D keypoint, red:
-    its 3D keypoint projected with the estimated pose, joined), and the map rendered from the
-    estimated pose. ``items``: dicts with image (H, W, 3), render (H, W, 3), points2D,
-    projected (I, 2) in COLMAP pixels, name, caption."""
+    its 3D keypoint projected with the estimated pose, joined), the map rendered from the
+    estimated pose and, where the items have ``render_refined``, from the refined pose.
+    ``items``: dicts with image (H, W, 3), render (H, W, 3), points2D, projected (I, 2) in
+    COLMAP pixels, name, caption, and optionally render_refined, caption_refined."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     n = len(items)
-    fig, axes = plt.subplots(max(n, 1), 2, figsize=(10, 3.8 * max(n, 1)), squeeze=False)
+    cols = 3 if any("render_refined" in it for it in items) else 2
+    fig, axes = plt.subplots(max(n, 1), cols, figsize=(5 * cols, 3.8 * max(n, 1)), squeeze=False)
     for row, it in zip(axes, items, strict=False):
-        a, b = row
+        a, b = row[0], row[1]
         a.imshow(it["image"])
         p, q = it["points2D"], it["projected"]
         for (x0, y0), (x1, y1) in zip(p - 0.5, q - 0.5, strict=True):  # COLMAP -> pixel index
@@ -98,6 +100,9 @@ def localization_figure_of(items: list[dict], *, title: str = ""):
         a.set_title(f"{it['name']}: {len(p)} inlier 2D-3D matches", fontsize=9)
         b.imshow(it["render"])
         b.set_title(it.get("caption", "map rendered from the estimated pose"), fontsize=9)
+        if cols == 3 and "render_refined" in it:
+            row[2].imshow(it["render_refined"])
+            row[2].set_title(it.get("caption_refined", "... from the refined pose"), fontsize=9)
         for ax in row:
             ax.set_axis_off()
     if title:

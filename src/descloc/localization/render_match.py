@@ -22,31 +22,44 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Literal, get_args
 
+import cv2
 import numpy as np
 import pycolmap
 from numpy.typing import NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from descloc.localization.localizers import pinhole_view
 from descloc.localization.robust import PoseOptions, estimate_pose
 from descloc.pointcloud.splat import render_splats
+from descloc.sfm.incremental import SparseOptions
 from descloc.sfm.sift import Features2D, SiftExtractor
 from descloc.utils.geometry import Pose
+
+Extractor = Literal["opencv", "colmap"]
 
 
 @dataclass(kw_only=True)
 class RenderMatchOptions:
-    """Options of :func:`refine_by_rendering`."""
+    """Options of :class:`RenderMatcher`."""
 
-    max_rounds: int = 4  # render-match-estimate rounds at most
+    max_rounds: int = 3  # render-match-estimate rounds at most
+    max_image_size: int = 1200  # query and render are matched at most this size (pixels)
+    extractor: Extractor = "opencv"  # SIFT of both images: OpenCV's, or COLMAP's (slower)
+    max_features: int = 8192  # SIFT keypoints per image at most
+    contrast_threshold: float = 0.04  # OpenCV's SIFT contrastThreshold (its default)
     splat_scale: float = 3.0  # splat diameter / the median spacing's footprint in pixels
     fill_px: float = 3.0  # holes between splats filled up to this many pixels from a splat
     max_splat_radius: float = 8.0  # pixels
     ratio: float = 0.8  # Lowe's ratio between the best and second-best render keypoint
     search_radius_rel: float = 0.02  # guided matching radius, a share of the larger side
-    depth_tolerance: float = 0.01  # the four depths around a keypoint agree within this share
+    depth_tolerance: float = 0.01  # the depths around a keypoint agree within this share
+    edge_margin_px: int = 0  # ... over its 2x2 pixels and this many more on every side
     inlier_threshold_rel: float = 0.004  # inlier reprojection error, share of the larger side
     inlier_threshold_min_px: float = 2.0  # ... but at least this many pixels
     min_inliers: int = 50  # verification: a first round with fewer inliers rejects the pose
@@ -57,12 +70,24 @@ class RenderMatchOptions:
     def __post_init__(self) -> None:
         if self.max_rounds < 1:
             raise ValueError(f"max_rounds must be >= 1, got {self.max_rounds}")
+        if self.max_image_size < 64 or self.max_features < 1:
+            raise ValueError("max_image_size must be >= 64 and max_features >= 1")
+        if self.extractor not in get_args(Extractor):
+            raise ValueError(f"extractor must be one of {get_args(Extractor)}")
         if not 0 < self.ratio <= 1:
             raise ValueError(f"ratio must lie in (0, 1], got {self.ratio}")
         if not (self.splat_scale > 0 and self.max_splat_radius >= 0.5):
             raise ValueError("splat_scale must be > 0 and max_splat_radius >= 0.5")
         if not (self.search_radius_rel > 0 and self.depth_tolerance > 0):
             raise ValueError("search_radius_rel and depth_tolerance must be > 0")
+
+
+def refine_options(section: Mapping[str, Any], *, seed: int) -> RenderMatchOptions:
+    """RenderMatchOptions from the validated config section ``refine`` (its ``enabled``
+    switch is the workflow's, not the refinement's)."""
+    known = {f.name for f in fields(RenderMatchOptions)} - {"pose"}
+    values = {k: v for k, v in section.items() if k in known}
+    return RenderMatchOptions(**values, pose=PoseOptions(min_inliers=12, seed=seed))
 
 
 @dataclass
@@ -77,6 +102,8 @@ class Refinement:
     first_inliers: int  # inliers of the first round (the verification's count)
     reason: str = ""  # why it was rejected
     seconds: dict[str, float] = field(default_factory=dict)  # render, sift, match, pose
+    inlier_points2D: NDArray[np.float64] | None = None  # (I, 2) query keypoints (its pixels)
+    inlier_points3D: NDArray[np.float64] | None = None  # (I, 3) the map points they matched
 
 
 def guided_matches(
@@ -123,20 +150,30 @@ def guided_matches(
 
 
 def depth_at(
-    depth: NDArray[np.float64], points2D: NDArray[np.floating], tolerance: float
+    depth: NDArray[np.float64],
+    points2D: NDArray[np.floating],
+    tolerance: float,
+    *,
+    margin: int = 0,
 ) -> NDArray[np.float64]:
-    """Bilinear depth at COLMAP pixel positions (N, 2), NaN where one of the four pixels around
-    is empty or their depths differ by more than ``tolerance`` of the nearest (a depth edge)."""
+    """Bilinear depth at COLMAP pixel positions (N, 2), NaN where a pixel of the 2x2 block
+    around a position, grown by ``margin`` pixels on every side, is empty or where their
+    depths differ by more than ``tolerance`` of the nearest (a depth edge, or the map's
+    silhouette: a keypoint there describes the splats' outline, not the surface)."""
     h, w = depth.shape
     p = np.asarray(points2D, dtype=np.float64) - 0.5  # pixel centres at integers
     x0, y0 = np.floor(p[:, 0]).astype(np.int64), np.floor(p[:, 1]).astype(np.int64)
     out = np.full(len(p), np.nan)
-    inside = (x0 >= 0) & (y0 >= 0) & (x0 + 1 < w) & (y0 + 1 < h)
+    inside = (x0 >= margin) & (y0 >= margin) & (x0 + 1 + margin < w) & (y0 + 1 + margin < h)
     x0, y0, fx, fy = x0[inside], y0[inside], p[inside, 0] - x0[inside], p[inside, 1] - y0[inside]
     z = np.stack([depth[y0, x0], depth[y0, x0 + 1], depth[y0 + 1, x0], depth[y0 + 1, x0 + 1]])
-    finite = np.isfinite(z).all(axis=0)
-    zmin = np.where(finite, z.min(axis=0), 1.0)
-    flat = finite & (z.max(axis=0) - zmin <= tolerance * zmin)
+    filled = np.where(np.isfinite(depth), depth, np.inf)
+    size = 2 + 2 * margin  # the 2x2 block and its margin; the block's top-left at x0, y0
+    lo = ndimage.minimum_filter(filled, size=size, origin=-1)  # rows y0 - margin .. y0 + 1
+    hi = ndimage.maximum_filter(filled, size=size, origin=-1)  # + margin, columns alike
+    zlo, zhi = lo[y0, x0], hi[y0, x0]
+    flat = np.isfinite(zhi)
+    flat[flat] = zhi[flat] - zlo[flat] <= tolerance * zlo[flat]
     weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
     value = (np.where(np.isfinite(z), z, 0.0) * weights).sum(axis=0)
     out[np.flatnonzero(inside)[flat]] = value[flat]
@@ -153,92 +190,155 @@ def _lift(
     return (cam - pose.t) @ pose.R  # R^T (x_cam - t), row-wise
 
 
-def _sift_sized(camera: pycolmap.Camera, max_size: int) -> pycolmap.Camera:
-    """The camera at the size COLMAP's SIFT reads the image (``Bitmap.thumbnail``)."""
-    side = max(camera.width, camera.height)
-    if side <= max_size:
+def working_camera(camera: pycolmap.Camera, max_size: int) -> pycolmap.Camera:
+    """The camera of the image downscaled to at most ``max_size`` pixels, with COLMAP's
+    rounding of the size (``Bitmap.thumbnail``); the camera itself when it is smaller."""
+    if max(camera.width, camera.height) <= max_size:
         return camera
     small = copy.copy(camera)
     bitmap = pycolmap.Bitmap.from_array(np.zeros((camera.height, camera.width), np.uint8))
-    bitmap.thumbnail(max_size)  # its rounding of the size, not ours
+    bitmap.thumbnail(max_size)
     small.rescale(bitmap.width, bitmap.height)
     return small
 
 
-def refine_by_rendering(
-    query: Features2D,
-    camera: pycolmap.Camera,
-    cam_from_world: Pose,
-    *,
-    points3D: NDArray[np.floating],
-    colors: NDArray[np.uint8],
-    spacing: float,
-    sift: SiftExtractor,
-    options: RenderMatchOptions,
-) -> Refinement:
-    """Refine ``cam_from_world`` (world-to-camera) of the query whose SIFT is ``query`` against
-    the coloured map (``points3D`` (N, 3), ``colors`` (N, 3), median point ``spacing``)."""
-    seconds = {"render": 0.0, "sift": 0.0, "match": 0.0, "pose": 0.0}
-    # render at the size SIFT sees the query (its extractor downscales to max_image_size):
-    # the same scale space for both images, and a fraction of the pixels of a large photo
-    view = _sift_sized(camera, sift.options.max_image_size)
-    to_full = np.array([camera.width / view.width, camera.height / view.height], np.float32)
-    radius = options.search_radius_rel * max(camera.width, camera.height)
-    side = max(camera.width, camera.height)
-    threshold = max(options.inlier_threshold_min_px, options.inlier_threshold_rel * side)
-    pose_options = replace(options.pose, inlier_threshold_px=threshold)
-    current = cam_from_world
-    best: tuple[int, int, Pose] | None = None  # (inliers, matches, pose)
-    first_inliers = -1
-    reason = ""
-    rounds = 0
-    for rounds in range(1, options.max_rounds + 1):
-        t0 = time.perf_counter()
-        image, depth = render_splats(
-            points3D, colors, view, current, spacing=spacing,
-            scale=options.splat_scale, max_radius=options.max_splat_radius, fill=options.fill_px,
-        )  # fmt: skip
-        t1 = time.perf_counter()
-        grey = pycolmap.Bitmap.from_array(image).clone_as_grey()
-        rendered = sift.extract(grey)  # keypoints in the render's pixels
-        full = Features2D(rendered.points2D * to_full, rendered.scales, rendered.descriptors)
-        t2 = time.perf_counter()
-        qi, ri, score = guided_matches(query, full, radius=radius, ratio=options.ratio)
-        z = depth_at(depth, rendered.points2D[ri], options.depth_tolerance)
-        ok = np.isfinite(z)
-        qi, ri, score, z = qi[ok], ri[ok], score[ok], z[ok]
-        X = _lift(view, current, rendered.points2D[ri], z)
-        t3 = time.perf_counter()
-        uv, K = pinhole_view(camera, query.points2D[qi])
-        result = estimate_pose(
-            uv, X, K, (camera.width, camera.height), scores=score, options=pose_options
+class _OpenCvSift:
+    """OpenCV's SIFT, keypoints moved to COLMAP pixels (top-left pixel centre at 0.5, 0.5)."""
+
+    def __init__(self, max_features: int, contrast_threshold: float) -> None:
+        self._sift = cv2.SIFT_create(nfeatures=max_features, contrastThreshold=contrast_threshold)
+
+    def __call__(self, grey: NDArray[np.uint8]) -> Features2D:
+        keypoints, descriptors = self._sift.detectAndCompute(grey, None)
+        if not keypoints:
+            return Features2D(
+                np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros((0, 128), np.uint8)
+            )
+        xy = np.array([k.pt for k in keypoints], np.float32) + 0.5
+        scales = np.array([k.size for k in keypoints], np.float32) / 2
+        return Features2D(xy, scales, np.clip(descriptors, 0, 255).astype(np.uint8))
+
+
+class _ColmapSift:
+    """COLMAP's CPU SIFT (the extractor of the sparse stage and the Descriptor-Matcher)."""
+
+    def __init__(self, max_features: int, max_size: int) -> None:
+        self._sift = SiftExtractor(
+            SparseOptions(max_image_size=max_size, max_num_features=max_features)
         )
-        t4 = time.perf_counter()
-        for key, dt in zip(seconds, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
-            seconds[key] += dt
-        inliers = result.num_inliers if result.registered else 0
-        if rounds == 1:
-            first_inliers = inliers
-            if inliers < max(options.min_inliers, options.min_inlier_ratio * len(qi)):
-                reason = (
-                    f"render check: {inliers} inliers of {len(qi)} render matches (at least "
-                    f"{options.min_inliers} and {options.min_inlier_ratio:.0%} needed)"
-                )
+
+    def __call__(self, grey: NDArray[np.uint8]) -> Features2D:
+        return self._sift.extract(pycolmap.Bitmap.from_array(np.ascontiguousarray(grey)))
+
+
+class RenderMatcher:
+    """Refines and verifies poses against one coloured map (``points3D`` (N, 3), ``colors``
+    (N, 3) uint8, median point ``spacing``), reusing one SIFT extractor."""
+
+    def __init__(
+        self,
+        points3D: NDArray[np.floating],
+        colors: NDArray[np.uint8],
+        spacing: float,
+        options: RenderMatchOptions,
+    ) -> None:
+        if not (np.isfinite(spacing) and spacing > 0):
+            raise ValueError(f"the map's spacing must be a positive number, got {spacing}")
+        self.points3D, self.colors, self.spacing = points3D, colors, float(spacing)
+        self.options = options
+        self._sift: Callable[[NDArray[np.uint8]], Features2D] = (
+            _OpenCvSift(options.max_features, options.contrast_threshold)
+            if options.extractor == "opencv"
+            else _ColmapSift(options.max_features, options.max_image_size)
+        )
+
+    def refine(
+        self, image: NDArray[np.uint8], camera: pycolmap.Camera, cam_from_world: Pose
+    ) -> Refinement:
+        """Refine ``cam_from_world`` (world-to-camera) of the query photo ``image`` (grey,
+        (H, W) uint8 at ``camera``'s size) taken by ``camera``."""
+        o = self.options
+        seconds = {"render": 0.0, "sift": 0.0, "match": 0.0, "pose": 0.0}
+        if image.shape != (camera.height, camera.width):
+            raise ValueError(
+                f"the query image is {image.shape[1]}x{image.shape[0]}, its camera "
+                f"{camera.width}x{camera.height}"
+            )
+        t0 = time.perf_counter()
+        view = working_camera(camera, o.max_image_size)
+        small = (
+            image
+            if view is camera
+            else cv2.resize(image, (view.width, view.height), interpolation=cv2.INTER_AREA)
+        )
+        query = self._sift(small)
+        seconds["sift"] += time.perf_counter() - t0
+        side = max(view.width, view.height)
+        radius = o.search_radius_rel * side
+        threshold = max(o.inlier_threshold_min_px, o.inlier_threshold_rel * side)
+        pose_options = replace(o.pose, inlier_threshold_px=threshold)
+        current = cam_from_world
+        best: tuple[int, int, Pose, NDArray, NDArray] | None = None  # inliers, matches, pose,
+        # the inliers' query keypoints (the query's own pixels) and map points
+        to_full = np.array([camera.width / view.width, camera.height / view.height])
+        first_inliers = -1
+        reason = ""
+        rounds = 0
+        for rounds in range(1, o.max_rounds + 1):
+            t0 = time.perf_counter()
+            rgb, depth = render_splats(
+                self.points3D, self.colors, view, current, spacing=self.spacing,
+                scale=o.splat_scale, max_radius=o.max_splat_radius, fill=o.fill_px,
+            )  # fmt: skip
+            t1 = time.perf_counter()
+            rendered = self._sift(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+            t2 = time.perf_counter()
+            qi, ri, score = guided_matches(query, rendered, radius=radius, ratio=o.ratio)
+            z = depth_at(depth, rendered.points2D[ri], o.depth_tolerance, margin=o.edge_margin_px)
+            ok = np.isfinite(z)
+            qi, ri, score, z = qi[ok], ri[ok], score[ok], z[ok]
+            X = _lift(view, current, rendered.points2D[ri], z)
+            t3 = time.perf_counter()
+            uv, K = pinhole_view(view, query.points2D[qi])
+            result = estimate_pose(
+                uv, X, K, (view.width, view.height), scores=score, options=pose_options
+            )
+            t4 = time.perf_counter()
+            for key, dt in zip(seconds, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+                seconds[key] += dt
+            inliers = result.num_inliers if result.registered else 0
+            if rounds == 1:
+                first_inliers = inliers
+                if inliers < max(o.min_inliers, o.min_inlier_ratio * len(qi)):
+                    reason = (
+                        f"render check: {inliers} inliers of {len(qi)} render matches (at "
+                        f"least {o.min_inliers} and {o.min_inlier_ratio:.0%} needed)"
+                    )
+                    break
+            if not result.registered:
+                break  # keep the round before
+            pose = Pose(result.cam_from_world_R, result.cam_from_world_t)
+            moved = float(np.linalg.norm(pose.center - current.center))
+            if best is not None and inliers < best[0]:
+                break  # fewer inliers than the round before: keep that one
+            keep = result.inliers
+            best = (inliers, len(qi), pose, query.points2D[qi][keep] * to_full, X[keep])
+            current = pose
+            if moved < o.converged_spacing * self.spacing:
                 break
-        if not result.registered:
-            break  # keep the round before
-        pose = Pose(result.cam_from_world_R, result.cam_from_world_t)
-        moved = float(np.linalg.norm(pose.center - current.center))
-        best = (inliers, len(qi), pose)
-        current = pose
-        if moved < options.converged_spacing * spacing:
-            break
-    if best is None:
+        if best is None:
+            return Refinement(
+                registered=False, cam_from_world=None, inliers=0, matches=0, rounds=rounds,
+                first_inliers=max(first_inliers, 0), reason=reason or "no pose",
+                seconds=seconds,
+            )  # fmt: skip
         return Refinement(
-            registered=False, cam_from_world=None, inliers=0, matches=0, rounds=rounds,
-            first_inliers=max(first_inliers, 0), reason=reason or "no pose", seconds=seconds,
+            registered=True, cam_from_world=best[2], inliers=best[0], matches=best[1],
+            rounds=rounds, first_inliers=first_inliers, seconds=seconds,
+            inlier_points2D=best[3], inlier_points3D=best[4],
         )  # fmt: skip
-    return Refinement(
-        registered=True, cam_from_world=best[2], inliers=best[0], matches=best[1], rounds=rounds,
-        first_inliers=first_inliers, seconds=seconds,
-    )  # fmt: skip
+
+
+def read_grey(path: Path) -> NDArray[np.uint8]:
+    """A query photo as COLMAP reads it for SIFT (grey, no EXIF rotation), (H, W) uint8."""
+    return np.asarray(SiftExtractor.read(path).to_array(), dtype=np.uint8)

@@ -1,5 +1,6 @@
 """Rule ``localization_figure``: the paper's figure 1 for a few queries: the photo beside the
-map rendered from the Descriptor-Matcher's pose, with its inlier matches."""
+map rendered from the Descriptor-Matcher's pose, with its inlier matches, and the map rendered
+from the refined pose where the refinement is switched on."""
 
 from __future__ import annotations
 
@@ -18,11 +19,16 @@ from descloc.evaluation.error_plots import registered_poses
 from descloc.evaluation.query_figure import localization_figure, render_points
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
+from descloc.paths import REFINED
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
 METHOD = "descriptor_matcher"  # the figure shows the paper's method
+
+
+def _error_text(error: tuple[float, float] | None, unit: str) -> str:
+    return "" if error is None else f" (error {error[0]:.3g} {unit}, {error[1]:.2f} deg)"
 
 
 def main(
@@ -37,13 +43,16 @@ def main(
     meta: PathLike,
     model: PathLike,
     figure: PathLike,
+    refined: PathLike | None = None,
     log: PathLike | None = None,
 ) -> list[dict[str, Any]]:
     """The first ``options["max_queries"]`` registered queries of the
     Descriptor-Matcher (by name) that have inlier matches, each captioned with its errors
-    from ``errors``; intrinsics from ``cameras`` where ``meta`` says the dataset has them,
-    else from the SfM ``model``. Returns the rows drawn (name, image, render, points2D,
-    projected, caption)."""
+    from ``errors``; with ``refined`` (the refined method's poses.csv) a third column renders
+    the map from the refined pose, captioned with its errors or that it was rejected.
+    Intrinsics from ``cameras`` where ``meta`` says the dataset has them, else from the SfM
+    ``model``. Returns the rows drawn (name, image, render, points2D, projected, caption,
+    and with ``refined`` render_refined, caption_refined)."""
     with job_logging(log, step="localization_figure", dataset=options["dataset"]):
         info = read_meta(meta)
         cloud = read_point_cloud(Path(map))
@@ -55,8 +64,11 @@ def main(
         cams = read_cameras(cameras) if has_file(info, "cameras") else None
         sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
         e = pd.read_csv(errors, dtype={"image": str})
-        e = e[(e.method == METHOD) & e.registered.map(is_registered)]
-        errs = {r.image: (r.position_error, r.rotation_error_deg) for r in e.itertuples()}
+        e = e[e.registered.map(is_registered)]
+        errs = {
+            (r.method, r.image): (r.position_error, r.rotation_error_deg) for r in e.itertuples()
+        }
+        better = registered_poses(Path(refined)) if refined is not None else None
         unit = info.get("units", "model units")
         items = []
         chosen = sorted(set(estimated) & set(matches))[: int(options["max_queries"])]
@@ -66,19 +78,26 @@ def main(
             p2d, p3d = matches[name]
             pc = (pose.R @ p3d.T).T + pose.t
             img = np.asarray(Image.open(Path(images) / name).convert("RGB"))
-            caption = "map rendered from the estimated pose"
-            if name in errs:
-                pe, re = errs[name]
-                caption += f" (error {pe:.3g} {unit}, {re:.2f} deg)"
-            items.append(
-                {
-                    "name": name,
-                    "image": img,
-                    "render": render_points(cloud.points, colors, pose, camera),
-                    "points2D": np.asarray(p2d, dtype=np.float64),
-                    "projected": camera.img_from_cam(pc),
-                    "caption": caption,
-                }
-            )
+            item = {
+                "name": name,
+                "image": img,
+                "render": render_points(cloud.points, colors, pose, camera),
+                "points2D": np.asarray(p2d, dtype=np.float64),
+                "projected": camera.img_from_cam(pc),
+                "caption": "map rendered from the estimated pose"
+                + _error_text(errs.get((METHOD, name)), unit),
+            }
+            if better is not None:
+                if name in better:
+                    item["render_refined"] = render_points(
+                        cloud.points, colors, better[name], camera
+                    )
+                    item["caption_refined"] = "... from the refined pose" + _error_text(
+                        errs.get((REFINED, name)), unit
+                    )
+                else:
+                    item["render_refined"] = np.full_like(item["render"], 255)
+                    item["caption_refined"] = "refinement: rejected (unregistered)"
+            items.append(item)
         localization_figure(items, Path(figure), title=f"Descriptor-Matcher: {info['name']}")
     return items

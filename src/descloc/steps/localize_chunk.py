@@ -14,7 +14,7 @@ import pycolmap
 from descloc.datasets.base import has_file, read_cameras, read_meta
 from descloc.localization import localizers as loc
 from descloc.localization.results import QueryResult, chunk_queries, write_inliers, write_results
-from descloc.paths import METHODS
+from descloc.paths import LOCALIZERS
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -74,7 +74,7 @@ def main(
                 loc.baseline_options(options, threads=threads, seed=seed),
             )
         else:
-            raise ValueError(f"Unknown localization method: {method!r} (one of {METHODS})")
+            raise ValueError(f"Unknown localization method: {method!r} (one of {LOCALIZERS})")
         results = loc.localize_queries(
             localizer,
             image_dir=Path(images),
