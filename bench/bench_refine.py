@@ -17,6 +17,7 @@ import statistics
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from descloc.datasets import base as dataset
 from descloc.evaluation.error_plots import registered_poses
@@ -37,6 +38,13 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=RenderMatchOptions.max_rounds)
     ap.add_argument("--max-image-size", type=int, default=RenderMatchOptions.max_image_size)
     ap.add_argument("--extractor", default=RenderMatchOptions.extractor)
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="other RenderMatchOptions fields, e.g. contrast_threshold=0.02",
+    )
     args = ap.parse_args()
     d = DatasetPaths(args.results.name, base=args.results.parent.parent)
     cloud = read_point_cloud(d.map)
@@ -51,8 +59,12 @@ def main() -> None:
 
     model = pycolmap.Reconstruction(str(d.model))
     dm = registered_poses(d.poses("descriptor_matcher"))
+    extra = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     options = RenderMatchOptions(
-        max_rounds=args.rounds, max_image_size=args.max_image_size, extractor=args.extractor
+        max_rounds=args.rounds,
+        max_image_size=args.max_image_size,
+        extractor=args.extractor,
+        **extra,
     )
     matcher = RenderMatcher(cloud.points, cloud.colors, spacing, options)
     print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
@@ -80,7 +92,8 @@ def main() -> None:
         print(
             f"  {name}: {before:.4f} -> {after:.4f} m, {rot0:.3f} -> {rot1:.3f} deg, "
             f"{res.inliers}/{res.matches} inliers (first round {res.first_inliers}), "
-            f"{res.rounds} rounds, {sum(med.values()):.2f} s "
+            f"{res.rounds} rounds (moves {[round(m, 2) for m in res.moves]} spacings), "
+            f"{sum(med.values()):.2f} s "
             f"{ {k: round(v, 2) for k, v in med.items()} } {res.reason}"
         )
     if rows:

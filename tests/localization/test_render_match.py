@@ -100,3 +100,25 @@ def test_refinement_on_the_synthetic_scene(tmp_path) -> None:
         assert not far.registered and far.cam_from_world is None
         assert far.reason.startswith("render check"), far.reason
         assert refine(features, camera, gt, rounds=1).registered
+
+
+def test_schema_section_refine_is_render_match_options() -> None:
+    """Every RenderMatchOptions field (but the estimator's) is a key of the config section
+    ``refine`` with the same default, and refine_options builds the same options from it."""
+    from dataclasses import fields
+    from pathlib import Path
+
+    import yaml
+
+    from descloc.localization.render_match import RenderMatchOptions, refine_options
+
+    repo = Path(__file__).resolve().parents[2]
+    schema = yaml.safe_load((repo / "workflow/schemas/config.schema.yaml").read_text())
+    props = schema["$defs"]["params"]["properties"]["refine"]["properties"]
+    defaults = {k: v["default"] for k, v in props.items()}
+    assert defaults.pop("enabled") is True
+    ours = {f.name: getattr(RenderMatchOptions(), f.name) for f in fields(RenderMatchOptions)}
+    ours.pop("pose")
+    assert defaults == ours
+    built = refine_options({**defaults, "enabled": True, "max_rounds": 5}, seed=7)
+    assert built.max_rounds == 5 and built.pose.seed == 7

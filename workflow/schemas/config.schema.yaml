@@ -233,16 +233,17 @@ $defs:
         description: "The third method, descriptor_matcher_refined: each Descriptor-Matcher pose refined against the coloured dense map by rendering it and matching SIFT (descloc.localization.render_match.RenderMatchOptions), and verified (a pose whose render the photo does not match is reported unregistered). Sizes in pixels are of the working image."
         properties:
           enabled: {type: boolean, default: true, description: "false: no refinement; the tables, plots and figure show the two other methods only."}
-          max_rounds: {type: integer, minimum: 1, default: 3, description: Render-match-estimate rounds at most (fewer when the camera stops moving or the inliers stop growing).}
+          max_rounds: {type: integer, minimum: 1, default: 2, description: Render-match-estimate rounds at most (fewer when the camera stops moving).}
           max_image_size: {type: integer, minimum: 64, default: 1200, description: Query and render are matched at most this size (pixels).}
           extractor: {enum: [opencv, colmap], default: opencv, description: "SIFT of both the query and the render: OpenCV's, or COLMAP's CPU SIFT (the Descriptor-Matcher's; slower)."}
           max_features: {type: integer, minimum: 1, default: 8192, description: SIFT keypoints per image at most.}
-          contrast_threshold: {type: number, exclusiveMinimum: 0, default: 0.04, description: OpenCV SIFT's contrastThreshold.}
+          contrast_threshold: {type: number, exclusiveMinimum: 0, default: 0.01, description: "OpenCV SIFT's contrastThreshold (OpenCV's default 0.04 finds a third of the keypoints on renders and measured worse)."}
           splat_scale: {type: number, exclusiveMinimum: 0, default: 3.0, description: "Splat diameter as a multiple of the map's spacing, projected at the point's depth."}
           max_splat_radius: {type: number, minimum: 0.5, default: 8.0, description: Largest splat radius (pixels).}
           fill_px: {type: number, minimum: 0, default: 3.0, description: Holes between splats are filled up to this many pixels from one (normalised convolution).}
           ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: Lowe's ratio test between query and render keypoints.}
-          search_radius_rel: {type: number, exclusiveMinimum: 0, default: 0.02, description: "Guided matching: a render keypoint within this share of the larger side of the query keypoint's position."}
+          search_radius_rel: {type: number, exclusiveMinimum: 0, default: 0.02, description: "Guided matching, first round: a render keypoint within this share of the larger side of the query keypoint's position."}
+          later_radius_thresholds: {type: number, exclusiveMinimum: 0, default: 3.0, description: "... later rounds: within this many inlier thresholds (the pose is near by then)."}
           depth_tolerance: {type: number, exclusiveMinimum: 0, default: 0.01, description: "A render keypoint is lifted to 3D only where the render's depths around it agree within this share (no lifting across depth edges)."}
           edge_margin_px: {type: integer, minimum: 0, default: 0, description: "... over its 2x2 pixels grown by this many pixels on every side."}
           inlier_threshold_rel: {type: number, exclusiveMinimum: 0, default: 0.004, description: Inlier reprojection threshold as a share of the working image's larger side.}
@@ -250,6 +251,7 @@ $defs:
           min_inliers: {type: integer, minimum: 3, default: 50, description: "Verification: a first round with fewer inliers rejects the Descriptor-Matcher's pose."}
           min_inlier_ratio: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "... as does one with a smaller share of its render matches as inliers."}
           converged_spacing: {type: number, exclusiveMinimum: 0, default: 0.05, description: "Rounds stop when the camera moves less than this many map spacings."}
+          pool_rounds: {type: boolean, default: true, description: "The final pose is fitted to the inliers of every round together (each render gives independent correspondences); false keeps the last round's pose."}
       synthetic:
         type: object
         default: {}

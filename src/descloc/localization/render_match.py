@@ -21,6 +21,7 @@ reported unregistered, with the reason. Only the map is used: no database image.
 from __future__ import annotations
 
 import copy
+import functools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -48,16 +49,17 @@ Extractor = Literal["opencv", "colmap"]
 class RenderMatchOptions:
     """Options of :class:`RenderMatcher`."""
 
-    max_rounds: int = 3  # render-match-estimate rounds at most
+    max_rounds: int = 2  # render-match-estimate rounds at most
     max_image_size: int = 1200  # query and render are matched at most this size (pixels)
     extractor: Extractor = "opencv"  # SIFT of both images: OpenCV's, or COLMAP's (slower)
     max_features: int = 8192  # SIFT keypoints per image at most
-    contrast_threshold: float = 0.04  # OpenCV's SIFT contrastThreshold (its default)
+    contrast_threshold: float = 0.01  # OpenCV SIFT's contrastThreshold (its default: 0.04)
     splat_scale: float = 3.0  # splat diameter / the median spacing's footprint in pixels
     fill_px: float = 3.0  # holes between splats filled up to this many pixels from a splat
     max_splat_radius: float = 8.0  # pixels
     ratio: float = 0.8  # Lowe's ratio between the best and second-best render keypoint
     search_radius_rel: float = 0.02  # guided matching radius, a share of the larger side
+    later_radius_thresholds: float = 3.0  # ... after the first round: this many inlier thresholds
     depth_tolerance: float = 0.01  # the depths around a keypoint agree within this share
     edge_margin_px: int = 0  # ... over its 2x2 pixels and this many more on every side
     inlier_threshold_rel: float = 0.004  # inlier reprojection error, share of the larger side
@@ -65,6 +67,7 @@ class RenderMatchOptions:
     min_inliers: int = 50  # verification: a first round with fewer inliers rejects the pose
     min_inlier_ratio: float = 0.3  # ... or with a smaller share of its render matches
     converged_spacing: float = 0.05  # stop when the camera moves less than this many spacings
+    pool_rounds: bool = True  # the final pose is fitted to every round's inliers together
     pose: PoseOptions = field(default_factory=lambda: PoseOptions(min_inliers=12))
 
     def __post_init__(self) -> None:
@@ -102,6 +105,7 @@ class Refinement:
     first_inliers: int  # inliers of the first round (the verification's count)
     reason: str = ""  # why it was rejected
     seconds: dict[str, float] = field(default_factory=dict)  # render, sift, match, pose
+    moves: list[float] = field(default_factory=list)  # camera motion per round, in spacings
     inlier_points2D: NDArray[np.float64] | None = None  # (I, 2) query keypoints (its pixels)
     inlier_points3D: NDArray[np.float64] | None = None  # (I, 3) the map points they matched
 
@@ -125,9 +129,12 @@ def guided_matches(
     if len(pairs) == 0:
         return empty, empty, np.zeros(0)
     qi, ri = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    dq = query.descriptors[qi].astype(np.float32)
-    dr = render.descriptors[ri].astype(np.float32)
-    dist = np.sqrt(((dq - dr) ** 2).sum(axis=1))
+    # |a - b|^2 = |a|^2 + |b|^2 - 2 a.b, the dot products in float32 (exact for uint8 SIFT)
+    fq = query.descriptors.astype(np.float32)
+    fr = render.descriptors.astype(np.float32)
+    nq, nr = (fq * fq).sum(axis=1), (fr * fr).sum(axis=1)
+    dot = np.einsum("ij,ij->i", fq[qi], fr[ri])
+    dist = np.sqrt(np.maximum(nq[qi] + nr[ri] - 2.0 * dot, 0.0))
     # per query keypoint: its nearest and second-nearest candidate
     order = np.lexsort((dist, qi))
     qi, ri, dist = qi[order], ri[order], dist[order]
@@ -167,11 +174,14 @@ def depth_at(
     inside = (x0 >= margin) & (y0 >= margin) & (x0 + 1 + margin < w) & (y0 + 1 + margin < h)
     x0, y0, fx, fy = x0[inside], y0[inside], p[inside, 0] - x0[inside], p[inside, 1] - y0[inside]
     z = np.stack([depth[y0, x0], depth[y0, x0 + 1], depth[y0 + 1, x0], depth[y0 + 1, x0 + 1]])
-    filled = np.where(np.isfinite(depth), depth, np.inf)
-    size = 2 + 2 * margin  # the 2x2 block and its margin; the block's top-left at x0, y0
-    lo = ndimage.minimum_filter(filled, size=size, origin=-1)  # rows y0 - margin .. y0 + 1
-    hi = ndimage.maximum_filter(filled, size=size, origin=-1)  # + margin, columns alike
-    zlo, zhi = lo[y0, x0], hi[y0, x0]
+    filled = np.where(np.isfinite(z), z, np.inf)
+    zlo, zhi = filled.min(axis=0), filled.max(axis=0)
+    if margin > 0:
+        filled = np.where(np.isfinite(depth), depth, np.inf)
+        size = 2 + 2 * margin  # the 2x2 block and its margin; the block's top-left at x0, y0
+        lo = ndimage.minimum_filter(filled, size=size, origin=-1)  # rows y0 - margin .. y0 + 1
+        hi = ndimage.maximum_filter(filled, size=size, origin=-1)  # + margin, columns alike
+        zlo, zhi = lo[y0, x0], hi[y0, x0]
     flat = np.isfinite(zhi)
     flat[flat] = zhi[flat] - zlo[flat] <= tolerance * zlo[flat]
     weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
@@ -196,10 +206,15 @@ def working_camera(camera: pycolmap.Camera, max_size: int) -> pycolmap.Camera:
     if max(camera.width, camera.height) <= max_size:
         return camera
     small = copy.copy(camera)
-    bitmap = pycolmap.Bitmap.from_array(np.zeros((camera.height, camera.width), np.uint8))
-    bitmap.thumbnail(max_size)
-    small.rescale(bitmap.width, bitmap.height)
+    small.rescale(*_thumbnail_size(camera.width, camera.height, max_size))
     return small
+
+
+@functools.lru_cache(maxsize=64)
+def _thumbnail_size(width: int, height: int, max_size: int) -> tuple[int, int]:
+    bitmap = pycolmap.Bitmap.from_array(np.zeros((height, width), np.uint8))
+    bitmap.thumbnail(max_size)
+    return bitmap.width, bitmap.height
 
 
 class _OpenCvSift:
@@ -276,14 +291,18 @@ class RenderMatcher:
         side = max(view.width, view.height)
         radius = o.search_radius_rel * side
         threshold = max(o.inlier_threshold_min_px, o.inlier_threshold_rel * side)
+        later = min(radius, o.later_radius_thresholds * threshold)  # the pose is near by then
         pose_options = replace(o.pose, inlier_threshold_px=threshold)
         current = cam_from_world
-        best: tuple[int, int, Pose, NDArray, NDArray] | None = None  # inliers, matches, pose,
-        # the inliers' query keypoints (the query's own pixels) and map points
+        best: Pose | None = None
+        pooled: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []  # per round's inliers:
+        # undistorted pixels, scores, map points, query keypoints (the query's own pixels)
         to_full = np.array([camera.width / view.width, camera.height / view.height])
         first_inliers = -1
         reason = ""
         rounds = 0
+        moves: list[float] = []
+        K = np.eye(3)
         for rounds in range(1, o.max_rounds + 1):
             t0 = time.perf_counter()
             rgb, depth = render_splats(
@@ -293,7 +312,9 @@ class RenderMatcher:
             t1 = time.perf_counter()
             rendered = self._sift(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
             t2 = time.perf_counter()
-            qi, ri, score = guided_matches(query, rendered, radius=radius, ratio=o.ratio)
+            qi, ri, score = guided_matches(
+                query, rendered, radius=radius if rounds == 1 else later, ratio=o.ratio
+            )
             z = depth_at(depth, rendered.points2D[ri], o.depth_tolerance, margin=o.edge_margin_px)
             ok = np.isfinite(z)
             qi, ri, score, z = qi[ok], ri[ok], score[ok], z[ok]
@@ -319,23 +340,38 @@ class RenderMatcher:
                 break  # keep the round before
             pose = Pose(result.cam_from_world_R, result.cam_from_world_t)
             moved = float(np.linalg.norm(pose.center - current.center))
-            if best is not None and inliers < best[0]:
-                break  # fewer inliers than the round before: keep that one
+            moves.append(moved / self.spacing)
             keep = result.inliers
-            best = (inliers, len(qi), pose, query.points2D[qi][keep] * to_full, X[keep])
-            current = pose
+            pooled.append((uv[keep], score[keep], X[keep], query.points2D[qi][keep] * to_full))
+            best = current = pose
             if moved < o.converged_spacing * self.spacing:
                 break
+        matches = sum(len(r[0]) for r in pooled[-1:])
+        if best is not None and o.pool_rounds and len(pooled) > 1:
+            # each round's render gives its own, independent correspondences (its keypoints,
+            # its depth): fitted together, the pose no longer follows one render's noise
+            t0 = time.perf_counter()
+            uv, score, X, q = (np.concatenate(a) for a in zip(*pooled, strict=True))
+            result = estimate_pose(
+                uv, X, K, (view.width, view.height), scores=score, options=pose_options
+            )
+            seconds["pose"] += time.perf_counter() - t0
+            if result.registered:
+                best = Pose(result.cam_from_world_R, result.cam_from_world_t)
+                keep = result.inliers
+                pooled = [(uv[keep], score[keep], X[keep], q[keep])]
+                matches = len(uv)
         if best is None:
             return Refinement(
                 registered=False, cam_from_world=None, inliers=0, matches=0, rounds=rounds,
                 first_inliers=max(first_inliers, 0), reason=reason or "no pose",
-                seconds=seconds,
+                seconds=seconds, moves=moves,
             )  # fmt: skip
+        _, _, X, q = pooled[-1]
         return Refinement(
-            registered=True, cam_from_world=best[2], inliers=best[0], matches=best[1],
-            rounds=rounds, first_inliers=first_inliers, seconds=seconds,
-            inlier_points2D=best[3], inlier_points3D=best[4],
+            registered=True, cam_from_world=best, inliers=len(X), matches=matches,
+            rounds=rounds, first_inliers=first_inliers, seconds=seconds, moves=moves,
+            inlier_points2D=q, inlier_points3D=X,
         )  # fmt: skip
 
 

@@ -14,6 +14,7 @@ at (col + 0.5, row + 0.5); projection is the camera's own model, distortion incl
 
 from __future__ import annotations
 
+import cv2
 import numba
 import numpy as np
 import pycolmap
@@ -146,17 +147,23 @@ def _fill_holes(
 ) -> None:
     """Fill, in place, the uncovered pixels within ``reach`` pixels of covered ones with the
     Gaussian-weighted mean of the covered pixels around them (colour and depth)."""
-    from scipy import ndimage
-
-    hole = ~covered
-    near = hole & (ndimage.distance_transform_edt(hole) <= reach)
+    hole = (~covered).astype(np.uint8)
+    if not hole.any():
+        return
+    near = (cv2.distanceTransform(hole, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= reach) & ~covered
     if not near.any():
         return
     sigma = max(reach / 2.0, 0.5)
-    w = ndimage.gaussian_filter(covered.astype(np.float64), sigma)
+    size = 2 * int(np.ceil(4.0 * sigma)) + 1  # the kernel reaches 4 sigma, as scipy's does
+
+    def blur(a: NDArray[np.float32]) -> NDArray[np.float32]:
+        return cv2.GaussianBlur(a, (size, size), sigma, borderType=cv2.BORDER_CONSTANT)
+
+    w = blur(covered.astype(np.float32))
     ok = near & (w > 1e-6)
-    for c in range(3):
-        v = ndimage.gaussian_filter(np.where(covered, img[..., c], 0).astype(np.float64), sigma)
-        img[..., c][ok] = np.clip(v[ok] / w[ok] + 0.5, 0, 255).astype(np.uint8)
-    z = ndimage.gaussian_filter(np.where(covered, depth, 0.0), sigma)
-    depth[ok] = z[ok] / w[ok]
+    stack = np.empty((*covered.shape, 4), np.float32)
+    stack[..., :3] = np.where(covered[..., None], img, 0)
+    stack[..., 3] = np.where(covered, depth, 0.0)
+    v = blur(stack)[ok].astype(np.float64) / w[ok, None]
+    img[ok] = np.clip(v[:, :3] + 0.5, 0, 255).astype(np.uint8)
+    depth[ok] = v[:, 3]
