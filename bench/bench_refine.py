@@ -17,6 +17,7 @@ import statistics
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import yaml
 
 from descloc.datasets import base as dataset
@@ -26,7 +27,7 @@ from descloc.localization.render_match import RenderMatcher, RenderMatchOptions,
 from descloc.paths import DatasetPaths
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import read_point_cloud
-from descloc.utils.geometry import rotation_error_deg
+from descloc.utils.geometry import Pose, rotation_error_deg
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -45,6 +46,9 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="other RenderMatchOptions fields, e.g. contrast_threshold=0.02",
     )
+    ap.add_argument("--wrong", type=float, default=None, metavar="SPACINGS",
+                    help="verification check: start from each DM pose moved this many map "
+                    "spacings (random direction, seed 0) and turned 5 degrees")  # fmt: skip
     args = ap.parse_args()
     d = DatasetPaths(args.results.name, base=args.results.parent.parent)
     cloud = read_point_cloud(d.map)
@@ -69,7 +73,20 @@ def main() -> None:
     matcher = RenderMatcher(cloud.points, cloud.colors, spacing, options)
     print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
     rows = []
-    for name in dataset.images_in(dataset.read_split(d.split), "query"):
+    queries = dataset.images_in(dataset.read_split(d.split), "query")
+    if args.wrong is not None:
+        from scipy.spatial.transform import Rotation
+
+        rng = np.random.default_rng(0)
+        for name, pose in list(dm.items()):
+            axis, offset = rng.normal(size=3), rng.normal(size=3)
+            turn = Rotation.from_rotvec(np.radians(5.0) * axis / np.linalg.norm(axis))
+            move = args.wrong * spacing * offset / np.linalg.norm(offset)
+            dm[name] = Pose.from_center(turn.as_matrix() @ pose.R, pose.center + move)
+    first = next((n for n in queries if n in dm), None)
+    if first is not None:  # warm-up, not timed: numba's cached kernels load on the first call
+        matcher.refine(read_grey(d.images / first), query_camera(first, cams, model), dm[first])
+    for name in queries:
         if name not in dm:
             print(f"  {name}: not registered by the Descriptor-Matcher")
             continue
@@ -99,11 +116,17 @@ def main() -> None:
     if rows:
         b, a, t = (np.array(c, dtype=float) for c in zip(*rows, strict=True))
         kept = np.isfinite(a)
+        worse = kept & (a > b)
         print(
             f"median position error: DM {np.median(b):.4f}, refined {np.nanmedian(a):.4f} "
-            f"({kept.sum()}/{len(a)} kept; worse on {(a[kept] > b[kept]).sum()}); "
-            f"median refinement time {np.median(t):.2f} s per query"
+            f"({kept.sum()}/{len(a)} kept; worse on {worse.sum()}"
+            + (f", by {', '.join(f'{x:.4f}' for x in (a - b)[worse])}" if worse.any() else "")
+            + f"); rejected: {(~kept).sum()} (their DM errors: {b[~kept].round(4).tolist()})"
         )
+        print(f"median refinement time {np.median(t):.2f} s per query ({args.repeats} repeats)")
+        for method in ("descriptor_matcher", "sfm_baseline"):
+            seconds = pd.read_csv(d.poses(method)).seconds
+            print(f"  {method} in the run's poses.csv: median {seconds.median():.2f} s per query")
 
 
 if __name__ == "__main__":
