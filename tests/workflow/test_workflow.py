@@ -280,3 +280,34 @@ def test_summary_of_a_missing_root_is_one_message(tmp_path):
     assert f"no configuration at {tmp_path / 'nonexistent' / 'config' / 'datasets.yaml'}" in (
         proc.stderr
     )
+
+
+def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
+    """refine.enabled false (a dataset's override): no refine_chunk jobs, and evaluate, plots
+    and the figure read the two other methods only; switched on (the default), every one of
+    them reads the refined poses."""
+    off = tmp_path / "off.yaml"
+    off.write_text(
+        yaml.safe_dump(
+            {"datasets": {"synthetic_ci": {"overrides": {"refine": {"enabled": False}}}}}
+        )
+    )
+    targets = ["results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
+               "results/synthetic_ci/plots/top_view.png"]  # fmt: skip
+    base = ["-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
+            str(REPO / "config/ci.yaml")]  # fmt: skip
+    refined = "results/synthetic_ci/localize/descriptor_matcher_refined/poses.csv"
+    for extra, want in (([str(off)], False), ([], True)):
+        proc = snakemake(*base, *extra, "--directory", str(tmp_path / "w"), "--", *targets)
+        assert proc.returncode == 0, proc.stderr
+        text = proc.stdout
+        assert ("rule refine_chunk:" in text) is want
+        reads: dict[str, str] = {}
+        rule = None
+        for line in text.splitlines():
+            if line.startswith(("rule ", "localrule ")):
+                rule = line.split()[1].rstrip(":")
+            elif line.strip().startswith("input:") and rule:
+                reads[rule] = line
+        for rule in ("evaluate", "plots", "localization_figure"):
+            assert (refined in reads[rule]) is want, (rule, want)
