@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import time
 from pathlib import Path
 
 import numpy as np
@@ -91,9 +92,11 @@ def main() -> None:
             print(f"  {name}: not registered by the Descriptor-Matcher")
             continue
         camera = query_camera(name, cams, model)
-        image = read_grey(d.images / name)
         times: dict[str, list[float]] = {}
         for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            image = read_grey(d.images / name)  # the step reads it too, within its time
+            times.setdefault("read", []).append(time.perf_counter() - t0)
             res = matcher.refine(image, camera, dm[name])
             for k, v in res.seconds.items():
                 times.setdefault(k, []).append(v)
