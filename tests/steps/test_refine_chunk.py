@@ -94,3 +94,23 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(tmp_path: Path) -> 
     cam = near.camera.to_pycolmap()
     uv = np.asarray(cam.img_from_cam(points3D @ refined.R.T + refined.t))
     assert np.median(np.linalg.norm(uv - points2D, axis=1)) < 2.0
+
+
+def test_a_map_without_colours_is_one_clear_error(tmp_path: Path) -> None:
+    """A laser scan without colours cannot be rendered: the step names the file and the
+    switch that leaves the refinement out, before reading anything else."""
+    from descloc.errors import InputError
+    from descloc.pointcloud.formats import PointCloud, write_ply
+    from descloc.steps import refine_chunk
+
+    write_ply(tmp_path / "map.ply", PointCloud(np.random.default_rng(0).normal(size=(50, 3))))
+    write_results(tmp_path / "dm.csv", [QueryResult("q.png", False, reason="x")])
+    with pytest.raises(InputError, match=r"map\.ply: the map has no colours.*enabled: false"):
+        refine_chunk.main(
+            {"dataset": "x", "chunk": 0, "seed": 0, "refine": {}},
+            located=tmp_path / "dm.csv", map=tmp_path / "map.ply",
+            map_report=tmp_path / "none.json", cameras=tmp_path / "none.csv",
+            meta=tmp_path / "none.json", images=tmp_path, model=tmp_path,
+            chunk=tmp_path / "chunk.csv", inliers=tmp_path / "chunk.npz",
+        )  # fmt: skip
+    assert not (tmp_path / "chunk.csv").exists()

@@ -74,7 +74,10 @@ def main(
                                                   "qz", "tx", "ty", "tz", "seconds"])  # fmt: skip
         cloud = read_point_cloud(Path(map))
         if cloud.colors is None:
-            raise InputError(f"{map}: the map has no colours; render-and-match needs them")
+            raise InputError(
+                f"{map}: the map has no colours, which the refinement renders; set "
+                f"refine: {{enabled: false}} in the dataset's overrides to leave it out"
+            )
         matcher = RenderMatcher(cloud.points, cloud.colors, _spacing(map_report), settings)
         known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
         sfm = pycolmap.Reconstruction(str(model)) if known is None else None
