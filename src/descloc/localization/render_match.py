@@ -1,21 +1,22 @@
 """Refinement of a pose against the coloured dense map itself, by rendering and matching, and
-its verification.
+its verification (the method ``descriptor_matcher_refined``, docs/method.md section 3b).
 
 A Descriptor-Matcher pose is accurate to about the map's point spacing: a 3D keypoint and the
-SIFT keypoint it matched lie only within α of each other. Starting from that pose, each round
-renders the map as the query camera would see it (:func:`descloc.pointcloud.splat.
-render_splats`), extracts SIFT on the render with the query's own extractor, matches the
-query's SIFT to the render's (guided: within ``search_radius`` of the same pixel, since the
-render is taken from the current pose; nearest descriptor with Lowe's ratio test; mutual),
-lifts each matched render keypoint to 3D through the render's depth (bilinear, and only where
-the four depths around it agree, so nothing is lifted across a depth edge), and estimates the
-pose again with the robust estimator (:func:`descloc.localization.robust.estimate_pose`).
-Rounds go on while the inlier count grows and the camera still moves; the pose of the round
-with the most inliers is the result.
+SIFT keypoint it matched lie only within α of each other. Starting from that pose, at a working
+size (``max_image_size``) each round renders the map as the query camera would see it
+(:func:`descloc.pointcloud.splat.render_splats`), extracts SIFT on the query and on the render
+with one extractor (OpenCV's by default, or COLMAP's), matches the two (guided: near the same
+pixel, since the render is taken from the current pose; nearest descriptor with Lowe's ratio
+test; mutual), lifts each matched render keypoint to 3D through the render's depth (bilinear,
+and only where the depths around it agree, so nothing is lifted across a depth edge), and
+estimates the pose again with the robust estimator
+(:func:`descloc.localization.robust.estimate_pose`). Rounds go on until ``max_rounds`` or until
+the camera stops moving; the final pose is fitted to the inliers of every round together.
 
 Verification: a wrong pose renders a view the photo does not match, so its first round finds
-few consistent matches. A pose whose first round has fewer than ``min_inliers`` inliers is
-reported unregistered, with the reason. Only the map is used: no database image.
+few consistent matches. A pose whose first round has fewer than ``min_inliers`` inliers (or
+fewer than ``min_inlier_ratio`` of its render matches) is reported unregistered, with the
+reason. Only the map is used: no database image.
 """
 
 from __future__ import annotations
