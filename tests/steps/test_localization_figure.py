@@ -53,18 +53,24 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
              "position_error": 0.0045, "rotation_error_deg": 0.05},
         ]
     ).to_csv(tmp_path / "errors.csv", index=False)  # fmt: skip
-    (item,) = localization_figure.main(
-        {"dataset": "x", "max_queries": 3},
-        cameras=ds / "cameras.csv",
-        meta=ds / "dataset.json",
-        images=ds / "images",
-        model=tmp_path / "no_model",  # not read: the dataset has intrinsics
-        map=tmp_path / "map.ply",
-        poses=tmp_path / "poses.csv",
-        inliers=[tmp_path / "inliers.npz"],
-        errors=tmp_path / "errors.csv",
-        figure=tmp_path / "localization.png",
-    )
+
+    def draw(**refined: Path) -> dict:
+        (item,) = localization_figure.main(
+            {"dataset": "x", "max_queries": 3},
+            cameras=ds / "cameras.csv",
+            meta=ds / "dataset.json",
+            images=ds / "images",
+            model=tmp_path / "no_model",  # not read: the dataset has intrinsics
+            map=tmp_path / "map.ply",
+            poses=tmp_path / "poses.csv",
+            inliers=[tmp_path / "inliers.npz"],
+            errors=tmp_path / "errors.csv",
+            figure=tmp_path / "localization.png",
+            **refined,
+        )
+        return item
+
+    item = draw()
     np.testing.assert_allclose(item["projected"], p2d, atol=1e-3)  # float32 round trips
     np.testing.assert_allclose(item["points2D"], p2d, atol=1e-3)
     np.testing.assert_array_equal(
@@ -78,35 +84,11 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
     # the refined method's poses: a third column rendered from the refined pose
     moved = Pose.from_center(pose.R, pose.center + np.array([0.3, 0.0, 0.0]))
     write_results(tmp_path / "refined.csv", [QueryResult("q.png", True, moved.R, moved.t)])
-    (item,) = localization_figure.main(
-        {"dataset": "x", "max_queries": 3},
-        cameras=ds / "cameras.csv",
-        meta=ds / "dataset.json",
-        images=ds / "images",
-        model=tmp_path / "no_model",
-        map=tmp_path / "map.ply",
-        poses=tmp_path / "poses.csv",
-        inliers=[tmp_path / "inliers.npz"],
-        errors=tmp_path / "errors.csv",
-        figure=tmp_path / "localization.png",
-        refined=tmp_path / "refined.csv",
-    )
+    item = draw(refined=tmp_path / "refined.csv")
     want = render_points(p3d, np.full((30, 3), 200, np.uint8), moved, cam)
     np.testing.assert_array_equal(item["render_refined"], want)
     assert not np.array_equal(item["render_refined"], item["render"])
     assert item["caption_refined"].endswith("(error 0.0045 m, 0.05 deg)")
     write_results(tmp_path / "refined.csv", [QueryResult("q.png", False, reason="render check")])
-    (item,) = localization_figure.main(
-        {"dataset": "x", "max_queries": 3},
-        cameras=ds / "cameras.csv",
-        meta=ds / "dataset.json",
-        images=ds / "images",
-        model=tmp_path / "no_model",
-        map=tmp_path / "map.ply",
-        poses=tmp_path / "poses.csv",
-        inliers=[tmp_path / "inliers.npz"],
-        errors=tmp_path / "errors.csv",
-        figure=tmp_path / "localization.png",
-        refined=tmp_path / "refined.csv",
-    )
+    item = draw(refined=tmp_path / "refined.csv")
     assert "rejected" in item["caption_refined"] and (item["render_refined"] == 255).all()

@@ -96,12 +96,12 @@ def refine_options(section: Mapping[str, Any], *, seed: int) -> RenderMatchOptio
 
 @dataclass
 class Refinement:
-    """The outcome of :func:`refine_by_rendering`."""
+    """The outcome of :meth:`RenderMatcher.refine`."""
 
     registered: bool
     cam_from_world: Pose | None  # the refined pose (None when rejected)
-    inliers: int  # of the kept round
-    matches: int  # render matches of the kept round
+    inliers: int  # of the final fit
+    matches: int  # render matches (lifted to 3D) of the rounds the final fit used
     rounds: int  # rounds run
     first_inliers: int  # inliers of the first round (the verification's count)
     reason: str = ""  # why it was rejected
@@ -303,6 +303,7 @@ class RenderMatcher:
         reason = ""
         rounds = 0
         moves: list[float] = []
+        round_matches: list[int] = []
         K = np.eye(3)
         for rounds in range(1, o.max_rounds + 1):
             t0 = time.perf_counter()
@@ -344,10 +345,11 @@ class RenderMatcher:
             moves.append(moved / self.spacing)
             keep = result.inliers
             pooled.append((uv[keep], score[keep], X[keep], query.points2D[qi][keep] * to_full))
+            round_matches.append(len(qi))
             best = current = pose
             if moved < o.converged_spacing * self.spacing:
                 break
-        matches = sum(len(r[0]) for r in pooled[-1:])
+        matches = round_matches[-1] if round_matches else 0
         if best is not None and o.pool_rounds and len(pooled) > 1:
             # each round's render gives its own, independent correspondences (its keypoints,
             # its depth): fitted together, the pose no longer follows one render's noise
@@ -361,7 +363,7 @@ class RenderMatcher:
                 best = Pose(result.cam_from_world_R, result.cam_from_world_t)
                 keep = result.inliers
                 pooled = [(uv[keep], score[keep], X[keep], q[keep])]
-                matches = len(uv)
+                matches = sum(round_matches)
         if best is None:
             return Refinement(
                 registered=False, cam_from_world=None, inliers=0, matches=0, rounds=rounds,

@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import numpy as np
 import pycolmap
 
 from descloc.datasets.base import has_file, read_cameras, read_meta
@@ -31,7 +30,7 @@ from descloc.localization.results import (
     write_results,
 )
 from descloc.pointcloud.formats import read_point_cloud
-from descloc.utils.geometry import Pose, rotmat_from_quat
+from descloc.utils.geometry import Pose
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -91,10 +90,7 @@ def main(
                     QueryResult(name, False, seconds=before, reason=f"descriptor_matcher: {reason}")
                 )
                 continue
-            pose = Pose(
-                rotmat_from_quat(np.array([row.qw, row.qx, row.qy, row.qz], dtype=float)),
-                np.array([row.tx, row.ty, row.tz], dtype=float),
-            )
+            pose = Pose.from_quat_t([row.qw, row.qx, row.qy, row.qz], [row.tx, row.ty, row.tz])
             t0 = time.perf_counter()
             image = read_grey(Path(images) / name)
             read_s = time.perf_counter() - t0
