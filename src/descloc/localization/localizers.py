@@ -8,7 +8,7 @@ from __future__ import annotations
 import logging
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -176,15 +176,36 @@ def localize_queries(
     model: Any | None,
     options: LocalizeOptions,
 ) -> list[QueryResult]:
-    """Localize each query; an exception is recorded in that query's result, the rest go on."""
+    """Localize each query ``image_dir/name`` with the intrinsics :func:`query_camera` gives;
+    an exception is recorded in that query's result, the rest go on."""
+    return localize_files(
+        localizer,
+        [(name, Path(image_dir) / name) for name in names],
+        camera_of=lambda name: query_camera(name, cameras, model),
+        options=options,
+    )
+
+
+def localize_files(
+    localizer: Localizer,
+    queries: Sequence[tuple[str, Path]],
+    *,
+    camera_of: Callable[[str], pycolmap.Camera],
+    options: LocalizeOptions,
+    report: Callable[[QueryResult], None] | None = None,
+) -> list[QueryResult]:
+    """Localize each query ``(name, path)`` with the intrinsics ``camera_of(name)``; an
+    exception is recorded in that query's result, the rest go on. A query's ``seconds`` is
+    everything after its image is read (SIFT and the localizer); ``report`` is called with
+    each result as it is done."""
     out = []
     sift = SiftExtractor(options.sift)
     localizer.warm_up()  # one-time set-up (kernel compilation), not a query's time
-    for name in names:
+    for name, path in queries:
         t_read = t0 = time.perf_counter()
         try:
-            camera = query_camera(name, cameras, model)
-            bitmap = sift.read(Path(image_dir) / name)
+            camera = camera_of(name)
+            bitmap = sift.read(Path(path))
             t0 = time.perf_counter()  # a query's time: everything after its image is read
             feats = sift.extract(bitmap)
             t1 = time.perf_counter()
@@ -204,6 +225,8 @@ def localize_queries(
             {k: round(v, 2) for k, v in r.timing.items()},
             f" ({r.reason})" if r.reason else "",
         )
+        if report is not None:
+            report(r)
         out.append(r)
     return out
 

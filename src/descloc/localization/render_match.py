@@ -23,6 +23,10 @@ from __future__ import annotations
 
 import copy
 import functools
+import json
+import logging
+import math
+import os
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -36,7 +40,9 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from descloc.errors import InputError
 from descloc.localization.localizers import pinhole_view
+from descloc.localization.results import QueryResult, is_registered
 from descloc.localization.robust import PoseOptions, estimate_pose
 from descloc.pointcloud.splat import render_splats
 from descloc.sfm.incremental import SparseOptions
@@ -44,6 +50,7 @@ from descloc.sfm.sift import Features2D, SiftExtractor
 from descloc.utils.geometry import Pose
 
 Extractor = Literal["opencv", "colmap"]
+logger = logging.getLogger(__name__)
 
 
 @dataclass(kw_only=True)
@@ -381,3 +388,80 @@ class RenderMatcher:
 def read_grey(path: Path) -> NDArray[np.uint8]:
     """A query photo as COLMAP reads it for SIFT (grey, no EXIF rotation), (H, W) uint8."""
     return np.asarray(SiftExtractor.read(path).to_array(), dtype=np.uint8)
+
+
+def map_spacing(report: str | os.PathLike[str]) -> float:
+    """The map's median point spacing from its ``map.json`` report."""
+    with open(report) as fh:
+        value = json.load(fh).get("median_spacing")
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise InputError(f"{report}: median_spacing must be a positive number, got {value!r}")
+    return float(value)
+
+
+def load_render_matcher(
+    map_path: str | os.PathLike[str],
+    map_report: str | os.PathLike[str],
+    options: RenderMatchOptions,
+) -> RenderMatcher:
+    """The :class:`RenderMatcher` of the dense map ``map_path`` (its spacing from
+    ``map_report``); a map without colours is an InputError naming the file and the switch
+    that leaves the refinement out."""
+    from descloc.pointcloud.formats import read_point_cloud
+
+    cloud = read_point_cloud(Path(map_path))
+    if cloud.colors is None:
+        raise InputError(
+            f"{map_path}: the map has no colours, which the refinement renders; set "
+            f"refine: {{enabled: false}} in the dataset's overrides to leave it out"
+        )
+    return RenderMatcher(cloud.points, cloud.colors, map_spacing(map_report), options)
+
+
+def refine_located(
+    matcher: RenderMatcher,
+    rows: Any,
+    *,
+    image_of: Callable[[str], Path],
+    camera_of: Callable[[str], pycolmap.Camera],
+) -> list[QueryResult]:
+    """Refine every registered pose of ``rows`` (a Descriptor-Matcher poses table as
+    :func:`~descloc.localization.results.read_poses` reads it, with ``seconds`` and, where
+    present, ``reason``) against the map of ``matcher``; the photo of query ``name`` is
+    ``image_of(name)``, its intrinsics ``camera_of(name)``. A query the Descriptor-Matcher
+    did not register stays unregistered with its reason; a query's ``seconds`` is the
+    Descriptor-Matcher's plus the refinement's."""
+    results = []
+    for row in rows.itertuples(index=False):
+        name = str(row.image)
+        before = float(row.seconds)
+        if not is_registered(row.registered):
+            reason = row.reason if isinstance(getattr(row, "reason", ""), str) else ""
+            results.append(
+                QueryResult(name, False, seconds=before, reason=f"descriptor_matcher: {reason}")
+            )
+            continue
+        pose = Pose.from_quat_t([row.qw, row.qx, row.qy, row.qz], [row.tx, row.ty, row.tz])
+        t0 = time.perf_counter()
+        image = read_grey(image_of(name))
+        read_s = time.perf_counter() - t0
+        ref = matcher.refine(image, camera_of(name), pose)
+        timing = {"read": read_s, **ref.seconds}
+        total = before + sum(timing.values())
+        if ref.registered:
+            assert ref.cam_from_world is not None
+            r = QueryResult(
+                name, True, ref.cam_from_world.R, ref.cam_from_world.t,
+                inliers=ref.inliers, matches=ref.matches, seconds=total, timing=timing,
+                inlier_points2D=ref.inlier_points2D, inlier_points3D=ref.inlier_points3D,
+            )  # fmt: skip
+        else:
+            logger.warning("%s: rejected by the render check (%s)", name, ref.reason)
+            r = QueryResult(name, False, seconds=total, timing=timing, reason=ref.reason)
+        logger.info(
+            "%s: %s, %d inliers (first round %d), %d rounds, %.2f s", name,
+            "refined" if ref.registered else "rejected", ref.inliers, ref.first_inliers,
+            ref.rounds, sum(timing.values()),
+        )  # fmt: skip
+        results.append(r)
+    return results
