@@ -1,4 +1,6 @@
-"""Command-line helpers: ``python -m descloc.cli summary`` prints where the results are."""
+"""Command-line helpers: ``python -m descloc.cli summary`` prints where the results are;
+``python -m descloc.cli localize`` localizes new photos against a trained map
+(:mod:`descloc.cli_localize`)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ from pathlib import Path
 
 import yaml
 
+from descloc import cli_localize
 from descloc.config import load_config
 from descloc.errors import InputError
 from descloc.paths import DatasetPaths
@@ -71,9 +74,20 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("summary", help="print where the default target's results are")
     p.add_argument("--root", type=Path, default=Path.cwd(), help="repository root")
     p.add_argument("datasets", nargs="*", help="datasets (default: the config's targets)")
+    cli_localize.add_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "summary":
         return summary(args.root, args.datasets)
+    if args.command == "localize":
+        import logging
+
+        level = logging.INFO if args.verbose else logging.WARNING
+        logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+        try:
+            return cli_localize.run(args)
+        except InputError as err:  # a known input problem: one line naming it
+            print(f"descloc localize: {err}", file=sys.stderr)
+            return 2
     return 2
 
 

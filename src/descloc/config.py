@@ -273,3 +273,30 @@ def missing_source(cfg: Config, name: str) -> str | None:
     if not root.is_dir():
         return f"Dataset {name!r}: source.root {root} is not a folder"
     return None
+
+
+def load_config_files(
+    paths: list[str | os.PathLike[str]],
+    *,
+    base_dir: str | os.PathLike[str],
+    schema_path: Path = SCHEMA_PATH,
+) -> Config:
+    """:func:`load_config` of YAML files merged in order, each one's keys over the earlier
+    ones' (mappings merged recursively, anything else replaced), as Snakemake merges its
+    ``configfile:`` and ``--configfile`` files. A missing or malformed file is a ConfigError
+    naming it."""
+    merged: dict[str, Any] = {}
+    for path in paths:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"No configuration file at {path}")
+        try:
+            with open(path) as fh:
+                data = yaml.safe_load(fh) or {}
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: not valid YAML ({err})") from None
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{path}: expected a mapping at the top level")
+        merged = _merge(merged, data)
+    source = " + ".join(str(p) for p in paths)
+    return load_config(merged, base_dir=base_dir, source=source, schema_path=schema_path)

@@ -1,0 +1,489 @@
+"""``python -m descloc.cli localize``: new photos localized against a dataset's trained map,
+outside the workflow's DAG, by the workflow's own localizers with the dataset's own settings.
+
+The trained files are the workflow's (:class:`descloc.paths.DatasetPaths`): the matcher and
+the 3D features it was trained on (Descriptor-Matcher), the baseline index (SfM baseline),
+the coloured dense map (refinement, figures). The configuration is read as Snakemake reads
+it (``config/datasets.yaml``, then each ``--configfile`` over it), so the SIFT, localization,
+refinement settings and the seed are the rule's: a dataset's own query photo gets the pose
+the workflow's ``localize`` rule gives it.
+
+A photo's intrinsics, in this order: ``--camera``; the dataset's camera where the photo is
+one of the dataset's images (the same name below ``dataset/images`` and the same bytes: the
+rule's :func:`~descloc.localization.localizers.query_camera`); its EXIF focal length
+(:mod:`descloc.localization.intrinsics`); ``--default-focal-factor``; else the photo is
+reported unregistered with the reason "no intrinsics".
+
+Writes ``poses.csv`` (poses.csv's columns plus the camera centre ``cx, cy, cz`` in the map
+frame), ``details.csv`` (also the timing split, the reason a photo is not registered, the
+photo's path and where its intrinsics came from) and, with ``--figure``, one PNG per photo.
+A missing trained file or an unreadable photo ends the command with one line naming it
+(exit status 2); anything else that goes wrong is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import filecmp
+import logging
+import os
+import textwrap
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from descloc.errors import InputError, MissingInputError
+from descloc.localization.intrinsics import (
+    DEFAULT_FOCAL_FACTOR,
+    Intrinsics,
+    default_camera,
+    exif_camera,
+    image_size,
+    parse_camera,
+)
+from descloc.localization.results import POSE_COLUMNS, QueryResult
+from descloc.paths import METHODS, REFINED, DatasetPaths
+
+logger = logging.getLogger(__name__)
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".ppm", ".pgm", ".webp")
+CENTRE_COLUMNS = ["cx", "cy", "cz"]
+
+
+@dataclass
+class Photo:
+    """One photo to localize: its name in the output, its file, its intrinsics."""
+
+    name: str
+    path: Path
+    intrinsics: Intrinsics
+
+
+def _camera_arg(text: str) -> Any:
+    try:
+        return parse_camera(text)
+    except InputError as err:  # argparse shows an ArgumentTypeError's own message
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """The ``localize`` subcommand's parser, added to ``sub`` (argparse subparsers)."""
+    p = sub.add_parser(
+        "localize",
+        help="localize new photos against a dataset's trained map",
+        description=(
+            "Localize photos against the trained map of DATASET (the workflow's files under "
+            "results/DATASET/), with the dataset's configured settings. Intrinsics: --camera, "
+            "else the dataset's camera for one of its own images, else EXIF, else "
+            "--default-focal-factor, else the photo is reported as having none."
+        ),
+    )
+    p.add_argument(
+        "photos", nargs="+", type=Path, help="photos, or folders of photos (searched recursively)"
+    )
+    p.add_argument("--dataset", required=True, help="the trained dataset (config name)")
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default="descriptor_matcher",
+        help="localizer (default: descriptor_matcher, the paper's method)",
+    )
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=Path.cwd(),
+        help="repository root, holding config/ and results/ (default: .)",
+    )
+    p.add_argument(
+        "--configfile",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="YAML",
+        help="extra configuration files over config/datasets.yaml, as given to "
+        "snakemake (e.g. config/ci.yaml)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: ROOT/results/DATASET/cli_localize/METHOD)",
+    )
+    p.add_argument(
+        "--camera",
+        type=_camera_arg,
+        default=None,
+        metavar="MODEL,W,H,PARAMS...",
+        help="the intrinsics of every photo, as a COLMAP camera "
+        "(e.g. SIMPLE_PINHOLE,640,480,520,320,240)",
+    )
+    p.add_argument(
+        "--default-focal-factor",
+        type=float,
+        default=None,
+        metavar="F",
+        help=f"for a photo without other intrinsics: SIMPLE_PINHOLE with focal "
+        f"length F * max(width, height) (COLMAP's guess is F = "
+        f"{DEFAULT_FOCAL_FACTOR}; poses are only as good as the guess)",
+    )
+    p.add_argument(
+        "--figure",
+        action="store_true",
+        help="write one PNG per photo: the photo beside the map rendered from its pose",
+    )
+    p.add_argument(
+        "--threads", type=int, default=os.cpu_count() or 1, help="threads (default: all cores)"
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log each step (INFO)")
+    return p
+
+
+def collect_photos(args: Sequence[Path], images_dir: Path) -> list[tuple[str, Path]]:
+    """(name, path) of every photo of ``args`` (files, or folders searched recursively for
+    image files), in order. A photo below the dataset's ``images_dir`` is named as the
+    dataset names it (its path relative to ``images_dir``); one in a given folder, by its
+    path relative to that folder; a given file, by its file name. A missing path or two
+    photos of one name are InputErrors."""
+    out: list[tuple[str, Path]] = []
+    images = Path(os.path.abspath(images_dir))
+    for arg in args:
+        if arg.is_dir():
+            files = sorted(
+                p for p in arg.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+            )
+            if not files:
+                raise InputError(f"{arg}: a folder without photos ({', '.join(IMAGE_SUFFIXES)})")
+            pairs = [(p.relative_to(arg).as_posix(), p) for p in files]
+        elif arg.is_file():
+            pairs = [(arg.name, arg)]
+        else:
+            raise MissingInputError(f"No photo or folder at {arg}")
+        for name, path in pairs:
+            absolute = Path(os.path.abspath(path))
+            if absolute.is_relative_to(images):
+                name = absolute.relative_to(images).as_posix()
+            out.append((name, path))
+    seen: dict[str, Path] = {}
+    for name, path in out:
+        if name in seen:
+            raise InputError(
+                f"{path} and {seen[name]} would both be named {name!r}; "
+                "localize them in separate runs"
+            )
+        seen[name] = path
+    return out
+
+
+def _dataset_camera(
+    name: str, path: Path, d: DatasetPaths, known: Any, model: Any
+) -> Intrinsics | None:
+    """The dataset's camera of ``name`` where ``path`` is that dataset image (same bytes)."""
+    from descloc.localization.localizers import query_camera
+
+    own = d.images / name
+    if not own.is_file():
+        return None
+    if not (os.path.samefile(own, path) or filecmp.cmp(own, path, shallow=False)):
+        return None
+    try:
+        cam = query_camera(name, known, model() if known is None else None)
+    except InputError:
+        return None
+    from descloc.datasets.base import Camera
+
+    camera = Camera(
+        model=cam.model.name,
+        width=int(cam.width),
+        height=int(cam.height),
+        params=tuple(float(v) for v in cam.params),
+    )
+    return Intrinsics(camera, f"the dataset's camera of {name}")
+
+
+def resolve_intrinsics(
+    photos: list[tuple[str, Path]],
+    d: DatasetPaths,
+    *,
+    camera: Any = None,
+    focal_factor: float | None = None,
+) -> list[Photo]:
+    """Each photo's intrinsics in the order of the module docstring; a photo without any
+    gets ``Intrinsics(None, reason)``. An unreadable photo is an InputError naming it."""
+    from descloc.datasets.base import has_file, read_cameras, read_meta
+
+    known: Any = None
+    if d.meta.is_file() and has_file(read_meta(d.meta), "cameras"):
+        known = read_cameras(d.cameras)
+    sfm: list[Any] = []
+
+    def model() -> Any:  # the SfM model, read once and only where needed
+        import pycolmap
+
+        if not sfm:
+            sfm.append(pycolmap.Reconstruction(str(d.model)))
+        return sfm[0]
+
+    out = []
+    for name, path in photos:
+        width, height = image_size(path)
+        if camera is not None:
+            if (camera.width, camera.height) == (width, height):
+                found = Intrinsics(camera, "--camera")
+            else:
+                found = Intrinsics(
+                    None,
+                    f"no intrinsics: the photo is {width}x{height}, "
+                    f"--camera {camera.width}x{camera.height}",
+                )
+        else:
+            found = _dataset_camera(name, path, d, known, model) or exif_camera(path)
+            if found.camera is None and focal_factor is not None:
+                logger.warning(
+                    "%s: %s; guessing f = %g * max(width, height)", name, found.source, focal_factor
+                )
+                found = Intrinsics(
+                    default_camera(width, height, focal_factor),
+                    f"--default-focal-factor {focal_factor:g} ({found.source})",
+                )
+            elif found.camera is None:
+                found = Intrinsics(
+                    None, f"no intrinsics: {found.source}; give --camera or --default-focal-factor"
+                )
+        out.append(Photo(name, path, found))
+    return out
+
+
+def required_files(d: DatasetPaths, params: dict[str, Any], method: str, figure: bool) -> dict:
+    """What ``method`` reads of the trained dataset (the files rule localize_chunk and, for
+    the refined method, rule refine_chunk read), by what they are."""
+    f = params["features3d"]
+    files = {"SfM model": d.model, "dataset description": d.meta}
+    if method == "sfm_baseline":
+        files["baseline index"] = d.baseline_index
+    else:
+        files["trained matcher"] = d.matcher
+        files["3D features"] = d.features3d(f["detector"], f["descriptor"])
+    if method == REFINED or figure:
+        files["dense map"] = d.map
+    if method == REFINED:
+        files["map report"] = d.map_report
+    return files
+
+
+def _localizer(method: str, options: dict[str, Any], d: DatasetPaths, params: dict, threads: int):
+    """The method's localizer and its LocalizeOptions, built as rule localize_chunk does."""
+    from descloc.localization import localizers as loc
+
+    seed = int(options["seed"])
+    if method == "sfm_baseline":
+        from descloc.localization.sfm_baseline import BaselineIndex
+
+        opts = loc.LocalizeOptions(sift=loc.sift_options(options, threads=threads, seed=seed))
+        return loc.BaselineLocalizer(
+            BaselineIndex.load(d.baseline_index),
+            loc.baseline_options(options, threads=threads, seed=seed),
+        ), opts
+    from descloc.keypoints3d.features import read_features3d
+    from descloc.matching.matcher import load_matcher
+
+    f = params["features3d"]
+    opts = loc.localize_options(options, threads=threads, seed=seed)
+    feats = read_features3d(d.features3d(f["detector"], f["descriptor"]))
+    return loc.DescriptorMatcherLocalizer(
+        load_matcher(d.matcher, feats.descriptors), feats.points3D, feats.descriptors, opts
+    ), opts
+
+
+def _line(r: QueryResult, extra: str = "") -> str:
+    state = "registered" if r.registered else "NOT registered"
+    text = f"{r.image}: {state}, {r.inliers} inliers / {r.matches} matches, {r.seconds:.2f} s"
+    return text + extra + (f" ({r.reason})" if r.reason and not r.registered else "")
+
+
+def centres(results: list[QueryResult]) -> np.ndarray:
+    """(N, 3) camera centres ``-R^T t`` in the map frame (NaN where not registered)."""
+    out = np.full((len(results), 3), np.nan)
+    for k, r in enumerate(results):
+        if r.registered and r.R is not None and r.t is not None:
+            out[k] = -np.asarray(r.R).T @ np.asarray(r.t)
+    return out
+
+
+def write_outputs(out: Path, results: list[QueryResult], photos: list[Photo]) -> pd.DataFrame:
+    """``out/poses.csv`` (poses.csv's columns, then cx, cy, cz) and ``out/details.csv`` (also
+    the timing split, the reason, the photo's path and its intrinsics' source)."""
+    from descloc.utils.io import write_csv
+
+    rows = []
+    for r, p, c in zip(results, photos, centres(results), strict=True):
+        row = r.row()
+        row.update(dict(zip(CENTRE_COLUMNS, c, strict=True)))
+        row.update({f"seconds_{k}": v for k, v in r.timing.items()})
+        row.update({"reason": r.reason, "path": str(p.path), "intrinsics": p.intrinsics.source})
+        rows.append(row)
+    cols = [*POSE_COLUMNS, *CENTRE_COLUMNS]
+    frame = pd.DataFrame(rows, columns=None if rows else [*cols, "reason", "path", "intrinsics"])
+    write_csv(out / "details.csv", frame)
+    write_csv(out / "poses.csv", frame[cols])
+    return frame
+
+
+def write_figures(
+    out: Path, results: list[QueryResult], photos: list[Photo], map_path: Path, title: str
+) -> list[Path]:
+    """One PNG per photo in ``out``: the photo (with its inlier matches) beside the map
+    rendered from its pose, or a blank panel with the reason it is not registered."""
+    from PIL import Image
+
+    from descloc.evaluation.query_figure import localization_figure, render_points
+    from descloc.pointcloud.formats import read_point_cloud
+    from descloc.utils.geometry import Pose
+
+    cloud = read_point_cloud(map_path)
+    colors = cloud.colors if cloud.colors is not None else np.full((len(cloud), 3), 90, np.uint8)
+    written = []
+    for r, p in zip(results, photos, strict=True):
+        with Image.open(p.path) as im:
+            img = np.asarray(im.convert("RGB"))
+        empty = np.zeros((0, 2))
+        item: dict[str, Any] = {
+            "name": r.image,
+            "image": img,
+            "points2D": empty,
+            "projected": empty,
+        }
+        cam = p.intrinsics.camera
+        if r.registered and cam is not None:
+            camera = cam.to_pycolmap()
+            pose = Pose(np.asarray(r.R), np.asarray(r.t))
+            item["render"] = render_points(cloud.points, colors, pose, camera)
+            item["caption"] = f"map rendered from the estimated pose ({r.inliers} inliers)"
+            if r.inlier_points2D is not None and r.inlier_points3D is not None:
+                pc = (pose.R @ np.asarray(r.inlier_points3D).T).T + pose.t
+                item["points2D"] = np.asarray(r.inlier_points2D, dtype=np.float64)
+                item["projected"] = np.asarray(camera.img_from_cam(pc)).reshape(-1, 2)
+        else:
+            item["render"] = np.full_like(img, 255)
+            item["caption"] = textwrap.fill(f"not registered: {r.reason}", 60)
+        stem = r.image.replace("/", "__").rsplit(".", 1)[0]
+        written.append(localization_figure([item], out / "figures" / f"{stem}.png", title=title))
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    """The ``localize`` command (see the module docstring); returns the exit status."""
+    from descloc.config import load_config_files
+    from descloc.localization import localizers as loc
+
+    root = args.root
+    base = root / "config" / "datasets.yaml"
+    cfg = load_config_files([base, *args.configfile], base_dir=root)
+    name, method = args.dataset, args.method
+    params = cfg.params(name)  # a ConfigError names an unknown dataset
+    d = DatasetPaths(name, base=root)
+    if method == REFINED and not params["refine"]["enabled"]:
+        raise InputError(
+            f"dataset {name!r} has the refinement switched off (refine.enabled); "
+            "use --method descriptor_matcher"
+        )
+    hint = f"snakemake --cores N -- {DatasetPaths(name).poses(method)}"
+    for what, path in required_files(d, params, method, args.figure).items():
+        if not path.exists():
+            raise MissingInputError(
+                f"no {what} of dataset {name!r} at {path}: train the map first ({hint})"
+            )
+    photos = resolve_intrinsics(
+        collect_photos(args.photos, d.images),
+        d,
+        camera=args.camera,
+        focal_factor=args.default_focal_factor,
+    )
+    out = args.out if args.out is not None else d.results / "cli_localize" / method
+    threads = max(int(args.threads), 1)
+
+    t0 = time.perf_counter()
+    located = loc.LOCALIZERS[0] if method == REFINED else method
+    options = {
+        "dataset": name,
+        "method": located,
+        "seed": cfg.seed,
+        **loc.localize_params(params, located),
+    }
+    localizer, opts = _localizer(located, options, d, params, threads)
+    print(
+        f"descloc localize: {name}, {method}: loaded in {time.perf_counter() - t0:.2f} s; "
+        f"{len(photos)} photos",
+        flush=True,
+    )
+    usable = [p for p in photos if p.intrinsics.camera is not None]
+    cameras = {p.name: p.intrinsics.camera.to_pycolmap() for p in usable}  # type: ignore[union-attr]
+    report = None if method == REFINED else (lambda r: print(_line(r), flush=True))
+    done = loc.localize_files(
+        localizer,
+        [(p.name, p.path) for p in usable],
+        camera_of=cameras.__getitem__,
+        options=opts,
+        report=report,
+    )
+    if method == REFINED:
+        done = _refine(done, usable, cameras, params, cfg.seed, d, out, threads)
+    by_name = {r.image: r for r in done}
+    results = []
+    for p in photos:
+        if p.name in by_name:
+            results.append(by_name[p.name])
+        else:
+            r = QueryResult(p.name, False, reason=p.intrinsics.source)
+            print(_line(r), flush=True)
+            results.append(r)
+    write_outputs(out, results, photos)
+    if args.figure:
+        write_figures(out, results, photos, d.map, title=f"{name}: {method}")
+    n = sum(r.registered for r in results)
+    times = [r.seconds for r in results if r.image in by_name]
+    per = f", {np.median(times):.2f} s per photo (median)" if times else ""
+    print(f"descloc localize: {n}/{len(results)} registered{per}; poses in {out / 'poses.csv'}")
+    return 0
+
+
+def _refine(
+    located: list[QueryResult],
+    photos: list[Photo],
+    cameras: dict[str, Any],
+    params: dict[str, Any],
+    seed: int,
+    d: DatasetPaths,
+    out: Path,
+    threads: int,
+) -> list[QueryResult]:
+    """The Descriptor-Matcher's results refined as rule refine_chunk refines a chunk: read
+    back from the table the localizer writes (``out/descriptor_matcher.csv``), so that the
+    refinement starts from the same (written) poses as the rule's."""
+    import cv2
+
+    from descloc.localization.render_match import (
+        load_render_matcher,
+        refine_located,
+        refine_options,
+    )
+    from descloc.localization.results import read_poses, write_results
+
+    settings = refine_options(params["refine"], seed=seed)
+    cv2.setNumThreads(threads)
+    table = write_results(out / "descriptor_matcher.csv", located)
+    rows = read_poses(table, columns=[*POSE_COLUMNS[:9], "seconds"])
+    matcher = load_render_matcher(d.map, d.map_report, settings)
+    paths = {p.name: p.path for p in photos}
+    results = refine_located(
+        matcher, rows, image_of=paths.__getitem__, camera_of=cameras.__getitem__
+    )
+    for r in results:
+        print(_line(r), flush=True)
+    return results
+
+
+__all__ = ["add_parser", "collect_photos", "resolve_intrinsics", "run", "write_outputs"]
