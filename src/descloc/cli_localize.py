@@ -101,11 +101,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--configfile",
         type=Path,
-        nargs="+",
+        action="append",
         default=[],
         metavar="YAML",
-        help="extra configuration files over config/datasets.yaml, as given to "
-        "snakemake (e.g. config/ci.yaml)",
+        help="a configuration file over config/datasets.yaml, as given to snakemake (e.g. "
+        "config/ci.yaml); repeat it for several, the later ones over the earlier",
     )
     p.add_argument(
         "--out",
@@ -390,6 +390,9 @@ def run(args: argparse.Namespace) -> int:
             f"dataset {name!r} has the refinement switched off (refine.enabled); "
             "use --method descriptor_matcher"
         )
+    listed = collect_photos(args.photos, d.images)
+    for _, path in listed:
+        image_size(path)  # an unreadable photo stops the command before anything is loaded
     hint = f"snakemake --cores N -- {DatasetPaths(name).poses(method)}"
     for what, path in required_files(d, params, method, args.figure).items():
         if not path.exists():
@@ -397,10 +400,7 @@ def run(args: argparse.Namespace) -> int:
                 f"no {what} of dataset {name!r} at {path}: train the map first ({hint})"
             )
     photos = resolve_intrinsics(
-        collect_photos(args.photos, d.images),
-        d,
-        camera=args.camera,
-        focal_factor=args.default_focal_factor,
+        listed, d, camera=args.camera, focal_factor=args.default_focal_factor
     )
     out = args.out if args.out is not None else d.results / "cli_localize" / method
     threads = max(int(args.threads), 1)
