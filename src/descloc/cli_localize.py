@@ -298,10 +298,10 @@ def _localizer(method: str, options: dict[str, Any], d: DatasetPaths, params: di
     ), opts
 
 
-def _line(r: QueryResult, extra: str = "") -> str:
+def _line(r: QueryResult) -> str:
     state = "registered" if r.registered else "NOT registered"
     text = f"{r.image}: {state}, {r.inliers} inliers / {r.matches} matches, {r.seconds:.2f} s"
-    return text + extra + (f" ({r.reason})" if r.reason and not r.registered else "")
+    return text + (f" ({r.reason})" if r.reason and not r.registered else "")
 
 
 def centres(results: list[QueryResult]) -> np.ndarray:

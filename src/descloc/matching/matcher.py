@@ -16,6 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from descloc.errors import InputError
 from descloc.matching.forest import CompiledForest
 from descloc.matching.shortlist import CCASpace, Shortlist
 from descloc.utils.io import atomic_path
@@ -420,7 +421,8 @@ def save_matcher(path: Path, matcher: Matcher) -> Path:
 
 
 def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
-    """The saved matcher, with its shortlist set up for the map's 3D descriptors."""
+    """The saved matcher, with its shortlist set up for the map's 3D descriptors; a file of
+    another format version or descriptor size is an InputError naming it."""
     import joblib
 
     path = Path(path)
@@ -429,13 +431,13 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
     d = joblib.load(path)
     version = d.get("meta", {}).get("version") if isinstance(d, dict) else None
     if version != MATCHER_VERSION:
-        raise ValueError(
+        raise InputError(
             f"{path}: matcher format version {version}, but this code reads "
             f"{MATCHER_VERSION} (version 2 stores the shortlist's CCA space as arrays instead "
             "of a scikit-learn CCA object); delete the file and rerun the train_matcher step"
         )
     if desc3d.shape[1] + 128 != d["meta"]["layout"]["dims"]:
-        raise ValueError(
+        raise InputError(
             f"{path}: trained on {d['meta']['layout']['dims'] - 128}-D 3D descriptors, "
             f"got {desc3d.shape[1]}-D"
         )
