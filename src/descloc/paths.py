@@ -68,6 +68,10 @@ class DatasetPaths:
     database = _File("sparse", "database.db")
     unregistered = _File("sparse", "unregistered.txt")
     alignment = _File("sparse", "alignment.json")
+    # align_scan (align.method scan: the sparse model and the MVS cloud in the scan's frame)
+    scan_model = _File("align", "model")
+    scan_fused = _File("align", "fused.ply")
+    scan_alignment = _File("align", "alignment.json")
     # dense_mvs (the workspace is kept between runs) and dense_map
     fused = _File("dense", "fused.ply")
     fused_vis = _File("dense", "fused.ply.vis")
@@ -89,6 +93,12 @@ class DatasetPaths:
     cumulative_plot = _File("plots", "cumulative_errors.png")
     top_view_plot = _File("plots", "top_view.png")
     localization_plot = _File("plots", "localization.png")
+
+    def aligned_model(self, align_method: str) -> Path:
+        """The sparse model in the dataset's frame, which every step after the dense stage
+        reads: rule sparse's (aligned to the ground truth where there is one), or with
+        ``align.method`` scan rule align_scan's."""
+        return self.scan_model if align_method == "scan" else self.model
 
     def download(self, filename: str) -> Path:
         return self.resources / "downloads" / filename

@@ -122,14 +122,36 @@ def ingest_options(wildcards):
     }
 
 
+# what rule sparse reads of the align section (method scan's keys are rule align_scan's)
+ALIGN_GT_KEYS = ("method", "max_error", "max_error_rel", "min_inliers")
+
+
+def align_method(wildcards):
+    return CFG.params(wildcards.dataset)["align"]["method"]
+
+
+def ground_truth_for_alignment(wildcards):
+    """Rule sparse's ground truth: read only to align the model to it (align.method
+    ground_truth); with method scan it is not an input, so it cannot reach the model."""
+    if align_method(wildcards) == "scan":
+        return {}
+    return {"gt_poses": str(DatasetPaths(wildcards.dataset).gt_poses)}
+
+
+def model_input(wildcards):
+    """The sparse model in the dataset's frame, for every step after the dense stage."""
+    return str(DatasetPaths(wildcards.dataset).aligned_model(align_method(wildcards)))
+
+
 def map_input(wildcards):
-    """The cloud the map is built from: the fused MVS cloud or the dataset's scanner.ply."""
+    """The cloud the map is built from: the fused MVS cloud (in the dataset's frame) or the
+    dataset's scanner.ply."""
     d = DatasetPaths(wildcards.dataset)
     if CFG.params(wildcards.dataset)["dense"]["map_source"] == "scanner":
         # ingestion always writes scanner.ply; dataset.json says whether it holds a cloud
         return {"meta": str(d.meta), "scanner": str(d.scanner)}
     return {
-        "cloud": str(d.fused),
+        "cloud": str(d.scan_fused if align_method(wildcards) == "scan" else d.fused),
         "vis": str(d.fused_vis),
         "fused_images": str(d.fused_images),
         "split": str(d.split),
@@ -151,7 +173,7 @@ def localize_input(wildcards):
         "cameras": str(d.cameras),
         "images": str(d.images),
         "meta": str(d.meta),
-        "model": str(d.model),
+        "model": model_input(wildcards),
     }
     if wildcards.method == "descriptor_matcher":
         return {

@@ -38,3 +38,27 @@ rule dense_map:
         options=step_options("dense", keys={"dense": DENSE_MAP_KEYS}),
     script:
         "../scripts/dense_map.py"
+
+
+# align.method scan: the reconstruction registered to the dataset's scan (no ground truth)
+rule align_scan:
+    input:
+        model="results/{dataset}/sparse/model",
+        fused="results/{dataset}/dense/fused.ply",
+        scanner="results/{dataset}/dataset/scanner.ply",
+        meta="results/{dataset}/dataset/dataset.json",
+    output:
+        aligned_model=directory("results/{dataset}/align/model"),
+        aligned_fused="results/{dataset}/align/fused.ply",
+        alignment="results/{dataset}/align/alignment.json",
+    log:
+        "logs/align_scan/{dataset}.log",
+    benchmark:
+        "benchmarks/align_scan/{dataset}.tsv"
+    threads: run_cores
+    resources:
+        mem_mb=8000,
+    params:
+        options=step_options("align", seed=True),
+    script:
+        "../scripts/align_scan.py"

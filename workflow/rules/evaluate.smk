@@ -89,7 +89,7 @@ rule localization_figure:
         cameras="results/{dataset}/dataset/cameras.csv",
         images="results/{dataset}/dataset/images",
         meta="results/{dataset}/dataset/dataset.json",
-        model="results/{dataset}/sparse/model",
+        model=model_input,
     output:
         figure=report(
             "results/{dataset}/plots/localization.png",

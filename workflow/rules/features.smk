@@ -22,7 +22,7 @@ rule features3d:
 rule train_pairs:
     input:
         features=features3d_for_training,
-        model="results/{dataset}/sparse/model",
+        model=model_input,
         database="results/{dataset}/sparse/database.db",
         split="results/{dataset}/dataset/split.csv",
     output:

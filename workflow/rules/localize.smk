@@ -1,6 +1,6 @@
 rule baseline_index:
     input:
-        model="results/{dataset}/sparse/model",
+        model=model_input,
         database="results/{dataset}/sparse/database.db",
         split="results/{dataset}/dataset/split.csv",
     output:
@@ -42,7 +42,7 @@ rule refine_chunk:
         cameras="results/{dataset}/dataset/cameras.csv",
         meta="results/{dataset}/dataset/dataset.json",
         images="results/{dataset}/dataset/images",
-        model="results/{dataset}/sparse/model",
+        model=model_input,
     output:
         chunk="results/{dataset}/localize/descriptor_matcher_refined/chunks/{chunk}.csv",
         inliers="results/{dataset}/localize/descriptor_matcher_refined/chunks/{chunk}.inliers.npz",

@@ -1,8 +1,8 @@
 rule sparse:
     input:
+        unpack(ground_truth_for_alignment),
         split="results/{dataset}/dataset/split.csv",
         cameras="results/{dataset}/dataset/cameras.csv",
-        gt_poses="results/{dataset}/dataset/gt_poses.csv",
         images="results/{dataset}/dataset/images",
         meta="results/{dataset}/dataset/dataset.json",
     output:
@@ -18,6 +18,12 @@ rule sparse:
     resources:
         mem_mb=8000,
     params:
-        options=step_options("sparse", "align", "deterministic", seed=True),
+        options=step_options(
+            "sparse",
+            "align",
+            "deterministic",
+            seed=True,
+            keys={"align": ALIGN_GT_KEYS},
+        ),
     script:
         "../scripts/sparse.py"

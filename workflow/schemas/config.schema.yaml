@@ -77,8 +77,34 @@ $defs:
         type: object
         default: {}
         additionalProperties: false
-        description: Similarity transform of the sparse model into the ground-truth frame (train camera centres only).
+        description: >
+          Similarity transform of the reconstruction into the dataset's frame: from the train
+          camera centres to their ground truth (method ground_truth), or by registering the
+          MVS cloud to the dataset's scan (method scan, rule align_scan; ground truth, where
+          there is any, is then used only for evaluation).
         properties:
+          method:
+            enum: [ground_truth, scan]
+            default: ground_truth
+            description: ground_truth fits the train camera centres to their ground-truth centres (where the dataset has none, COLMAP's frame and units are kept); scan registers the fused MVS cloud to scanner.ply (open3d FPFH + RANSAC with a scale search, then ICP with scale and point to plane).
+          scan_voxel_rel: {type: number, exclusiveMinimum: 0, default: 0.02, description: "Method scan: voxel of the global search (FPFH radius 5 voxels), as a share of the scan's robust extent (RMS distance to its median point, central 90 %)."}
+          scan_scale_range: {type: number, minimum: 1, default: 2.0, description: "Method scan: scales searched from the extent ratio's estimate / range to * range."}
+          scan_scale_steps: {type: integer, minimum: 1, default: 9, description: "Method scan: scales tried in that range, log-spaced."}
+          scan_ransac_iterations: {type: integer, minimum: 1000, default: 100000, description: "Method scan: RANSAC iterations per scale."}
+          scan_min_fitness: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "Method scan: refuse the alignment when less of the MVS cloud than this lies on the scan (within half a search voxel, and within the final threshold after the last ICP)."}
+          scan_min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "Method scan: refuse when less of the scan than this is covered by the aligned MVS cloud (within the final threshold)."}
+          scan_max_ambiguity: {type: number, minimum: 0, maximum: 1, default: 0.9, description: "Method scan: refuse when a different placement scores at least this share of the best one's score."}
+          scan_final_voxel_rel: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.125, description: "Method scan: voxel of the final ICP as a share of the search voxel; its inlier threshold is 2 such voxels."}
+          scan_max_rmse_voxels: {type: number, exclusiveMinimum: 0, default: 1.5, description: "Method scan: refuse when the final inlier RMSE exceeds this many final voxels."}
+          scan_max_points: {type: integer, minimum: 1000, default: 200000, description: "Method scan: each cloud is randomly thinned (seeded) to at most this many points first."}
+          scan_initial:
+            type: [object, "null"]
+            default: null
+            description: >
+              Method scan, when the automatic search fails: a start for the ICP instead of the
+              search, either {scale, rotation_wxyz, translation} of scan_from_model, or
+              {model_points, scan_points}: three or more corresponding [x, y, z] points, in the
+              sparse model's frame and in the scan's.
           max_error: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: RANSAC inlier distance in ground-truth units; null uses max_error_rel.}
           max_error_rel: {type: number, exclusiveMinimum: 0, default: 0.02, description: Inlier distance as a share of the train centres' bounding-box diagonal.}
           min_inliers: {type: integer, minimum: 3, default: 3, description: Fewer inlier centres fail the alignment.}
@@ -274,7 +300,7 @@ $defs:
     required: [format, source]
     properties:
       format:
-        enum: [cambridge, 7scenes, colmap, bundler, strecha, middlebury, folder, synthetic]
+        enum: [cambridge, 7scenes, colmap, bundler, strecha, middlebury, folder, photos, synthetic]
         description: How the files are laid out and what the poses mean (docs/datasets.md).
       description: {type: string, description: Free text shown in logs and reports.}
       source: {$ref: "#/$defs/source"}

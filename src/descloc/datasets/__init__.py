@@ -24,6 +24,7 @@ FORMATS: dict[str, str] = {
     "strecha": "strecha",  # Strecha et al. 2008 (.camera files)
     "middlebury": "middlebury",  # Middlebury multi-view stereo (*_par.txt)
     "folder": "folder",  # a plain folder of images, no ground truth
+    "photos": "photos",  # your photos (photos/, optional photos/queries/) and your scan
     "synthetic": "synthetic_scene",  # the embedded synthetic scene, rendered by this workflow
 }
 

@@ -262,3 +262,47 @@ def write_ply(path: Path, cloud: PointCloud) -> Path:
         fh.write(vertices.tobytes())
     log.info("wrote %d points to %s", len(cloud), path)
     return path
+
+
+def write_point_cloud(path: Path, cloud: PointCloud) -> Path:
+    """Write ``cloud`` atomically in the format of ``path``'s suffix: PLY (:func:`write_ply`),
+    LAS/LAZ (laspy: point format 2 with 16-bit RGB, or 0 without colours, 0.1 mm scale) or E57
+    (pye57: one scan with Cartesian coordinates and 8-bit colours)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if len(cloud) == 0:
+        raise ValueError(f"refusing to write an empty point cloud to {path}")
+    if suffix == ".ply":
+        return write_ply(path, cloud)
+    if suffix in LAS_SUFFIXES:
+        laspy = _import_optional("laspy", "laspy", "LAS/LAZ")
+        header = laspy.LasHeader(point_format=2 if cloud.colors is not None else 0, version="1.2")
+        header.offsets = np.floor(cloud.points.min(axis=0))
+        header.scales = np.full(3, 1e-4)
+        las = laspy.LasData(header)
+        las.x, las.y, las.z = cloud.points.T
+        if cloud.colors is not None:
+            rgb16 = cloud.colors.astype(np.uint16) * 257  # 0..255 -> 0..65535
+            las.red, las.green, las.blue = rgb16.T
+        with atomic_path(path) as tmp:
+            las.write(str(tmp), do_compress=suffix == ".laz")
+    elif suffix in E57_SUFFIXES:
+        pye57 = _import_optional("pye57", "pye57", "E57")
+        data = {
+            "cartesianX": cloud.points[:, 0],
+            "cartesianY": cloud.points[:, 1],
+            "cartesianZ": cloud.points[:, 2],
+        }
+        if cloud.colors is not None:
+            for i, name in enumerate(("colorRed", "colorGreen", "colorBlue")):
+                data[name] = np.ascontiguousarray(cloud.colors[:, i])
+        with atomic_path(path) as tmp:
+            e57 = pye57.E57(str(tmp), mode="w")
+            try:
+                e57.write_scan_raw(data)
+            finally:
+                e57.close()
+    else:
+        raise ValueError(f"{path}: cannot write {suffix} (one of .ply, .las, .laz, .e57)")
+    log.info("wrote %d points to %s", len(cloud), path)
+    return path

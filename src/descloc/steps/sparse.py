@@ -45,19 +45,21 @@ def main(
     *,
     split: PathLike,
     cameras: PathLike,
-    gt_poses: PathLike,
     meta: PathLike,
     images: PathLike,
     model: PathLike,
     database: PathLike,
     unregistered: PathLike,
     alignment: PathLike,
+    gt_poses: PathLike | None = None,
     threads: int = 1,
     log: PathLike | None = None,
 ) -> dict[str, Any]:
     """SfM of the normalised dataset: ``split`` (split.csv), ``cameras`` (cameras.csv, used
-    where ``meta`` says the dataset has intrinsics), ``gt_poses`` (used where ``meta`` says
-    it has ground truth) and the ``images`` folder. Writes ``model`` (COLMAP binary folder),
+    where ``meta`` says the dataset has intrinsics), ``gt_poses`` (given, and used where
+    ``meta`` says it has ground truth, only with ``align.method`` ground_truth: with method
+    scan rule align_scan aligns the model and no ground truth is read) and the ``images``
+    folder. Writes ``model`` (COLMAP binary folder),
     ``database`` (the features the model's tracks refer to), ``unregistered`` (one name per
     line) and ``alignment`` (the report, returned). Options: ``dataset``, ``seed`` and the
     config sections ``sparse``, ``align`` and ``deterministic``."""
@@ -105,7 +107,16 @@ def main(
             "points3D": rec.num_points3D(),
             "mean_reprojection_error": rec.compute_mean_reprojection_error(),
         }
-        if has_file(info, "gt_poses"):
+        if options["align"]["method"] == "scan":
+            report = {
+                "aligned": False,
+                "reason": "align.method scan: rule align_scan registers the model to the "
+                "scan (align/alignment.json); no ground truth is read",
+                **summary,
+            }
+        elif has_file(info, "gt_poses"):
+            if gt_poses is None:
+                raise ValueError("align.method ground_truth needs gt_poses=")
             report = align_to_ground_truth(
                 rec, read_gt_poses(gt_poses), train=train, options=opts.align
             )

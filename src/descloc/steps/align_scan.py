@@ -1,0 +1,120 @@
+"""Rule ``align_scan`` (``align.method: scan``): the reconstruction registered to the dataset's
+scan without ground-truth poses. The fused MVS cloud (COLMAP's frame and units) is registered
+to ``scanner.ply`` (metres) by a similarity (:mod:`descloc.pointcloud.registration`: open3d
+FPFH + RANSAC over a scale search, then ICP with scale and point to plane); the sparse model
+and the MVS cloud are written in the scan's frame, and every later step reads them from
+``results/{dataset}/align/``. A poor or ambiguous registration stops the run with the check
+that failed; ``alignment.json`` is written only for an accepted one."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pycolmap
+
+from descloc.datasets.base import has_file, read_meta
+from descloc.errors import InputError
+from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply
+from descloc.pointcloud.registration import (
+    RegistrationError,
+    RegistrationOptions,
+    register_similarity,
+)
+from descloc.steps.sparse import _write_model_atomically
+from descloc.utils.io import write_json
+from descloc.utils.logs import job_logging
+
+PathLike = str | os.PathLike[str]
+logger = logging.getLogger(__name__)
+
+
+def _registration_options(align: Mapping[str, Any], *, seed: int) -> RegistrationOptions:
+    """RegistrationOptions from the config section ``align`` (its ``scan_*`` keys)."""
+    return RegistrationOptions(
+        voxel_rel=float(align["scan_voxel_rel"]),
+        scale_range=float(align["scan_scale_range"]),
+        scale_steps=int(align["scan_scale_steps"]),
+        ransac_iterations=int(align["scan_ransac_iterations"]),
+        min_fitness=float(align["scan_min_fitness"]),
+        min_overlap=float(align["scan_min_overlap"]),
+        max_ambiguity=float(align["scan_max_ambiguity"]),
+        final_voxel_rel=float(align["scan_final_voxel_rel"]),
+        max_rmse_voxels=float(align["scan_max_rmse_voxels"]),
+        max_points=int(align["scan_max_points"]),
+        initial=align.get("scan_initial"),
+        seed=seed,
+    )
+
+
+def main(
+    options: Mapping[str, Any],
+    *,
+    model: PathLike,
+    fused: PathLike,
+    scanner: PathLike,
+    meta: PathLike,
+    aligned_model: PathLike,
+    aligned_fused: PathLike,
+    alignment: PathLike,
+    threads: int = 1,
+    log: PathLike | None = None,
+) -> dict[str, Any]:
+    """Register ``fused`` (the MVS cloud of the sparse ``model``) to ``scanner`` and write
+    ``aligned_model``, ``aligned_fused`` and the report ``alignment``. ``meta`` must say the
+    dataset has a scan. Options: ``dataset``, ``seed``, ``align`` (the section)."""
+    dataset = options["dataset"]
+    with job_logging(log, step="align_scan", dataset=dataset):
+        if not has_file(read_meta(meta), "scanner"):
+            raise InputError(
+                f"Dataset {dataset!r}: align.method scan needs a scan, and {meta} says the "
+                "dataset has none (a scan.* file in the dataset folder, or its `scanner:` key)"
+            )
+        settings = _registration_options(options["align"], seed=int(options["seed"]))
+        cloud = read_point_cloud(Path(fused))
+        scan = read_point_cloud(Path(scanner))
+        logger.info(
+            "%s: registering the MVS cloud (%d points) to the scan (%d points)",
+            dataset, len(cloud), len(scan),
+        )  # fmt: skip
+        try:
+            reg = register_similarity(cloud.points, scan.points, settings)
+        except RegistrationError as err:
+            raise InputError(
+                f"Dataset {dataset!r}: the MVS cloud {fused} could not be registered to the "
+                f"scan {scanner}: {err}. Give align.scan_initial (a start, or three or more "
+                "corresponding points) in the dataset's overrides, or check that the scan "
+                "shows what the photos show"
+            ) from None
+        rec = pycolmap.Reconstruction(str(model))
+        sim = pycolmap.Sim3d(
+            reg.scale, pycolmap.Rotation3d(reg.rotation), np.asarray(reg.translation)
+        )
+        rec.transform(sim)
+        write_ply(Path(aligned_fused), PointCloud(reg.apply(cloud.points), cloud.colors))
+        _write_model_atomically(rec, Path(aligned_model))
+        quat = sim.rotation.quat  # x, y, z, w
+        report = {
+            "aligned": True,
+            "method": "scan",
+            "scale": reg.scale,
+            "rotation_wxyz": [float(quat[3]), *(float(v) for v in quat[:3])],
+            "translation": [float(v) for v in reg.translation],
+            "fitness": reg.fitness,
+            "inlier_rmse": reg.inlier_rmse,
+            "overlap": reg.overlap,
+            "threshold": reg.threshold,
+            "registered": sum(1 for im in rec.images.values() if im.has_pose),
+            "images": rec.num_images(),
+            "registration": reg.report,
+        }
+        logger.info(
+            "%s: aligned to the scan: scale %.6g, fitness %.3f, inlier RMSE %.3g, overlap %.3f",
+            dataset, reg.scale, reg.fitness, reg.inlier_rmse, reg.overlap,
+        )  # fmt: skip
+        write_json(alignment, report)
+    return report

@@ -1,0 +1,6 @@
+"""Rule align_scan: its step's main, given the rule's named inputs and outputs."""
+
+from descloc.steps.align_scan import main
+
+sm = snakemake  # noqa: F821  (injected by Snakemake)
+main(sm.params.options, **sm.input, **sm.output, threads=sm.threads, log=sm.log[0])
