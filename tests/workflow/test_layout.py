@@ -189,6 +189,10 @@ def test_the_paths_module_is_the_rules_layout() -> None:
         poses=d.poses("{method}"),
         details=d.details("{method}"),
     )
+    # the model in the dataset's frame is one of two of the paths above, by align.method
+    assert d.aligned_model("scan") == d.scan_model
+    assert d.aligned_model("ground_truth") == d.model
+    patterns["aligned_model"] = d.aligned_model("scan")
     methods = {n for n, v in vars(DatasetPaths).items() if callable(v) and n[0] != "_"}
     assert methods <= set(patterns), "a path that takes arguments must be listed above"
     missing = {n: str(p) for n, p in patterns.items() if str(p) not in written}
