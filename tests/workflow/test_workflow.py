@@ -311,3 +311,35 @@ def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
                 reads[rule] = line
         for rule in ("evaluate", "plots", "localization_figure"):
             assert (refined in reads[rule]) is want, (rule, want)
+
+
+def test_align_method_scan_keeps_the_ground_truth_out_of_the_model(tmp_path):
+    """align.method scan: rule sparse does not take gt_poses.csv, rule align_scan registers
+    the MVS cloud to the scan, and every step after the dense stage reads align/model (the map
+    from the scan); with the default, sparse reads the ground truth and align_scan is absent."""
+    scan = tmp_path / "scan.yaml"
+    scan.write_text(
+        yaml.safe_dump(
+            {"datasets": {"synthetic_ci": {"overrides": {
+                "align": {"method": "scan"}, "dense": {"map_source": "scanner"}}}}}
+        )
+    )  # fmt: skip
+    base = ["-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
+            str(REPO / "config/ci.yaml")]  # fmt: skip
+    for extra, want in (([str(scan)], True), ([], False)):
+        proc = snakemake(*base, *extra, "--directory", str(tmp_path / "w"), "--",
+                         "results/synthetic_ci/table.csv")  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        reads: dict[str, str] = {}
+        rule = None
+        for line in proc.stdout.splitlines():
+            if line.startswith(("rule ", "localrule ")):
+                rule = line.split()[1].rstrip(":")
+            elif line.strip().startswith("input:") and rule:
+                reads[rule] = line
+        assert ("align_scan" in reads) is want
+        assert ("results/synthetic_ci/dataset/gt_poses.csv" in reads["sparse"]) is not want
+        model = "results/synthetic_ci/align/model" if want else "results/synthetic_ci/sparse/model"
+        for rule in ("train_pairs", "baseline_index", "localize_chunk", "refine_chunk"):
+            assert model in reads[rule], (rule, want)
+        assert "results/synthetic_ci/dataset/gt_poses.csv" in reads["evaluate"]  # evaluation

@@ -91,8 +91,8 @@ $defs:
           scan_scale_range: {type: number, minimum: 1, default: 2.0, description: "Method scan: scales searched from the extent ratio's estimate / range to * range."}
           scan_scale_steps: {type: integer, minimum: 1, default: 9, description: "Method scan: scales tried in that range, log-spaced."}
           scan_ransac_iterations: {type: integer, minimum: 1000, default: 100000, description: "Method scan: RANSAC iterations per scale."}
-          scan_min_fitness: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "Method scan: refuse the alignment when less of the MVS cloud than this lies on the scan (within half a search voxel, and within the final threshold after the last ICP)."}
-          scan_min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "Method scan: refuse when less of the scan than this is covered by the aligned MVS cloud (within the final threshold)."}
+          scan_min_fitness: {type: number, minimum: 0, maximum: 1, default: 0.2, description: "Method scan: refuse the alignment when less of the MVS cloud than this lies on the scan (within half a search voxel, before and after the final ICP). A scan that covers only part of the photos' view lowers it."}
+          scan_min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "Method scan: refuse when less of the scan than this is covered by the aligned MVS cloud (within the final threshold)."}
           scan_max_ambiguity: {type: number, minimum: 0, maximum: 1, default: 0.9, description: "Method scan: refuse when a different placement scores at least this share of the best one's score."}
           scan_final_voxel_rel: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.125, description: "Method scan: voxel of the final ICP as a share of the search voxel; its inlier threshold is 2 such voxels."}
           scan_max_rmse_voxels: {type: number, exclusiveMinimum: 0, default: 1.5, description: "Method scan: refuse when the final inlier RMSE exceeds this many final voxels."}

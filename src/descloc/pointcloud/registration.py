@@ -43,8 +43,8 @@ class RegistrationOptions:
     scale_steps: int = 9  # ... this many, log-spaced
     ransac_iterations: int = 100_000
     ransac_confidence: float = 0.999
-    min_fitness: float = 0.3  # share of the source within half a voxel of the scan after ICP
-    min_overlap: float = 0.1  # share of the scan within the final threshold of the model cloud
+    min_fitness: float = 0.2  # share of the source within half a voxel of the scan after ICP
+    min_overlap: float = 0.05  # share of the scan within the final threshold of the model cloud
     max_rmse_voxels: float = 1.5  # inlier RMSE at the final voxel, in final voxels
     max_ambiguity: float = 0.9  # a second hypothesis this close in fitness, elsewhere: refuse
     distinct_voxels: float = 5.0  # ... "elsewhere": source points moved by more than this
@@ -196,6 +196,7 @@ def register_similarity(
     src_pc = _cloud(src)
     src_down_unit = src_pc.voxel_down_sample(voxel / (extent / _robust_extent(src)) * 0.5)
     s0 = extent / _robust_extent(src)
+    tgt_fine = tgt_pc.voxel_down_sample(fine)  # scores and the final ICP: the scan's detail
     hypotheses: list[dict[str, Any]] = []
     icp_steps = [3 * voxel, 1.5 * voxel, 0.75 * voxel]
     if options.initial is not None:
@@ -236,8 +237,8 @@ def register_similarity(
         # onto a small patch of the scan (scaled ICP's degenerate solution)
         T = np.asarray(h["icp"].transformation)
         moved = _cloud(np.asarray(src_down_unit.points) @ T[:3, :3].T + T[:3, 3])
-        h["fitness"] = float(reg.evaluate_registration(moved, tgt_down, 0.5 * voxel).fitness)
-        h["overlap"] = float(reg.evaluate_registration(tgt_down, moved, 0.5 * voxel).fitness)
+        h["fitness"] = float(reg.evaluate_registration(moved, tgt_fine, 0.5 * voxel).fitness)
+        h["overlap"] = float(reg.evaluate_registration(tgt_fine, moved, 0.5 * voxel).fitness)
         h["score"] = float(np.sqrt(h["fitness"] * h["overlap"]))
     if not hypotheses:
         raise RegistrationError("no hypothesis: the model cloud is too sparse at the voxel size")
@@ -255,7 +256,6 @@ def register_similarity(
             break
     # final: finer voxel, scaled point-to-point then point-to-plane (rigid)
     src_fine = src_pc.voxel_down_sample(fine / _similarity(T_best)[0])
-    tgt_fine = tgt_pc.voxel_down_sample(fine)
     tgt_fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * fine, max_nn=30))
     res = _icp_scaled(src_fine, tgt_fine, T_best, [1.5 * voxel, 4 * fine, 2 * fine])
     res = reg.registration_icp(
@@ -307,10 +307,14 @@ def register_similarity(
             f"inlier RMSE {fit.inlier_rmse:.3g} exceeds {options.max_rmse_voxels:g} final "
             f"voxels ({options.max_rmse_voxels * fine:.3g})"
         )
-    if fit.fitness < options.min_fitness:
+    final = float(
+        reg.evaluate_registration(_cloud(src @ (scale * R).T + t), tgt_fine, 0.5 * voxel).fitness
+    )
+    report["fitness_half_voxel"] = final
+    if final < options.min_fitness:
         problems.append(
-            f"after the final ICP only {fit.fitness:.0%} of the model cloud lies within "
-            f"{threshold:.3g} of the scan (at least {options.min_fitness:.0%} needed)"
+            f"after the final ICP only {final:.0%} of the model cloud lies within "
+            f"{0.5 * voxel:.3g} of the scan (at least {options.min_fitness:.0%} needed)"
         )
     if back.fitness < options.min_overlap:
         problems.append(

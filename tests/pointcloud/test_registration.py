@@ -1,0 +1,95 @@
+"""Similarity registration of a reconstruction's cloud to a scan (open3d FPFH + RANSAC over a
+scale search, ICP): the true similarity is recovered, and a scan that does not determine it
+is refused, never answered with a wrong frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fixtures.corner_cloud import corner_cloud
+from scipy.spatial.transform import Rotation
+
+from descloc.pointcloud.registration import (
+    RegistrationError,
+    RegistrationOptions,
+    register_similarity,
+)
+
+pytestmark = pytest.mark.slow
+
+SCALE = 0.137  # model units per metre: the reconstruction's arbitrary scale
+ROTATION = Rotation.from_euler("zyx", [47.0, -20.0, 115.0], degrees=True).as_matrix()
+SHIFT = np.array([3.0, -7.0, 2.0])
+OPTIONS = RegistrationOptions(max_points=60_000, scale_steps=7, seed=0)
+
+
+@pytest.fixture(scope="module")
+def clouds() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(scan in metres, the same surfaces sampled again with 1 cm noise, that in model units)."""
+    scan = corner_cloud(60_000, seed=0)
+    mvs = corner_cloud(40_000, seed=1)
+    mvs = mvs + np.random.default_rng(2).normal(0.0, 0.01, mvs.shape)
+    return scan, mvs, SCALE * mvs @ ROTATION.T + SHIFT
+
+
+def _errors(result, model: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(result.apply(model) - truth, axis=1)
+
+
+def test_the_true_similarity_is_recovered(clouds) -> None:
+    scan, mvs, model = clouds
+    result = register_similarity(model, scan, OPTIONS)
+    assert result.scale * SCALE == pytest.approx(1.0, abs=0.005)  # scale within 0.5 %
+    assert np.median(_errors(result, model, mvs)) < 0.01
+    np.testing.assert_allclose(result.rotation, ROTATION.T, atol=2e-3)
+    assert result.report["problems"] == [] and result.fitness > 0 and result.overlap > 0
+
+
+def test_a_partly_overlapping_scan_is_aligned_right_or_refused(clouds) -> None:
+    """Cropped to 70 % of the scene the scan still fixes the frame; cropped to half, a shrunk
+    model laid on the ground covers it as well as the true placement, and that is refused
+    as ambiguous rather than guessed."""
+    scan, mvs, model = clouds
+    x = scan[:, 0]
+    result = register_similarity(model, scan[x < np.quantile(x, 0.7)], OPTIONS)
+    assert result.scale * SCALE == pytest.approx(1.0, abs=0.005)
+    assert np.median(_errors(result, model, mvs)) < 0.01
+    with pytest.raises(RegistrationError, match="ambiguous"):
+        register_similarity(model, scan[x < np.median(x)], OPTIONS)
+
+
+def test_corresponding_points_replace_the_search(clouds) -> None:
+    """Where the search is ambiguous (the half scan), three corresponding points (a pillar's
+    foot, a box corner, a facade corner) start the ICP and give the right frame."""
+    scan, mvs, model = clouds
+    x = scan[:, 0]
+    picked = np.array([[6.0, 5.0, 0.0], [2.0, 9.0, 0.0], [0.0, 0.0, 6.0]])
+    noisy = picked + np.random.default_rng(3).normal(0, 0.05, picked.shape)  # by hand: 5 cm
+    initial = {
+        "model_points": (SCALE * noisy @ ROTATION.T + SHIFT).tolist(),
+        "scan_points": picked.tolist(),
+    }
+    options = RegistrationOptions(**{**OPTIONS.__dict__, "initial": initial})
+    result = register_similarity(model, scan[x < np.median(x)], options)
+    assert result.report["start"] == "initial"
+    assert result.scale * SCALE == pytest.approx(1.0, abs=0.005)
+    assert np.median(_errors(result, model, mvs)) < 0.01
+
+
+def test_a_scan_of_something_else_is_refused(clouds) -> None:
+    _, _, model = clouds
+    rng = np.random.default_rng(4)
+    blob = rng.normal(size=(30_000, 3))
+    blob = 5.0 * blob / np.linalg.norm(blob, axis=1, keepdims=True)  # a 5 m sphere
+    with pytest.raises(RegistrationError) as err:
+        register_similarity(model, blob, RegistrationOptions(max_points=60_000, scale_steps=3))
+    assert err.value.report["problems"]  # type: ignore[attr-defined]
+
+
+def test_bad_initial_points_are_one_clear_error(clouds) -> None:
+    scan, _, model = clouds
+    options = RegistrationOptions(
+        **{**OPTIONS.__dict__, "initial": {"model_points": [[0, 0, 0]], "scan_points": [[1, 1, 1]]}}
+    )
+    with pytest.raises(RegistrationError, match="at least 3"):
+        register_similarity(model, scan, options)
