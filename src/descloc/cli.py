@@ -51,6 +51,13 @@ def summary(root: Path, names: list[str] | None = None) -> int:
             if a["aligned"]:
                 line += f"; aligned, train centres {a['train']['position_median']:.4g} median"
             print(line + ")")
+        if d.scan_alignment.is_file():
+            a = json.loads(d.scan_alignment.read_text())
+            print(
+                f"{name}: registered to the scan, model at {d.scan_model} (scale "
+                f"{a['scale']:.6g}, fitness {a['fitness']:.3f}, inlier RMSE "
+                f"{a['inlier_rmse']:.4g}, overlap {a['overlap']:.3f})"
+            )
         if d.map_report.is_file():
             m = json.loads(d.map_report.read_text())
             print(f"{name}: map at {d.map} ({m['points']} points)")
