@@ -72,19 +72,21 @@ def main() -> None:
 
     sift = SiftExtractor(opts.sift)
     feats = sift.extract(sift.read(out.images / queries[0]))
-    length = max(1, min(opts.pair_budget // len(feats), len(f)))
+    # the keypoints queries are matched against (the shortlist's indices refer to these)
+    searched = f.descriptors if matcher.searched is None else f.descriptors[matcher.searched]
+    length = max(1, min(opts.pair_budget // len(feats), len(searched)))
     cand = matcher.shortlist.candidates(feats.descriptors, length)
     t_cf, t_sk = [], []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        got = matcher.score_candidates(f.descriptors, feats.descriptors, cand, threads=args.threads)
+        got = matcher.score_candidates(searched, feats.descriptors, cand, threads=args.threads)
         t_cf.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         want = np.empty(cand.size, np.float32)
         flat = cand.reshape(-1)
         for a in range(0, flat.size, 65_536):  # row chunks, as the scoring did before
             i = np.arange(a, min(a + 65_536, flat.size))
-            want[i] = matcher.score(f.descriptors[flat[i]], feats.descriptors[i // length])
+            want[i] = matcher.score(searched[flat[i]], feats.descriptors[i // length])
         t_sk.append(time.perf_counter() - t0)
     cf, sk = statistics.median(t_cf), statistics.median(t_sk)
     print(f"  forest on {cand.size} pairs ({queries[0]}): compiled {cf:.2f} s, scikit-learn "
@@ -92,16 +94,16 @@ def main() -> None:
           f"{np.abs(got.reshape(-1) - want).max():.1e}")  # fmt: skip
     # exhaustive scoring at equal forest settings (the compiled forest), on a subset of features
     d2 = feats.descriptors[: args.exhaustive_features]
-    every = np.broadcast_to(np.arange(len(f)), (len(d2), len(f)))
+    every = np.broadcast_to(np.arange(len(searched)), (len(d2), len(searched)))
     times = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        matcher.score_candidates(f.descriptors, d2, every, threads=args.threads)
+        matcher.score_candidates(searched, d2, every, threads=args.threads)
         times.append(time.perf_counter() - t0)
-    ex_pair = statistics.median(times) / (len(d2) * len(f))
-    ex_query = ex_pair * len(feats) * len(f)
+    ex_pair = statistics.median(times) / (len(d2) * len(searched))
+    ex_query = ex_pair * len(feats) * len(searched)
     print(f"  exhaustive scoring: {1e6 * ex_pair:.3f} us/pair -> {ex_query:.0f} s for one query "
-          f"({len(feats)} features x {len(f)} keypoints, extrapolated from {len(d2)} features); "
+          f"({len(feats)} features x {len(searched)} keypoints, from {len(d2)} features); "
           f"shortlist forest {per_pair * pairs:.2f} s, ratio shortlist/exhaustive "
           f"{per_pair * pairs / ex_query:.4f}")  # fmt: skip
 

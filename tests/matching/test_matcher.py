@@ -105,3 +105,32 @@ def test_bad_options_and_pairs() -> None:
     pairs["label"][:] = 1
     with pytest.raises(ValueError, match="positives and negatives"):
         train_matcher(desc3d=d3, pairs=pairs, options=MatcherOptions(grid=SMALL_GRID))
+
+
+def test_queries_search_only_the_keypoints_it_was_trained_on(tmp_path: Path) -> None:
+    """search_keypoints trained (the default): the shortlist holds only the 3D keypoints with
+    a positive training pair (a scan's unphotographed keypoints only distract), and keeps
+    them through save/load; the localizer matches against those same keypoints. all: every
+    keypoint."""
+    from descloc.localization.localizers import DescriptorMatcherLocalizer, LocalizeOptions
+
+    d3, pairs, _ = toy_pairs()
+    unseen = np.isin(pairs["kp_index"], np.arange(100)) & (pairs["label"] == 1)
+    pairs = {k: np.asarray(v)[~unseen] for k, v in pairs.items()}  # keypoints 0-99: no photo
+    matcher, report = train_matcher(
+        desc3d=d3, pairs=pairs, options=MatcherOptions(grid=SMALL_GRID, seed=1)
+    )
+    np.testing.assert_array_equal(matcher.searched, np.arange(100, 600))
+    assert report["searched_keypoints"] == {"rule": "trained", "count": 500, "of": 600}
+    back = load_matcher(save_matcher(tmp_path / "m.joblib", matcher), d3)
+    np.testing.assert_array_equal(back.searched, np.arange(100, 600))
+    assert back.shortlist.candidates(d3[:5, :1].repeat(128, 1), 500).max() < 500
+    points = np.arange(600 * 3, dtype=float).reshape(600, 3)
+    loc = DescriptorMatcherLocalizer(back, points, d3, LocalizeOptions())
+    np.testing.assert_array_equal(loc.points3D, points[100:])
+    np.testing.assert_array_equal(loc.desc3d, d3[100:].astype(np.float32))
+    every, _ = train_matcher(
+        desc3d=d3, pairs=pairs,
+        options=MatcherOptions(grid=SMALL_GRID, seed=1, search_keypoints="all"),
+    )  # fmt: skip
+    np.testing.assert_array_equal(every.searched, np.arange(600))

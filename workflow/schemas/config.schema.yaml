@@ -193,6 +193,10 @@ $defs:
         description: The Descriptor-Matcher (descloc.matching.matcher.MatcherOptions) and its candidate shortlist.
         properties:
           validation_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.15, description: Held-out share of the 3D keypoints (validation grouped by 3D keypoint).}
+          search_keypoints:
+            enum: [trained, all]
+            default: trained
+            description: The 3D keypoints a query's SIFT is matched against. trained, those with at least one positive training pair (what the forest learnt from the photos; a scanner's map has many the photos never show, which only distract); all, every keypoint of the map.
           grid:
             type: object
             default: {n_estimators: [32, 64], max_depth: [12, 24], min_samples_leaf: [4], max_features: [sqrt]}

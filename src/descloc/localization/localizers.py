@@ -90,8 +90,10 @@ class DescriptorMatcherLocalizer:
     def __init__(self, matcher: Matcher, points3D: np.ndarray, desc3d: np.ndarray,
                  options: LocalizeOptions) -> None:  # fmt: skip
         self.matcher = matcher
-        self.points3D = np.asarray(points3D, dtype=np.float64)
-        self.desc3d = np.asarray(desc3d, dtype=np.float32)
+        searched = getattr(matcher, "searched", None)  # what its shortlist holds
+        keep = slice(None) if searched is None else searched
+        self.points3D = np.asarray(points3D, dtype=np.float64)[keep]
+        self.desc3d = np.asarray(desc3d, dtype=np.float32)[keep]
         self.options = options
 
     def warm_up(self) -> None:

@@ -23,7 +23,8 @@ from descloc.utils.io import atomic_path
 
 logger = logging.getLogger(__name__)
 
-MATCHER_VERSION = 2  # 2: the shortlist's CCA space is stored as arrays, not a CCA object
+MATCHER_VERSION = 3  # 2: the shortlist's CCA space as arrays, not a CCA object; 3: the
+# indices of the 3D keypoints a query is matched against (``searched``)
 RECALL_LENGTHS = (5, 10, 25, 50, 100, 200, 400, 800)
 TOP1_TOLERANCE = 0.01
 
@@ -52,12 +53,17 @@ class MatcherOptions:
     shortlist_fit_pairs: int = 20_000  # positive pairs the CCA is fitted on
     shortlist_length: int | Literal["auto"] = "auto"  # candidates per 2D descriptor
     shortlist_max_length: int = 200  # auto never exceeds this (forest cost per query)
+    # the 3D keypoints queries are matched against: "trained", those with a positive training
+    # pair (the forest has learnt what they look like from the photos), or "all" of the map's
+    search_keypoints: Literal["trained", "all"] = "trained"
     num_threads: int = 2
     seed: int = 0
 
     def __post_init__(self) -> None:
         if not 0 < self.validation_fraction < 1:
             raise ValueError("matcher.validation_fraction must lie in (0, 1)")
+        if self.search_keypoints not in ("trained", "all"):
+            raise ValueError(f"Unknown matcher.search_keypoints: {self.search_keypoints!r}")
         if self.shortlist not in ("cca", "exhaustive"):
             raise ValueError(f"Unknown shortlist: {self.shortlist!r}")
         if self.shortlist_length != "auto" and int(self.shortlist_length) < 1:
@@ -88,6 +94,9 @@ class Matcher:
     shortlist: Shortlist
     threshold: float
     meta: dict[str, Any]
+    # indices into the map's 3D keypoints that queries are matched against (the shortlist
+    # holds exactly these, in this order); None: all of them
+    searched: np.ndarray | None = None
 
     def score(self, desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
         """Forest probability that each (3D, 2D) pair is a match (scikit-learn, row by row)."""
@@ -395,7 +404,17 @@ def train_matcher(
             "scikit-learn": sklearn.__version__,
         },
     }
-    matcher = Matcher(forest, Shortlist(space, desc3d, length), best["threshold"], meta)
+    searched = (
+        np.unique(kp[label == 1])
+        if options.search_keypoints == "trained"
+        else np.arange(len(desc3d), dtype=np.int64)
+    )
+    meta["searched_keypoints"] = {"rule": options.search_keypoints, "count": int(searched.size),
+                                  "of": int(len(desc3d))}  # fmt: skip
+    report["searched_keypoints"] = meta["searched_keypoints"]
+    matcher = Matcher(
+        forest, Shortlist(space, desc3d[searched], length), best["threshold"], meta, searched
+    )
     return matcher, report
 
 
@@ -413,6 +432,7 @@ def save_matcher(path: Path, matcher: Matcher) -> Path:
                 "length": matcher.shortlist.length,
                 "threshold": matcher.threshold,
                 "meta": matcher.meta,
+                "searched": matcher.searched,
             },
             tmp,
             compress=3,
@@ -433,8 +453,8 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
     if version != MATCHER_VERSION:
         raise InputError(
             f"{path}: matcher format version {version}, but this code reads "
-            f"{MATCHER_VERSION} (version 2 stores the shortlist's CCA space as arrays instead "
-            "of a scikit-learn CCA object); delete the file and rerun the train_matcher step"
+            f"{MATCHER_VERSION} (version 3 stores the 3D keypoints queries are matched "
+            "against); delete the file and rerun the train_matcher step"
         )
     if desc3d.shape[1] + 128 != d["meta"]["layout"]["dims"]:
         raise InputError(
@@ -442,7 +462,13 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
             f"got {desc3d.shape[1]}-D"
         )
     space = None if d["shortlist"] is None else CCASpace(**d["shortlist"])
-    return Matcher(d["forest"], Shortlist(space, desc3d, d["length"]), d["threshold"], d["meta"])
+    searched = d["searched"]
+    if searched is not None and (searched.size and searched.max() >= len(desc3d)):
+        raise InputError(
+            f"{path}: trained on a map with more 3D keypoints than the {len(desc3d)} given"
+        )
+    shortlist = Shortlist(space, desc3d if searched is None else desc3d[searched], d["length"])
+    return Matcher(d["forest"], shortlist, d["threshold"], d["meta"], searched)
 
 
 def matcher_options(params: Mapping[str, Any], *, seed: int, threads: int) -> MatcherOptions:
