@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import TypeVar
 
 from descloc.datasets.base import DatasetRecords, ImageRecord, read_cameras, read_gt_poses
 from descloc.datasets.folder import list_images, require_dir
@@ -31,6 +32,7 @@ from descloc.pointcloud.formats import SUPPORTED_SUFFIXES
 logger = logging.getLogger(__name__)
 
 QUERY_FOLDER = "queries"
+T = TypeVar("T")
 
 
 def find_scan(root: Path) -> Path | None:
@@ -42,6 +44,14 @@ def find_scan(root: Path) -> Path | None:
             "name it with the dataset's `scanner:` key"
         )
     return found[0] if found else None
+
+
+def _per_photo(table: dict[str, T], path: Path, names: set[str], photos: Path) -> dict[str, T]:
+    """``table`` (read from ``path``), refused where it names a photo not in ``photos``."""
+    unknown = sorted(set(table) - names)
+    if unknown:
+        raise InputError(f"{path}: image {unknown[0]!r} is not in {photos}")
+    return table
 
 
 def read(root: Path) -> DatasetRecords:
@@ -68,10 +78,7 @@ def read(root: Path) -> DatasetRecords:
 
     cameras_path = root / "cameras.csv"
     if cameras_path.is_file():
-        known = read_cameras(cameras_path)
-        unknown = sorted(set(known) - names)
-        if unknown:
-            raise InputError(f"{cameras_path}: image {unknown[0]!r} is not in {photos}")
+        known = _per_photo(read_cameras(cameras_path), cameras_path, names, photos)
         for r in images:
             r.camera = known.get(r.name)
         how = "cameras.csv"
@@ -90,10 +97,7 @@ def read(root: Path) -> DatasetRecords:
 
     truth = root / "ground_truth.csv"
     if truth.is_file():
-        gt = read_gt_poses(truth)
-        unknown = sorted(set(gt) - names)
-        if unknown:
-            raise InputError(f"{truth}: image {unknown[0]!r} is not in {photos}")
+        gt = _per_photo(read_gt_poses(truth), truth, names, photos)
         for r in images:
             r.cam_from_world = gt.get(r.name)
     scan = find_scan(root)
