@@ -343,3 +343,34 @@ def test_align_method_scan_keeps_the_ground_truth_out_of_the_model(tmp_path):
         for rule in ("train_pairs", "baseline_index", "localize_chunk", "refine_chunk"):
             assert model in reads[rule], (rule, want)
         assert "results/synthetic_ci/dataset/gt_poses.csv" in reads["evaluate"]  # evaluation
+
+
+def test_readme_photos_and_scan_walkthrough_plans_as_written(tmp_path):
+    """The walk-through's site.yaml and snakemake command, word for word (a dry run), on a
+    site/ folder laid out as it says: the DAG registers the model to the scan (align_scan)
+    and does not give rule sparse the ground truth."""
+    from descloc.pointcloud.formats import PointCloud, write_point_cloud
+
+    text = (REPO / "README.md").read_text()
+    block = text.split("and run the two commands:")[0].rsplit("```yaml", 1)[1].split("```")[0]
+    site = yaml.safe_load(block)
+    cmd = _readme_command("snakemake --cores 2 --configfile site.yaml")
+    root = tmp_path / "site"
+    image_folder(root / "photos" / "walk", 4)
+    image_folder(root / "photos" / "queries", 1)
+    rng = np.random.default_rng(0)
+    write_point_cloud(root / "scan.e57", PointCloud(rng.uniform(0, 5, (200, 3))))
+    site["datasets"]["site"]["source"]["path"] = str(root)
+    checkout = tmp_path / "checkout"
+    checkout.mkdir()
+    for name in ("Snakefile", "workflow", "config", "src"):
+        (checkout / name).symlink_to(REPO / name)
+    (checkout / "site.yaml").write_text(yaml.safe_dump(site))
+    proc = subprocess.run([SNAKEMAKE, "-n", *cmd[1:]], cwd=checkout, capture_output=True,
+                          text=True, check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert "rule align_scan:" in proc.stdout
+    assert (
+        "results/site/dataset/gt_poses.csv"
+        not in proc.stdout.split("rule sparse:")[1].split("rule")[0]
+    )
