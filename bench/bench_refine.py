@@ -13,7 +13,6 @@ machines are shared and noisy.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -25,7 +24,12 @@ import yaml
 from descloc.datasets import base as dataset
 from descloc.evaluation.error_plots import registered_poses
 from descloc.localization.localizers import query_camera
-from descloc.localization.render_match import RenderMatcher, RenderMatchOptions, read_grey
+from descloc.localization.render_match import (
+    RenderMatcher,
+    RenderMatchOptions,
+    map_spacing,
+    read_grey,
+)
 from descloc.paths import DatasetPaths
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.geometry import Pose, rotation_error_deg
@@ -53,7 +57,7 @@ def main() -> None:
     args = ap.parse_args()
     d = DatasetPaths(args.results.name, base=args.results.parent.parent)
     cloud = read_point_cloud(d.map)
-    spacing = float(json.loads(d.map_report.read_text())["median_spacing"])  # as the step
+    spacing = map_spacing(d.map_report)  # as the step
     gt = dataset.read_gt_poses(d.gt_poses)
     cams = (
         dataset.read_cameras(d.cameras)

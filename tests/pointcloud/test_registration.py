@@ -83,7 +83,7 @@ def test_a_scan_of_something_else_is_refused(clouds) -> None:
     blob = 5.0 * blob / np.linalg.norm(blob, axis=1, keepdims=True)  # a 5 m sphere
     with pytest.raises(RegistrationError) as err:
         register_similarity(model, blob, RegistrationOptions(max_points=60_000, scale_steps=3))
-    assert err.value.report["problems"]  # type: ignore[attr-defined]
+    assert err.value.report["problems"]
 
 
 def test_bad_initial_points_are_one_clear_error(clouds) -> None:

@@ -38,15 +38,17 @@ from descloc.datasets.base import (
 )
 from descloc.datasets.photos import QUERY_FOLDER
 from descloc.errors import InputError
+from descloc.localization.intrinsics import (
+    EXIF_IFD,
+    FOCAL_LENGTH,
+    FOCAL_PLANE_RESOLUTION_UNIT,
+    FOCAL_PLANE_X_RESOLUTION,
+)
 from descloc.utils.io import write_csv
 
 logger = logging.getLogger(__name__)
 
-EXIF_IFD = 0x8769
-FOCAL_LENGTH = 0x920A
-FOCAL_PLANE_X_RESOLUTION = 0xA20E
-FOCAL_PLANE_RESOLUTION_UNIT = 0xA210
-UNIT_MM = 4
+UNIT_MM = 4  # FocalPlaneResolutionUnit: millimetres
 PIXELS_PER_MM = 200  # the sensor's stated pixel density: any value gives the same focal in px
 
 

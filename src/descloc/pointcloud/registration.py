@@ -31,7 +31,12 @@ Array = NDArray[np.float64]
 
 
 class RegistrationError(ValueError):
-    """The clouds could not be registered well enough; the message says which check failed."""
+    """The clouds could not be registered well enough; the message says which check failed,
+    ``report`` holds what was measured (None before any hypothesis)."""
+
+    def __init__(self, message: str, report: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.report = report
 
 
 @dataclass(kw_only=True)
@@ -111,6 +116,12 @@ def _similarity(T: NDArray[np.floating]) -> tuple[float, Array, Array]:
     A = np.asarray(T, dtype=np.float64)[:3, :3]
     s = float(np.cbrt(np.linalg.det(A)))
     return s, A / s, np.asarray(T, dtype=np.float64)[:3, 3].copy()
+
+
+def _moved(points: NDArray[np.floating], T: NDArray[np.floating]) -> Array:
+    """``points`` (N, 3) under the 4x4 similarity ``T``."""
+    T = np.asarray(T, dtype=np.float64)
+    return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
 
 
 def _matrix(scale: float, R: NDArray[np.floating], t: NDArray[np.floating]) -> Array:
@@ -193,9 +204,9 @@ def register_similarity(
     o3d.utility.random.seed(options.seed)
     tgt_pc = _cloud(tgt)
     tgt_down, tgt_fpfh = _features(tgt_pc, voxel)
+    s0 = extent / _robust_extent(src)  # the starting scale, scan units per model unit
     src_pc = _cloud(src)
-    src_down_unit = src_pc.voxel_down_sample(voxel / (extent / _robust_extent(src)) * 0.5)
-    s0 = extent / _robust_extent(src)
+    src_down_unit = src_pc.voxel_down_sample(0.5 * voxel / s0)  # half a voxel once scaled
     tgt_fine = tgt_pc.voxel_down_sample(fine)  # scores and the final ICP: the scan's detail
     hypotheses: list[dict[str, Any]] = []
     icp_steps = [3 * voxel, 1.5 * voxel, 0.75 * voxel]
@@ -235,8 +246,7 @@ def register_similarity(
         # scored alike, at half a voxel: the share of the source on the scan and the share
         # of the scan covered by the source, whose product does not reward a source shrunk
         # onto a small patch of the scan (scaled ICP's degenerate solution)
-        T = np.asarray(h["icp"].transformation)
-        moved = _cloud(np.asarray(src_down_unit.points) @ T[:3, :3].T + T[:3, 3])
+        moved = _cloud(_moved(src_down_unit.points, h["icp"].transformation))
         h["fitness"] = float(reg.evaluate_registration(moved, tgt_fine, 0.5 * voxel).fitness)
         h["overlap"] = float(reg.evaluate_registration(tgt_fine, moved, 0.5 * voxel).fitness)
         h["score"] = float(np.sqrt(h["fitness"] * h["overlap"]))
@@ -245,12 +255,10 @@ def register_similarity(
     hypotheses.sort(key=lambda h: -h["score"])
     best = hypotheses[0]
     T_best = np.asarray(best["icp"].transformation)
-    probe = np.asarray(src_down_unit.points)
-    moved_best = (probe @ T_best[:3, :3].T) + T_best[:3, 3]
+    moved_best = _moved(src_down_unit.points, T_best)
     rival = None
     for h in hypotheses[1:]:
-        T = np.asarray(h["icp"].transformation)
-        moved = (probe @ T[:3, :3].T) + T[:3, 3]
+        moved = _moved(src_down_unit.points, h["icp"].transformation)
         if np.median(np.linalg.norm(moved - moved_best, axis=1)) > options.distinct_voxels * voxel:
             rival = h
             break
@@ -268,7 +276,7 @@ def register_similarity(
     U, _, Vt = np.linalg.svd(R)
     R = U @ Vt
     threshold = 2 * fine
-    eval_src = _cloud(src @ (scale * R).T + t)
+    eval_src = _cloud(src @ (scale * R).T + t)  # every thinned point, not the voxel grid
     fit = reg.evaluate_registration(eval_src, tgt_pc, threshold)
     back = reg.evaluate_registration(tgt_pc, eval_src, threshold)
     report: dict[str, Any] = {
@@ -307,9 +315,7 @@ def register_similarity(
             f"inlier RMSE {fit.inlier_rmse:.3g} exceeds {options.max_rmse_voxels:g} final "
             f"voxels ({options.max_rmse_voxels * fine:.3g})"
         )
-    final = float(
-        reg.evaluate_registration(_cloud(src @ (scale * R).T + t), tgt_fine, 0.5 * voxel).fitness
-    )
+    final = float(reg.evaluate_registration(eval_src, tgt_fine, 0.5 * voxel).fitness)
     report["fitness_half_voxel"] = final
     if final < options.min_fitness:
         problems.append(
@@ -333,7 +339,5 @@ def register_similarity(
         threshold=threshold, report=report,
     )  # fmt: skip
     if problems:
-        err = RegistrationError("; ".join(problems))
-        err.report = report  # type: ignore[attr-defined]
-        raise err
+        raise RegistrationError("; ".join(problems), report)
     return out

@@ -25,8 +25,7 @@ from descloc.pointcloud.registration import (
     RegistrationOptions,
     register_similarity,
 )
-from descloc.steps.sparse import _write_model_atomically
-from descloc.utils.io import write_json
+from descloc.utils.io import write_json, write_model
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -96,7 +95,7 @@ def main(
         )
         rec.transform(sim)
         write_ply(Path(aligned_fused), PointCloud(reg.apply(cloud.points), cloud.colors))
-        _write_model_atomically(rec, Path(aligned_model))
+        write_model(rec, aligned_model)
         quat = sim.rotation.quat  # x, y, z, w
         report = {
             "aligned": True,

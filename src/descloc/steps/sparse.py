@@ -5,12 +5,9 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-
-import pycolmap
 
 from descloc.datasets.base import (
     has_file,
@@ -22,22 +19,11 @@ from descloc.datasets.base import (
 )
 from descloc.sfm.align import align_to_ground_truth
 from descloc.sfm.incremental import reconstruct_sparse, stage_options
-from descloc.utils.io import write_json, write_text
+from descloc.utils.io import write_json, write_model, write_text
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
 logger = logging.getLogger(__name__)
-
-
-def _write_model_atomically(rec: pycolmap.Reconstruction, model_dir: Path) -> None:
-    tmp = model_dir.with_name(f".{model_dir.name}.partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    rec.write_binary(str(tmp))
-    if model_dir.exists():
-        shutil.rmtree(model_dir)
-    tmp.rename(model_dir)
 
 
 def main(
@@ -128,7 +114,7 @@ def main(
                 "and units ('model units') are kept",
                 **summary,
             }
-        _write_model_atomically(rec, model)
+        write_model(rec, model)
         (work / "database.db").replace(database)  # same filesystem: an atomic move
         write_json(alignment, report)
     return report

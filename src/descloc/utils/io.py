@@ -78,3 +78,20 @@ def write_csv(path: str | os.PathLike[str], frame: pd.DataFrame) -> Path:
     with atomic_path(path) as tmp:
         frame.to_csv(tmp, index=False, float_format="%.10g")
     return Path(path)
+
+
+def write_model(rec: Any, model_dir: str | os.PathLike[str]) -> Path:
+    """A ``pycolmap.Reconstruction`` written as a binary model folder, atomically: into a
+    hidden sibling first, which then replaces ``model_dir``."""
+    import shutil
+
+    model_dir = Path(model_dir)
+    tmp = model_dir.with_name(f".{model_dir.name}.partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    rec.write_binary(str(tmp))
+    if model_dir.exists():
+        shutil.rmtree(model_dir)
+    tmp.rename(model_dir)
+    return model_dir
