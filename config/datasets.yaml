@@ -25,11 +25,13 @@ datasets:
   herzjesu25:
     format: strecha
     description: Strecha Herz-Jesus-P25 (25 images, 3072x2048, metric laser-scan frame)
+    images: 25  # train + query, to size its jobs before ingestion
     source: {path: strecha/Herz-Jesus-P25}
     split: {method: every_nth, step: 5, offset: 0}
   templering:
     format: middlebury
     description: Middlebury templeRing (47 images, 640x480)
+    images: 47  # train + query, to size its jobs before ingestion
     source: {path: middlebury/templeRing}
     split: {method: every_nth, step: 5, offset: 0}
 
@@ -37,6 +39,7 @@ datasets:
   southbuilding:
     format: colmap
     description: COLMAP's South Building (128 images, no metric ground truth; COLMAP's model is the reference)
+    images: 128  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "https://demuc.de/colmap/datasets/south-building.zip"}]
       root: south-building
@@ -44,6 +47,7 @@ datasets:
   notredame:
     format: bundler
     description: Photo Tourism Notre Dame (Bundler reconstruction is the reference; model units)
+    images: 715  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "http://phototour.cs.washington.edu/datasets/NotreDame.zip"}]
       root: NotreDame
@@ -51,6 +55,7 @@ datasets:
   shopfacade:
     format: cambridge
     description: Cambridge Landmarks Shop Facade (official split, 103 queries)
+    images: 334  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251336/ShopFacade.zip"}]
       root: ShopFacade
@@ -58,6 +63,7 @@ datasets:
   oldhospital:
     format: cambridge
     description: Cambridge Landmarks Old Hospital (official split, 182 queries)
+    images: 1077  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251340/OldHospital.zip"}]
       root: OldHospital
@@ -65,6 +71,7 @@ datasets:
   heads:
     format: 7scenes
     description: 7-Scenes Heads (train seq-02, test seq-01)
+    images: 200  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8/heads.zip"}]
       root: heads
@@ -73,6 +80,7 @@ datasets:
   fire:
     format: 7scenes
     description: 7-Scenes Fire (train seq-01,02, test seq-03,04)
+    images: 400  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8/fire.zip"}]
       root: fire

@@ -1,12 +1,14 @@
 import sys
 from pathlib import Path
 
+import pycolmap
 from snakemake.exceptions import WorkflowError
 
 sys.path.insert(
     0, str(Path(workflow.basedir) / "src")
 )  # the package, when not installed
 
+from descloc import scheduling
 from descloc.config import ConfigError, load_config, missing_source
 from descloc.evaluation import paper_numbers
 from descloc.localization.localizers import localize_params
@@ -61,13 +63,49 @@ def step_options(*sections, keys=None, seed=False, extra=None):
     return options
 
 
-def run_cores(wildcards):
-    """A heavy rule's threads: all the cores of this run (--cores; Snakemake never gives a job
-    more); a dry run without --cores plans with one."""
+def _run_cores():
+    """The run's --cores, or None (a dry run without it)."""
     try:
         return workflow.cores
     except WorkflowError:
-        return 1
+        return None
+
+
+def threads_of(rule):
+    """The ``threads`` of heavy ``rule`` (descloc.scheduling.rule_threads): from the config
+    section ``resources``, by default the run's --cores."""
+
+    def threads(wildcards):
+        section = CFG.params(wildcards.dataset)["resources"]
+        return scheduling.rule_threads(section, rule, _run_cores())
+
+    return threads
+
+
+def resources_of(rule):
+    """The ``resources`` of heavy ``rule``: ``mem_mb`` and ``runtime`` sized by the dataset's
+    image count, and a GPU for dense_mvs on COLMAP's CUDA PatchMatch."""
+
+    def sized(key):
+        def value(wildcards):
+            name = wildcards.dataset
+            p = CFG.params(name)
+            images = scheduling.image_count(
+                DatasetPaths(name).meta, CFG.dataset(name), p
+            )
+            gpu = (
+                scheduling.mvs_uses_gpu(p["dense"]["backend"], pycolmap.has_cuda)
+                if rule == "dense_mvs"
+                else None
+            )
+            return scheduling.rule_resources(p["resources"], rule, images, gpu=gpu)[key]
+
+        return value
+
+    out = {"mem_mb": sized("mem_mb"), "runtime": sized("runtime")}
+    if rule == "dense_mvs":
+        out["gpu"] = sized("gpu")
+    return out
 
 
 def download_item(wildcards):

@@ -12,9 +12,9 @@ rule dense_mvs:
         "logs/dense_mvs/{dataset}.log",
     benchmark:
         "benchmarks/dense_mvs/{dataset}.tsv"
-    threads: run_cores
+    threads: threads_of("dense_mvs")
     resources:
-        mem_mb=12000,
+        **resources_of("dense_mvs"),
     params:
         options=step_options("dense", "deterministic", keys={"dense": DENSE_MVS_KEYS}),
         # undistorted images and depth/normal maps, kept between runs so that a killed run
@@ -32,8 +32,9 @@ rule dense_map:
         report="results/{dataset}/dense/map.json",
     log:
         "logs/dense_map/{dataset}.log",
+    threads: threads_of("dense_map")
     resources:
-        mem_mb=8000,
+        **resources_of("dense_map"),
     params:
         options=step_options("dense", keys={"dense": DENSE_MAP_KEYS}),
     script:
@@ -55,9 +56,9 @@ rule align_scan:
         "logs/align_scan/{dataset}.log",
     benchmark:
         "benchmarks/align_scan/{dataset}.tsv"
-    threads: run_cores
+    threads: threads_of("align_scan")
     resources:
-        mem_mb=8000,
+        **resources_of("align_scan"),
     params:
         options=step_options("align", seed=True),
     script:

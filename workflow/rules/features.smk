@@ -8,8 +8,9 @@ rule features3d:
         "logs/features3d/{dataset}_{detector}_{descriptor}.log",
     benchmark:
         "benchmarks/features3d/{dataset}_{detector}_{descriptor}.tsv"
+    threads: threads_of("features3d")
     resources:
-        mem_mb=8000,
+        **resources_of("features3d"),
     params:
         options=step_options(
             "features3d",
@@ -30,8 +31,9 @@ rule train_pairs:
         report="results/{dataset}/train/pairs.json",
     log:
         "logs/train_pairs/{dataset}.log",
+    threads: threads_of("train_pairs")
     resources:
-        mem_mb=8000,
+        **resources_of("train_pairs"),
     params:
         options=step_options("pairs", seed=True),
     script:

@@ -5,9 +5,9 @@ rule synthesize_scene:
         "logs/synthesize_scene/{dataset}.log",
     benchmark:
         "benchmarks/synthesize_scene/{dataset}.tsv"
-    threads: run_cores
+    threads: threads_of("synthesize_scene")
     resources:
-        mem_mb=4000,
+        **resources_of("synthesize_scene"),
     params:
         options=step_options("synthetic", seed=True),
     script:
@@ -29,6 +29,9 @@ rule ingest:
         meta="results/{dataset}/dataset/dataset.json",
     log:
         "logs/ingest/{dataset}.log",
+    threads: threads_of("ingest")
+    resources:
+        **resources_of("ingest"),
     params:
         options=step_options(seed=True, extra=ingest_options),
         root=dataset_root,  # the folder the format reader reads, inside the source

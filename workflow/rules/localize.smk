@@ -7,6 +7,9 @@ rule baseline_index:
         index="results/{dataset}/model/baseline_index.npz",
     log:
         "logs/baseline_index/{dataset}.log",
+    threads: threads_of("baseline_index")
+    resources:
+        **resources_of("baseline_index"),
     params:
         options=step_options("localize", keys={"localize": ("baseline",)}, seed=True),
     script:
@@ -25,9 +28,9 @@ rule localize_chunk:
         "benchmarks/localize/{dataset}_{method}_{chunk}.tsv"
     wildcard_constraints:
         method="|".join(LOCALIZERS),
-    threads: run_cores
+    threads: threads_of("localize_chunk")
     resources:
-        mem_mb=6000,
+        **resources_of("localize_chunk"),
     params:
         options=localize_options,
     script:
@@ -50,9 +53,9 @@ rule refine_chunk:
         "logs/refine/{dataset}_{chunk}.log",
     benchmark:
         "benchmarks/refine/{dataset}_{chunk}.tsv"
-    threads: run_cores
+    threads: threads_of("refine_chunk")
     resources:
-        mem_mb=4000,
+        **resources_of("refine_chunk"),
     params:
         options=step_options(
             "refine", seed=True, extra=lambda wc: {"chunk": int(wc.chunk)}

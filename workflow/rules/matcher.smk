@@ -10,9 +10,9 @@ rule train_matcher:
         "logs/train_matcher/{dataset}.log",
     benchmark:
         "benchmarks/train_matcher/{dataset}.tsv"
-    threads: run_cores
+    threads: threads_of("train_matcher")
     resources:
-        mem_mb=8000,
+        **resources_of("train_matcher"),
     params:
         options=step_options("matcher", seed=True),
     script:

@@ -14,9 +14,9 @@ rule sparse:
         "logs/sparse/{dataset}.log",
     benchmark:
         "benchmarks/sparse/{dataset}.tsv"
-    threads: run_cores
+    threads: threads_of("sparse")
     resources:
-        mem_mb=8000,
+        **resources_of("sparse"),
     params:
         options=step_options(
             "sparse",

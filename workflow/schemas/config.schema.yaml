@@ -282,6 +282,157 @@ $defs:
           min_inlier_ratio: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "... as does one with a smaller share of its render matches as inliers."}
           converged_spacing: {type: number, exclusiveMinimum: 0, default: 0.05, description: "Rounds stop when the camera moves less than this many map spacings."}
           pool_rounds: {type: boolean, default: true, description: "The final pose is fitted to the inliers of every round together (each render gives independent correspondences); false keeps the last round's pose."}
+      resources:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          What each heavy rule's jobs ask of the scheduler: threads, memory (mem_mb) and run
+          time (runtime, minutes), for Snakemake's own scheduler on one machine and for a
+          cluster's (profiles/slurm). Memory and run time are a base plus a share per image
+          (train + query) of the dataset: the ingested count (results/{dataset}/dataset/
+          dataset.json) once ingestion has run, before that the synthetic scene's n_train +
+          n_query or the dataset's declared `images`. Never changes a result; a dataset's
+          overrides can size its own jobs. The rules not named here are light (tables,
+          figures, downloads) and get the profile's default-resources.
+        properties:
+          threads:
+            type: [integer, "null"]
+            minimum: 1
+            default: null
+            description: >
+              Threads of every heavy rule whose own `threads` is null. null: the run's --cores
+              (Snakemake never gives a job more than --cores; a dry run without --cores plans
+              with 1). Under a cluster executor --cores is the most threads one job gets
+              (profiles/slurm sets it).
+          synthesize_scene:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule synthesize_scene (renders the synthetic scene (images, depth, scan)).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 4000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 0.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 30, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.1, description: Minutes added per image.}
+          ingest:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: One thread (the step has no parallel part). Rule ingest (reads the dataset into results/{dataset}/dataset/).
+            properties:
+              mem_mb: {type: integer, minimum: 100, default: 4000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 2.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 30, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.02, description: Minutes added per image.}
+          sparse:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule sparse (COLMAP SIFT, matching and incremental mapping).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 8000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 16.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 1.0, description: Minutes added per image.}
+          dense_mvs:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule dense_mvs (undistortion, stereo (CUDA PatchMatch or the CPU backend) and fusion).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 12000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 32.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 3.0, description: Minutes added per image.}
+          dense_map:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: One thread (the step has no parallel part). Rule dense_map (outlier removal and the map).
+            properties:
+              mem_mb: {type: integer, minimum: 100, default: 8000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 16.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 30, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.1, description: Minutes added per image.}
+          align_scan:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule align_scan (registration of the MVS cloud to the scan (align.method scan)).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 8000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 0.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.0, description: Minutes added per image.}
+          features3d:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule features3d (3D keypoints and RIFT descriptors on the map).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 8000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 0.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.0, description: Minutes added per image.}
+          train_pairs:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: One thread (the step has no parallel part). Rule train_pairs (zeta-matching of 2D and 3D descriptors).
+            properties:
+              mem_mb: {type: integer, minimum: 100, default: 8000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 8.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 30, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.1, description: Minutes added per image.}
+          train_matcher:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule train_matcher (the Random Forest Descriptor-Matcher).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 8000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 8.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.5, description: Minutes added per image.}
+          baseline_index:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: One thread (the step has no parallel part). Rule baseline_index (the SfM baseline's retrieval index).
+            properties:
+              mem_mb: {type: integer, minimum: 100, default: 4000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 4.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 15, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.05, description: Minutes added per image.}
+          localize_chunk:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule localize_chunk (one chunk of queries, one method).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 6000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 0.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.0, description: Minutes added per image.}
+          refine_chunk:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: Rule refine_chunk (render-and-match refinement of one chunk).
+            properties:
+              threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
+              mem_mb: {type: integer, minimum: 100, default: 4000, description: Memory in MB, base.}
+              mem_mb_per_image: {type: number, minimum: 0, default: 0.0, description: Memory in MB added per image.}
+              runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
+              runtime_per_image: {type: number, minimum: 0, default: 0.0, description: Minutes added per image.}
       synthetic:
         type: object
         default: {}
@@ -315,6 +466,12 @@ $defs:
           A point cloud of the scene in the ground-truth frame (PLY, PCD, LAS/LAZ or E57),
           relative to the dataset root; becomes results/{dataset}/dataset/scanner.ply and, with
           dense.map_source scanner, the map instead of MVS.
+      images:
+        type: integer
+        minimum: 1
+        description: >
+          About how many images (train + query) the dataset has, to size its jobs
+          (params.resources) before it is ingested; once ingested, the ingested count is used.
       overrides:
         type: object
         default: {}

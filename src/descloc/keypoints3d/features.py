@@ -16,6 +16,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from descloc.keypoints3d.gradient import intensity_from_rgb, intensity_gradient
+from descloc.keypoints3d.neighbours import workers
 from descloc.keypoints3d.rift import rift_descriptors
 from descloc.keypoints3d.sift3d import Sift3DOptions, sift3d_keypoints
 from descloc.pointcloud.filters import median_spacing
@@ -127,7 +128,7 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
     from scipy.spatial import cKDTree
 
     tree = cKDTree(cloud.points)
-    near = tree.query_ball_point(pos.astype(np.float64), lengths["rift_radius"])
+    near = tree.query_ball_point(pos.astype(np.float64), lengths["rift_radius"], workers=workers())
     support = np.unique(np.concatenate([np.asarray(n, dtype=np.int64) for n in near] or [[]]))
     grads = intensity_gradient(
         cloud.points, None, intensity, radius=lengths["gradient_radius"], at=support, tree=tree

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +33,28 @@ SDM_BLOCK_ENTRIES = 65_536  # pairs per dual-tree query block (small blocks are 
 SDM_MAX_ROWS = 1024
 CHUNK_MAX_ROWS = 1 << 16  # queries per chunk (row ids fit uint16)
 PAIR_CACHE_BYTES = 512 << 20  # neighbourhoods of the whole cloud are reused below this size
+
+
+_WORKERS: ContextVar[int] = ContextVar("kdtree_workers", default=1)
+
+
+@contextmanager
+def kdtree_workers(n: int) -> Iterator[None]:
+    """Within the block, the KD-tree queries of the 3D feature ports run on ``n`` threads
+    (scipy's ``workers``: the queries are split between threads, each answered as on one, so
+    the results do not depend on ``n``)."""
+    if n < 1:
+        raise ValueError(f"kdtree_workers: n must be >= 1, got {n}")
+    token = _WORKERS.set(int(n))
+    try:
+        yield
+    finally:
+        _WORKERS.reset(token)
+
+
+def workers() -> int:
+    """Threads of a KD-tree query here (:func:`kdtree_workers`; 1 outside it)."""
+    return _WORKERS.get()
 
 
 # ---------------------------------------------------------------------------- FLANN's test
@@ -72,7 +96,10 @@ def _sorted_rows(
     """Padded neighbour indices and float32 squared distances, ascending; pad: idx -1, d2 inf."""
     r32 = F32(radius)
     _, nn = tree.query(
-        q.astype(np.float64), k=max(kmax, 1), distance_upper_bound=float(r32) * 1.0001
+        q.astype(np.float64),
+        k=max(kmax, 1),
+        distance_upper_bound=float(r32) * 1.0001,
+        workers=workers(),
     )
     nn = nn.reshape(q.shape[0], -1)
     valid = nn < pts.shape[0]
@@ -94,7 +121,10 @@ def sorted_neighbourhoods(
     squared distances in ascending order, padded with index -1 and distance inf."""
     counts = np.asarray(
         tree.query_ball_point(
-            pts.astype(np.float64), float(F32(radius)) * 1.0001, return_length=True
+            pts.astype(np.float64),
+            float(F32(radius)) * 1.0001,
+            return_length=True,
+            workers=workers(),
         )
     )
     for a, b in padded_chunks(counts):
@@ -108,10 +138,12 @@ def ball_neighbourhoods(
     """scipy's float64 radius neighbourhoods of the (M, 3) float64 queries ``q`` among the
     tree's points, chunk by chunk: (a, b, dist, valid, safe), each (b - a, kmax), with the
     distances, which entries are neighbours, and the neighbour indices (0 where not valid)."""
-    counts = np.asarray(tree.query_ball_point(q, radius, return_length=True))
+    counts = np.asarray(tree.query_ball_point(q, radius, return_length=True, workers=workers()))
     for a, b in padded_chunks(np.maximum(counts, 1)):
         kmax = max(int(counts[a:b].max()), 1)
-        dist, nn = tree.query(q[a:b], k=kmax, distance_upper_bound=radius * (1 + 1e-12))
+        dist, nn = tree.query(
+            q[a:b], k=kmax, distance_upper_bound=radius * (1 + 1e-12), workers=workers()
+        )
         dist, nn = dist.reshape(b - a, -1), nn.reshape(b - a, -1)
         valid = nn < tree.n
         yield a, b, dist, valid, np.where(valid, nn, 0)

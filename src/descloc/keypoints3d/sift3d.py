@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from descloc.keypoints3d.neighbours import PADDED_CHUNK_ENTRIES, sorted_neighbourhoods
+from descloc.keypoints3d.neighbours import PADDED_CHUNK_ENTRIES, sorted_neighbourhoods, workers
 
 F32 = np.float32
 SIFT_MIN_POINTS = 25
@@ -82,7 +82,7 @@ def _extrema(
     step = max(1, PADDED_CHUNK_ENTRIES // (k * dog.shape[1]))
     for a in range(0, n, step):
         b = min(n, a + step)
-        _, nn = tree.query(pts[a:b].astype(np.float64), k=k)
+        _, nn = tree.query(pts[a:b].astype(np.float64), k=k, workers=workers())
         nd = dog[nn.reshape(b - a, k)]  # (chunk, k, S+2)
         mn[a:b], mx[a:b] = nd.min(axis=1), nd.max(axis=1)
     mc = F32(min_contrast)

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from descloc.keypoints3d.features import compute_features3d, features3d_options, write_features3d
+from descloc.keypoints3d.neighbours import kdtree_workers
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.io import write_json
 from descloc.utils.logs import job_logging
@@ -21,16 +22,19 @@ def main(
     map: PathLike,  # noqa: A002  (the rule's input name)
     features: PathLike,
     report: PathLike,
+    threads: int = 1,
     log: PathLike | None = None,
 ) -> dict[str, Any]:
     """``features`` (.npz: keypoints and descriptors) and ``report`` (.json) of the ``map``
     with detector ``options["detector"]`` and descriptor ``options["descriptor"]`` (the
-    rule's wildcards) and the config section ``features3d``."""
+    rule's wildcards) and the config section ``features3d``; its KD-tree queries run on
+    ``threads`` threads (the results do not depend on it)."""
     with job_logging(log, step="features3d", dataset=options["dataset"]):
         opts = features3d_options(
             options, detector=options["detector"], descriptor=options["descriptor"]
         )
-        computed = compute_features3d(read_point_cloud(Path(map)), opts)
+        with kdtree_workers(threads):
+            computed = compute_features3d(read_point_cloud(Path(map)), opts)
         write_features3d(Path(features), computed)
         out = {"map": str(map), **computed.meta}
         write_json(Path(report), out)
