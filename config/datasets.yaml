@@ -89,6 +89,7 @@ datasets:
   pumpkin:
     format: 7scenes
     description: 7-Scenes Pumpkin (train seq-02,03,06,08, test seq-01,07)
+    images: 600  # train + query, to size its jobs before ingestion
     source:
       download: [{url: "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8/pumpkin.zip"}]
       root: pumpkin

@@ -70,7 +70,13 @@ SQL
 
 # ---- configuration
 $SUDO mkdir -p /etc/slurm /var/spool/slurmctld /var/spool/slurmd "$LOGDIR" /run/slurm
-$SUDO tee /etc/slurm/slurmdbd.conf >/dev/null <<CONF
+changed=0
+install_conf() {  # install_conf FILE MODE < content: replace FILE where it differs
+  local tmp; tmp="$(mktemp)"; cat >"$tmp"
+  if ! $SUDO cmp -s "$tmp" "$1"; then $SUDO install -m "$2" "$tmp" "$1"; changed=1; fi
+  rm -f "$tmp"
+}
+install_conf /etc/slurm/slurmdbd.conf 600 <<CONF
 # written by tools/slurm_up.sh
 AuthType=auth/munge
 DbdHost=localhost
@@ -83,8 +89,7 @@ StorageUser=slurm
 StoragePass=$DB_PASS
 StorageLoc=slurm_acct_db
 CONF
-$SUDO chmod 600 /etc/slurm/slurmdbd.conf
-$SUDO tee /etc/slurm/slurm.conf >/dev/null <<CONF
+install_conf /etc/slurm/slurm.conf 644 <<CONF
 # written by tools/slurm_up.sh: one node, accounting through slurmdbd
 ClusterName=$CLUSTER
 SlurmctldHost=$NODE
@@ -106,6 +111,7 @@ SlurmctldLogFile=$LOGDIR/slurmctld.log
 SlurmdLogFile=$LOGDIR/slurmd.log
 AccountingStorageType=accounting_storage/slurmdbd
 AccountingStorageHost=localhost
+AccountingStoreFlags=job_comment
 JobAcctGatherType=jobacct_gather/linux
 JobAcctGatherFrequency=30
 JobCompType=jobcomp/none
@@ -117,7 +123,13 @@ NodeName=$NODE CPUs=$CPUS RealMemory=$MEM_MB State=UNKNOWN
 PartitionName=main Nodes=$NODE Default=YES MaxTime=INFINITE State=UP
 CONF
 
-# ---- daemons: slurmdbd first (slurmctld registers the cluster with it)
+# ---- daemons: slurmdbd first (slurmctld registers the cluster with it); daemons left
+# running with another configuration are restarted
+if [ "$changed" = 1 ] && pgrep -x 'slurm(ctld|d|dbd)' >/dev/null; then
+  log "configuration changed: restarting the running daemons"
+  for d in slurmd slurmctld slurmdbd; do $SUDO pkill -TERM -x "$d" || true; done
+  for _ in $(seq 30); do pgrep -x 'slurm(ctld|d|dbd)' >/dev/null || break; sleep 1; done
+fi
 pgrep -x slurmdbd >/dev/null || $SUDO /usr/sbin/slurmdbd
 for _ in $(seq 60); do sacctmgr -n list cluster >/dev/null 2>&1 && break; sleep 1; done
 sacctmgr -n list cluster >/dev/null 2>&1 || die "slurmdbd does not answer"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -94,11 +95,35 @@ def mvs_uses_gpu(backend: str, has_cuda: bool) -> bool:
     return backend == "cuda" or (backend == "auto" and has_cuda)
 
 
+def planned_jobs(listing: str) -> list[dict[str, Any]]:
+    """The jobs of a Snakemake dry run's listing (``snakemake -n``): for each, ``rule``,
+    ``local`` (a localrule), ``wildcards`` (as listed, "" without), ``threads`` and
+    ``resources`` (name -> value, as listed)."""
+    jobs: list[dict[str, Any]] = []
+    for line in listing.splitlines():
+        head = re.match(r"^(local)?rule (\w+):", line)
+        if head:
+            jobs.append({"rule": head.group(2), "local": bool(head.group(1)), "wildcards": "",
+                         "threads": 1, "resources": {}})  # fmt: skip
+            continue
+        if not jobs or not line.startswith("    "):
+            continue
+        key, _, value = line.strip().partition(": ")
+        if key == "threads":
+            jobs[-1]["threads"] = int(value)
+        elif key == "wildcards":
+            jobs[-1]["wildcards"] = value
+        elif key == "resources":
+            jobs[-1]["resources"] = dict(kv.split("=", 1) for kv in value.split(", "))
+    return jobs
+
+
 __all__ = [
     "HEAVY_RULES",
     "SINGLE_THREADED",
     "image_count",
     "mvs_uses_gpu",
+    "planned_jobs",
     "rule_resources",
     "rule_threads",
 ]

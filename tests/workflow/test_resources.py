@@ -5,41 +5,24 @@ dataset's image count, a GPU for COLMAP's CUDA PatchMatch only; dry runs of the 
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
-from fixtures.workflow_helpers import REPO, snakemake
+from fixtures.workflow_helpers import REPO, SNAKEMAKE, snakemake
 
 from descloc import scheduling
 from descloc.config import load_config, load_schema
+from descloc.evaluation.paper_numbers import PAPER_DATASETS
+from descloc.scheduling import planned_jobs
 
 CI = ["--configfile", str(REPO / "config/datasets.yaml"), str(REPO / "config/ci.yaml")]
 TARGET = "results/synthetic_ci/table.csv"
 MULTI_THREADED = ("sparse", "dense_mvs", "features3d", "train_matcher", "localize_chunk",
                   "refine_chunk", "synthesize_scene")  # fmt: skip
-
-
-def planned_jobs(text: str) -> list[dict]:
-    """The jobs of a dry run's listing: rule, wildcards, threads and resources of each."""
-    jobs: list[dict] = []
-    for line in text.splitlines():
-        head = re.match(r"^(local)?rule (\w+):", line)
-        if head:
-            jobs.append({"rule": head.group(2), "threads": 1, "resources": {}})
-            continue
-        if not jobs:
-            continue
-        key, _, value = line.strip().partition(": ")
-        if key == "threads":
-            jobs[-1]["threads"] = int(value)
-        elif key == "wildcards":
-            jobs[-1]["wildcards"] = value
-        elif key == "resources":
-            jobs[-1]["resources"] = dict(kv.split("=", 1) for kv in value.split(", "))
-    return jobs
 
 
 def dry_run(tmp_path: Path, *args: str, target: str = TARGET) -> list[dict]:
@@ -100,32 +83,52 @@ def test_cuda_backend_asks_for_one_gpu(tmp_path):
     assert "gpu" not in jobs["sparse"]["resources"]
 
 
-def test_slurm_profile_plans_every_paper_table_with_its_request(tmp_path, data_root):
-    """The README's cluster command as a dry run: every job of all_tables is listed with its
-    threads, memory and run time (the light ones with the profile's defaults)."""
-    profile = yaml.safe_load((REPO / "profiles/slurm/config.yaml").read_text())
-    proc = subprocess.run(
-        [str(Path(__import__("sys").executable).parent / "snakemake"), "-n", "--forceall",
-         "--profile", "profiles/slurm", "--configfile", str(REPO / "config/datasets.yaml"),
-         "--config", f"data_root={data_root}",
-         "--directory", str(tmp_path / "w"), "all_tables"],
-        cwd=REPO, capture_output=True, text=True, check=False,
+def readme_commands(*prefixes: str) -> list[list[str]]:
+    lines = [ln.strip() for ln in (REPO / "README.md").read_text().splitlines()]
+    found = [ln.split("#")[0].split() for ln in lines if ln.startswith(prefixes)]
+    assert len(found) == len(prefixes), found
+    return found
+
+
+def checkout(tmp_path: Path) -> Path:
+    """A checkout as a user has it (a folder of links to this one's files)."""
+    root = tmp_path / "checkout"
+    root.mkdir()
+    for name in ("Snakefile", "workflow", "config", "src", "profiles"):
+        (root / name).symlink_to(REPO / name)
+    return root
+
+
+def test_readme_cluster_and_big_machine_commands_plan_as_written(tmp_path):
+    """The README's profile commands, word for word, as dry runs (-n added where the README's
+    line has none) from a fresh checkout: every job of all_tables is listed with its threads,
+    memory and run time; the SLURM profile's heavy jobs get its 16 cores, the local profile's
+    every core of this machine; Shop Facade's declared 334 images size SfM before download."""
+    root = checkout(tmp_path)
+    commands = readme_commands(
+        "snakemake --profile profiles/local", "snakemake --profile profiles/slurm",
+        "snakemake -n --profile profiles/slurm",
     )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    jobs = planned_jobs(proc.stdout)
-    assert len(jobs) > 100
-    datasets = set(re.findall(r"dataset=(\w+)", " ".join(j.get("wildcards", "") for j in jobs)))
-    assert {"shopfacade", "oldhospital", "heads", "fire", "southbuilding", "notredame"} <= datasets
-    for j in jobs:
-        if j["rule"] in ("all_tables",):
-            continue
-        assert "mem_mb" in j["resources"] and "runtime" in j["resources"], j
-    cores = int(profile["cores"])
-    heavy = by_rule([j for j in jobs if "dataset=shopfacade" in j.get("wildcards", "")])
-    assert heavy["sparse"]["threads"] == cores
-    # Shop Facade's declared 334 images size SfM before it is downloaded
-    assert heavy["sparse"]["resources"]["mem_mb"] == str(8000 + 16 * 334)
-    assert heavy["sparse"]["resources"]["runtime"] == str(60 + 334)
+    profile = yaml.safe_load((REPO / "profiles/slurm/config.yaml").read_text())
+    for cmd in commands:
+        args = cmd[1:] if "-n" in cmd else ["-n", *cmd[1:]]
+        proc = subprocess.run([str(SNAKEMAKE), *args], cwd=root, capture_output=True,
+                              text=True, check=False)  # fmt: skip
+        assert proc.returncode == 0, (cmd, proc.stderr + proc.stdout)
+        jobs = planned_jobs(proc.stdout)
+        names = " ".join(j["wildcards"] for j in jobs)
+        assert set(re.findall(r"dataset=(\w+)", names)) == set(PAPER_DATASETS), cmd
+        slurm = "profiles/slurm" in cmd
+        for j in jobs:  # under SLURM every job, light ones from the profile's defaults
+            if j["rule"] in scheduling.HEAVY_RULES or (slurm and j["rule"] != "all_tables"):
+                assert {"mem_mb", "runtime"} <= set(j["resources"]), (cmd, j)
+        shop = by_rule([j for j in jobs if "dataset=shopfacade" in j["wildcards"]])
+        cores = int(profile["cores"]) if slurm else os.cpu_count()
+        assert shop["sparse"]["threads"] == cores, cmd
+        assert shop["sparse"]["resources"]["mem_mb"] == str(8000 + 16 * 334)
+        assert shop["sparse"]["resources"]["runtime"] == str(60 + 334)
+        assert shop["dense_mvs"]["resources"]["gpu"] == "0"
+        assert shop["ingest"]["threads"] == 1
 
 
 # ---------------------------------------------------------------------------- the functions
