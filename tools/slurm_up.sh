@@ -125,10 +125,11 @@ CONF
 
 # ---- daemons: slurmdbd first (slurmctld registers the cluster with it); daemons left
 # running with another configuration are restarted
-if [ "$changed" = 1 ] && pgrep -x 'slurm(ctld|d|dbd)' >/dev/null; then
+slurm_running() { for d in slurmd slurmctld slurmdbd; do pgrep -x "$d" >/dev/null && return 0; done; return 1; }
+if [ "$changed" = 1 ] && slurm_running; then
   log "configuration changed: restarting the running daemons"
   for d in slurmd slurmctld slurmdbd; do $SUDO pkill -TERM -x "$d" || true; done
-  for _ in $(seq 30); do pgrep -x 'slurm(ctld|d|dbd)' >/dev/null || break; sleep 1; done
+  for _ in $(seq 30); do slurm_running || break; sleep 1; done
 fi
 pgrep -x slurmdbd >/dev/null || $SUDO /usr/sbin/slurmdbd
 for _ in $(seq 60); do sacctmgr -n list cluster >/dev/null 2>&1 && break; sleep 1; done

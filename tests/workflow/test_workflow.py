@@ -7,22 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from fixtures.workflow_helpers import REPO, SNAKEMAKE, snakemake, write_user_config
+from fixtures.workflow_helpers import REPO, SNAKEMAKE, image_folder, snakemake, write_user_config
 
 from descloc.datasets.base import images_in
-
-
-def image_folder(root: Path, n: int) -> Path:
-    rng = np.random.default_rng(0)
-    root.mkdir(parents=True)
-    for i in range(n):
-        cv2.imwrite(str(root / f"img{i:02d}.jpg"), rng.integers(0, 255, (24, 32, 3), np.uint8))
-    return root
 
 
 def test_dry_run_lists_ingestion_of_every_dataset(data_root):
