@@ -17,6 +17,7 @@ from descloc.keypoints3d.features import (
     features3d_options,
     read_features3d,
 )
+from descloc.keypoints3d.neighbours import kdtree_workers, workers
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud, write_ply
 from descloc.steps import features3d
@@ -78,6 +79,37 @@ def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path
     # points far outside the map's bounding box would mean a unit mix-up
     assert (back.points3D.min(axis=0) >= corner.points.min(axis=0) - 1e-3).all()
     assert (back.points3D.max(axis=0) <= corner.points.max(axis=0) + 1e-3).all()
+
+
+def test_the_steps_threads_split_kdtree_queries_without_changing_a_bit(
+    corner: PointCloud, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rule features3d's threads go to scipy's KD-tree queries (neighbours.kdtree_workers);
+    the keypoints and descriptors are those of one thread, bit for bit."""
+    map_path = write_ply(tmp_path / "map.ply", corner)
+    options = step_options(detector="sift3d", descriptor="rift")
+    seen: list[int] = []
+    compute = features3d.compute_features3d
+
+    def recording(*args, **kwargs):
+        seen.append(workers())
+        return compute(*args, **kwargs)
+
+    monkeypatch.setattr(features3d, "compute_features3d", recording)
+    outs = []
+    for threads in (1, 2):
+        out = tmp_path / f"t{threads}" / "sift3d_rift.npz"
+        features3d.main(options, map=map_path, features=out, report=out.with_suffix(".json"),
+                        threads=threads)  # fmt: skip
+        outs.append(read_features3d(out))
+    assert seen == [1, 2] and len(outs[0]) > 0
+    assert np.array_equal(outs[0].points3D, outs[1].points3D)
+    assert np.array_equal(outs[0].descriptors, outs[1].descriptors)
+    assert workers() == 1  # the setting ends with the step
+    with kdtree_workers(3):
+        assert workers() == 3
+    with pytest.raises(ValueError, match="n must be >= 1"), kdtree_workers(0):
+        pass
 
 
 def test_harris_detector_runs_through_the_stage(corner: PointCloud) -> None:
