@@ -71,20 +71,20 @@ def _run_cores():
         return None
 
 
-def threads_of(rule):
-    """The ``threads`` of heavy ``rule`` (descloc.scheduling.rule_threads): from the config
-    section ``resources``, by default the run's --cores."""
+def threads_of(rule_name):
+    """The threads function of heavy ``rule_name``, from the config section ``resources``
+    (descloc.scheduling.rule_threads), by default the run's --cores."""
 
     def threads(wildcards):
         section = CFG.params(wildcards.dataset)["resources"]
-        return scheduling.rule_threads(section, rule, _run_cores())
+        return scheduling.rule_threads(section, rule_name, _run_cores())
 
     return threads
 
 
-def resources_of(rule):
-    """The ``resources`` of heavy ``rule``: ``mem_mb`` and ``runtime`` sized by the dataset's
-    image count, and a GPU for dense_mvs on COLMAP's CUDA PatchMatch."""
+def resources_of(rule_name):
+    """The resources of heavy ``rule_name``, ``mem_mb`` and ``runtime`` sized by the
+    dataset's image count, and a GPU for dense_mvs on COLMAP's CUDA PatchMatch."""
 
     def sized(key):
         def value(wildcards):
@@ -95,15 +95,17 @@ def resources_of(rule):
             )
             gpu = (
                 scheduling.mvs_uses_gpu(p["dense"]["backend"], pycolmap.has_cuda)
-                if rule == "dense_mvs"
+                if rule_name == "dense_mvs"
                 else None
             )
-            return scheduling.rule_resources(p["resources"], rule, images, gpu=gpu)[key]
+            return scheduling.rule_resources(
+                p["resources"], rule_name, images, gpu=gpu
+            )[key]
 
         return value
 
     out = {"mem_mb": sized("mem_mb"), "runtime": sized("runtime")}
-    if rule == "dense_mvs":
+    if rule_name == "dense_mvs":
         out["gpu"] = sized("gpu")
     return out
 
