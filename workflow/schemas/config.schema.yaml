@@ -64,9 +64,10 @@ $defs:
           max_image_size: {type: integer, minimum: 64, default: 1200, description: "SIFT extraction (SfM, training pairs and queries) downscales images to at most this size (pixels); the dense stage's default is the same."}
           max_num_features: {type: integer, minimum: 100, default: 8192, description: SIFT features per image.}
           matcher:
-            enum: [auto, exhaustive, sequential]
+            enum: [auto, exhaustive, sequential, retrieval]
             default: auto
-            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, sequential beyond (video datasets).
+            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, sequential beyond (video datasets); retrieval matches each image with its retrieval_neighbours most similar images (bag of visual words learnt from the dataset's own SIFT, tf-idf; descloc.sfm.retrieval).
+          retrieval_neighbours: {type: integer, minimum: 1, default: 20, description: "Matcher retrieval: each image is matched with this many most similar images (pairs are the union, so an image can have more)."}
           exhaustive_max_images: {type: integer, minimum: 2, default: 300, description: Largest image count matched exhaustively by matcher auto.}
           sequential_overlap: {type: integer, minimum: 1, default: 20, description: Sequential matching pairs each image with this many following ones.}
           known_intrinsics:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import pycolmap
 
 from descloc.datasets.base import (
@@ -17,6 +18,7 @@ from descloc.datasets.base import (
 )
 from descloc.errors import InputError, MissingInputError
 from descloc.sfm.align import AlignOptions
+from descloc.sfm.retrieval import retrieval_pairs, write_pairs
 
 logger = logging.getLogger(__name__)
 
@@ -28,9 +30,11 @@ class SparseOptions:
     max_image_size: int = 1200  # SIFT runs on images downscaled to at most this size (the
     # dense stage's undistorted images are as large: 2D and 3D features see one resolution)
     max_num_features: int = 8192  # SIFT features per image
-    matcher: Literal["auto", "exhaustive", "sequential"] = "auto"  # auto: exhaustive up to
-    exhaustive_max_images: int = 300  # ... this many images, sequential beyond
+    # image pairs: auto is exhaustive up to exhaustive_max_images images, sequential beyond
+    matcher: Literal["auto", "exhaustive", "sequential", "retrieval"] = "auto"
+    exhaustive_max_images: int = 300
     sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
+    retrieval_neighbours: int = 20  # retrieval: each image with this many most similar ones
     num_threads: int = 2
     seed: int = 0
     deterministic: bool = False  # extract, match and map on one thread: the same model bit
@@ -133,6 +137,24 @@ def reconstruct_sparse(
         pycolmap.match_sequential(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
         )
+    elif matcher == "retrieval":
+        db = pycolmap.Database.open(database)
+        try:
+            desc = {
+                im.name: np.asarray(db.read_descriptors(im.image_id).data, np.uint8)
+                for im in db.read_all_images()
+            }
+            desc = {k: v.reshape(-1, 128) for k, v in desc.items()}
+        finally:
+            db.close()
+        pairs = retrieval_pairs(desc, neighbours=options.retrieval_neighbours, seed=options.seed)
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = write_pairs(work_dir / "pairs.txt", pairs)
+        logger.info("sparse: %d image pairs by retrieval (exhaustive: %d)", len(pairs),
+                    len(image_names) * (len(image_names) - 1) // 2)  # fmt: skip
+        pycolmap.match_image_pairs(
+            database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+        )
     else:
         raise ValueError(f"Unknown matcher: {options.matcher!r}")
     t2 = time.perf_counter()
@@ -193,6 +215,7 @@ def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Spar
             matcher=sp["matcher"],
             exhaustive_max_images=sp["exhaustive_max_images"],
             sequential_overlap=sp["sequential_overlap"],
+            retrieval_neighbours=sp["retrieval_neighbours"],
             num_threads=threads,
             seed=seed,
             deterministic=bool(params["deterministic"]),
