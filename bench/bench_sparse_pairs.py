@@ -23,6 +23,7 @@ import pycolmap
 import yaml
 
 from descloc.config import load_config
+from descloc.paths import DatasetPaths
 from descloc.steps import sparse
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,15 +33,9 @@ def settings(pairs: list[str]) -> dict:
     return {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in pairs)}
 
 
-def run(dataset: str, d: Path, sparse_settings: dict, base: dict, out: Path) -> dict:
-    cfg = load_config(yaml.safe_load((REPO / "config/datasets.yaml").read_text()), base_dir=REPO)
-    params = cfg.params(dataset)
-    options = {"dataset": dataset, "sparse": {**params["sparse"], **sparse_settings},
-               "align": params["align"], "deterministic": params["deterministic"],
-               "seed": cfg.seed, **base}  # fmt: skip
-    files = {"split": "split.csv", "cameras": "cameras.csv", "images": "images",
-             "meta": "dataset.json", "gt_poses": "gt_poses.csv"}  # fmt: skip
-    inputs = {k: d / f for k, f in files.items()}
+def run(options: dict, d: DatasetPaths, out: Path) -> dict:
+    """Rule sparse's step on the ingested dataset ``d`` into ``out``."""
+    inputs = {k: getattr(d, k) for k in ("split", "cameras", "gt_poses", "meta", "images")}
     made = {"model": "model", "database": "database.db", "unregistered": "unregistered.txt",
             "alignment": "alignment.json"}  # fmt: skip
     outputs = {k: out / f for k, f in made.items()}
@@ -64,15 +59,20 @@ def main() -> None:
     ap.add_argument("--baseline", nargs="*", default=["matcher=exhaustive"])
     ap.add_argument("--candidate", nargs="*", default=["matcher=retrieval"])
     args = ap.parse_args()
-    d = args.results / "dataset"
+    name = args.results.name
+    d = DatasetPaths(name, base=args.results.parent.parent)
+    cfg = load_config(yaml.safe_load((REPO / "config/datasets.yaml").read_text()), base_dir=REPO)
+    params = cfg.params(name)
     variants = {"baseline": settings(args.baseline), "candidate": settings(args.candidate)}
     rows: dict[str, list[dict]] = {k: [] for k in variants}
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.repeats):
-            for name, values in variants.items():
-                r = run(args.results.name, d, values, {}, Path(tmp) / f"{name}{rep}" / "sparse")
-                rows[name].append(r)
-                print(f"repeat {rep + 1} {name} {values}: {r['seconds']:.1f} s, {r['pairs']} "
+            for label, values in variants.items():
+                options = {"dataset": name, "seed": cfg.seed, **params,
+                           "sparse": {**params["sparse"], **values}}  # fmt: skip
+                r = run(options, d, Path(tmp) / f"{label}{rep}" / "sparse")
+                rows[label].append(r)
+                print(f"repeat {rep + 1} {label} {values}: {r['seconds']:.1f} s, {r['pairs']} "
                       f"pairs, {r['registered']} registered, centre medians train "
                       f"{r['train_m']:.4g} m, query {r['query_m']:.4g} m", flush=True)  # fmt: skip
     med = {k: statistics.median(r["seconds"] for r in v) for k, v in rows.items()}

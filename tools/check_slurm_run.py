@@ -27,7 +27,7 @@ COMPARED = ("table.csv", "table_all.csv", "errors.csv")
 
 
 def sacct_jobs(since: str) -> list[dict[str, str]]:
-    fields = ["JobID", "JobName", "Comment", "State", "ExitCode", "AllocCPUS", "ReqMem"]
+    fields = ["JobID", "Comment", "State", "ExitCode", "AllocCPUS", "ReqMem"]
     out = subprocess.run(
         ["sacct", "-n", "-P", "-X", "-a", "-S", since, "-o", ",".join(fields)],
         capture_output=True, text=True, check=True,

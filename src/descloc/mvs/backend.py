@@ -16,6 +16,12 @@ from descloc.mvs.cpu_stereo import CpuStereoOptions, run_cpu_stereo
 logger = logging.getLogger(__name__)
 
 
+def uses_cuda(backend: str, has_cuda: bool) -> bool:
+    """Whether stereo runs on COLMAP's CUDA PatchMatch: backend ``cuda``, or ``auto`` where
+    pycolmap has CUDA (``has_cuda``: ``pycolmap.has_cuda`` of the machine that decides)."""
+    return backend == "cuda" or (backend == "auto" and has_cuda)
+
+
 def run_stereo(
     workspace: Path,
     options: CpuStereoOptions,
@@ -30,7 +36,7 @@ def run_stereo(
     photometric maps already on disk, see :func:`run_cpu_stereo`."""
     if backend not in ("auto", "cuda", "cpu"):
         raise ValueError(f"Unknown stereo backend {backend!r}")
-    if backend == "cuda" or (backend == "auto" and pycolmap.has_cuda):
+    if uses_cuda(backend, pycolmap.has_cuda):
         pm = pycolmap.PatchMatchOptions(
             geom_consistency=True,
             window_radius=options.window_radius,

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
 import pycolmap
 
 from descloc.datasets.base import (
@@ -138,15 +137,10 @@ def reconstruct_sparse(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
         )
     elif matcher == "retrieval":
-        db = pycolmap.Database.open(database)
-        try:
-            desc = {
-                im.name: np.asarray(db.read_descriptors(im.image_id).data, np.uint8)
-                for im in db.read_all_images()
-            }
-            desc = {k: v.reshape(-1, 128) for k, v in desc.items()}
-        finally:
-            db.close()
+        from descloc.sfm.sift import read_database_features  # sift imports this module
+
+        features = read_database_features(database, image_names)
+        desc = {name: f.descriptors for name, f in features.items()}
         pairs = retrieval_pairs(desc, neighbours=options.retrieval_neighbours, seed=options.seed)
         pairing = pycolmap.ImportedPairingOptions()
         pairing.match_list_path = write_pairs(work_dir / "pairs.txt", pairs)
