@@ -34,11 +34,12 @@ class Outputs:
     matcher: Matcher
 
 
-def load_outputs(dataset: str, *, threads: int) -> Outputs:
+def load_outputs(dataset: str, *, threads: int, base: Path = REPO) -> Outputs:
+    """``base/results/{dataset}``'s outputs (``base``: a checkout or a workflow's directory)."""
     with open(REPO / "config" / "datasets.yaml") as fh:
         cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
     params = cfg.params(dataset)
-    d = DatasetPaths(dataset, base=REPO)
+    d = DatasetPaths(dataset, base=base)
     split = read_split(d.split)
     f3d = params["features3d"]
     f = read_features3d(d.features3d(f3d["detector"], f3d["descriptor"]))

@@ -10,22 +10,36 @@ every (2D, 3D) pair of --exhaustive-features query features (all 3D keypoints ea
 per-pair time gives the exhaustive cost of a whole query at equal forest settings; the ratio
 shortlist / exhaustive is printed. Not a test: these machines are shared and noisy.
 
+Each method's median position and rotation errors against the dataset's ground truth are
+printed beside its time (first repeat), so that a faster setting can be seen to keep accuracy.
+``--candidate KEY=VALUE[,KEY=VALUE...]`` (repeatable; keys of the config section ``localize``,
+dotted for ``pose.*``) adds a method: the Descriptor-Matcher with those settings, same run.
+
     .venv/bin/python bench/bench_localize.py --dataset herzjesu25 --repeats 3
+    .venv/bin/python bench/bench_localize.py --dataset synthetic --candidate pair_budget=100000
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import time
+from pathlib import Path
 
+import _outputs
 import numpy as np
+import pandas as pd
+import yaml
 from _outputs import load_outputs
 
+from descloc.datasets.base import read_gt_poses
+from descloc.evaluation.metrics import localization_errors
 from descloc.localization.localizers import (
     BaselineLocalizer,
     DescriptorMatcherLocalizer,
     baseline_options,
+    localize_options,
     localize_queries,
 )
 from descloc.localization.sfm_baseline import BaselineIndex
@@ -37,8 +51,26 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--exhaustive-features", type=int, default=300)
+    ap.add_argument(
+        "--directory",
+        type=Path,
+        default=_outputs.REPO,
+        help="the workflow directory whose results/ are read (default: this checkout)",
+    )
+    ap.add_argument(
+        "--candidate",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="localize settings of an extra Descriptor-Matcher (repeatable)",
+    )
+    ap.add_argument(
+        "--skip-forest-checks",
+        action="store_true",
+        help="only the per-query times (no scikit-learn or exhaustive comparison)",
+    )
     args = ap.parse_args()
-    out = load_outputs(args.dataset, threads=args.threads)
+    out = load_outputs(args.dataset, threads=args.threads, base=args.directory)
     res, queries, cams, opts, f, matcher = (
         out.paths, out.queries, out.cameras, out.options, out.features, out.matcher
     )  # fmt: skip
@@ -50,23 +82,49 @@ def main() -> None:
             baseline_options(out.params, threads=args.threads, seed=out.seed),
         ),
     }
+    for spec in args.candidate:  # one extra Descriptor-Matcher per --candidate
+        params = copy.deepcopy(out.params)
+        for item in spec.split(","):
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise SystemExit(f"bench_localize: --candidate {item!r} is not KEY=VALUE")
+            *parents, leaf = key.split(".")
+            section = params["localize"]
+            for k in parents:
+                section = section[k]
+            if leaf not in section:
+                raise SystemExit(f"bench_localize: localize has no setting {key!r}")
+            section[leaf] = yaml.safe_load(value)
+        cand_opts = localize_options(params, threads=args.threads, seed=out.seed)
+        localizers[f"descriptor_matcher[{spec}]"] = DescriptorMatcherLocalizer(
+            matcher, f.points3D, f.descriptors, cand_opts
+        )
+    gt = read_gt_poses(res.gt_poses)
     print(f"{args.dataset}: {len(queries)} queries x {args.repeats} repeats, "
           f"{len(f)} 3D keypoints, {args.threads} threads")  # fmt: skip
     for method, loc in localizers.items():
-        rows = []
+        rows, first = [], []
         for _ in range(args.repeats):
-            for r in localize_queries(loc, image_dir=out.images, names=queries, cameras=cams,
-                                      model=None, options=opts):  # fmt: skip
-                rows.append({"total": r.seconds, **r.timing, "registered": r.registered})
+            results = localize_queries(loc, image_dir=out.images, names=queries, cameras=cams,
+                                       model=None, options=opts)  # fmt: skip
+            rows += [{"total": r.seconds, **r.timing, "registered": r.registered}
+                     for r in results]  # fmt: skip
+            first = first or [r.row() for r in results]
+        err = localization_errors(pd.DataFrame(first), gt, method=method, queries=queries)
+        err = err[err.registered]
         keys = [k for k in rows[0] if k not in ("registered", "pairs")]
         med = {k: statistics.median(r[k] for r in rows) for k in keys}
         reg = sum(r["registered"] for r in rows) / args.repeats
         print(f"  {method:20s} median per query {med['total']:.2f} s = "
               + ", ".join(f"{k} {v:.2f}" for k, v in med.items() if k != "total")
-              + f"; registered {reg:.0f}/{len(queries)}")  # fmt: skip
+              + f"; registered {reg:.0f}/{len(queries)}"
+              + (f"; median error {err.position_error.median():.4g} m, "
+                 f"{err.rotation_error_deg.median():.3g} deg" if len(err) else ""))  # fmt: skip
         if method == "descriptor_matcher":
             pairs = statistics.median(r["pairs"] for r in rows)
             per_pair = med["forest"] / max(pairs, 1)
+    if args.skip_forest_checks:
+        return
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
     from descloc.sfm.sift import SiftExtractor
 

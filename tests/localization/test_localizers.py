@@ -79,7 +79,8 @@ def test_query_camera_prefers_cameras_csv_and_names_the_missing_one() -> None:
 class _OracleMatcher:
     """Stands in for the trained forest: shortlist = every keypoint, score 1 for the true
     partner (known from construction), small noise elsewhere. Tests the selection and pose
-    plumbing, not learning (that is test_matcher's)."""
+    plumbing, not learning (that is test_matcher's); it has no trees, so the tests turn the
+    forest cascade (prefilter_trees) off."""
 
     def __init__(self, truth: np.ndarray, k: int) -> None:
         self.truth, self.k = truth, k
@@ -132,7 +133,9 @@ def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
     d2[:, 0] = ids % 256  # k <= 256: the id survives uint8
     feats = Features2D(uv[ids].astype(np.float32), np.ones(ids.size, np.float32), d2)
     pts3d = _world(pts_cam)
-    loc = DescriptorMatcherLocalizer(_OracleMatcher(ids, k), pts3d, desc3d, LocalizeOptions())
+    loc = DescriptorMatcherLocalizer(
+        _OracleMatcher(ids, k), pts3d, desc3d, LocalizeOptions(prefilter_trees=None)
+    )
     r = loc.localize("q", feats, cam)
     assert r.registered, r.reason
     assert r.inliers >= 0.9 * ids.size and r.matches == ids.size
@@ -162,7 +165,7 @@ def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
     pts2d = (uv[twice] + rng.normal(0, 0.3, (twice.size, 2))).astype(np.float32)
     feats = Features2D(pts2d, np.ones(twice.size, np.float32), d2)
     for limit, expected in ((1, ids.size), (2, twice.size)):
-        opts = LocalizeOptions(max_per_keypoint=limit)
+        opts = LocalizeOptions(max_per_keypoint=limit, prefilter_trees=None)
         r = DescriptorMatcherLocalizer(_OracleMatcher(ids, k), pts3d, desc3d, opts).localize(
             "q", feats, cam
         )

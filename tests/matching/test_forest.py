@@ -67,3 +67,26 @@ def test_compiled_forest_rejects_bad_input() -> None:
     with pytest.raises(ValueError, match="features"):
         cf.score_candidates(desc3d[:, :16], desc2d, np.zeros((5, 2), np.int64))
     assert cf.score_candidates(desc3d, desc2d, np.zeros((5, 0), np.int64)).shape == (5, 0)
+
+
+def test_compiled_forest_scores_a_range_of_its_trees() -> None:
+    """trees=slice: the mean over those trees only (the cascade's partial score), equal to
+    the mean of those estimators' predict_proba; partial sums recombine to the full score."""
+    rng = np.random.default_rng(3)
+    desc3d, desc2d = _data(rng)
+    x = pair_features(desc3d[rng.integers(0, 80, 3000)], desc2d[rng.integers(0, 60, 3000)])
+    y = ((x[:, 5] > 0.4) ^ (x[:, 60] > 100)).astype(int)
+    forest = RandomForestClassifier(n_estimators=10, max_depth=8, random_state=0).fit(x, y)
+    cf = CompiledForest(forest)
+    assert cf.num_trees == 10
+    cand = rng.integers(0, 80, (60, 7))
+    rows = pair_features(desc3d[cand.reshape(-1)], np.repeat(desc2d, 7, axis=0))
+    head = cf.score_candidates(desc3d, desc2d, cand, trees=slice(0, 3))
+    want = np.mean([e.predict_proba(rows)[:, 1] for e in forest.estimators_[:3]], axis=0)
+    np.testing.assert_allclose(head.reshape(-1), want, atol=1e-6)
+    tail = cf.score_candidates(desc3d, desc2d, cand, trees=slice(3, None))
+    full = cf.score_candidates(desc3d, desc2d, cand)
+    np.testing.assert_allclose((3 * head + 7 * tail) / 10, full, atol=1e-6)
+    assert np.abs(head - full).max() > 0.05  # three trees are not the forest
+    with pytest.raises(ValueError, match="selects none"):
+        cf.score_candidates(desc3d, desc2d, cand, trees=slice(10, None))

@@ -134,3 +134,40 @@ def test_queries_search_only_the_keypoints_it_was_trained_on(tmp_path: Path) -> 
         options=MatcherOptions(grid=SMALL_GRID, seed=1, search_keypoints="all"),
     )  # fmt: skip
     np.testing.assert_array_equal(every.searched, np.arange(600))
+
+
+def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
+    """localize.prefilter_trees: each feature keeps its prefilter_keep best candidates by the
+    first trees' partial score, and those are scored by the whole forest (their scores equal
+    the full forest's); with prefilter_keep >= the shortlist's length, nothing changes."""
+    from descloc.localization.localizers import DescriptorMatcherLocalizer, LocalizeOptions
+
+    d3, pairs, sift = toy_pairs()
+    d2 = sift(np.arange(40))
+    grid = {"n_estimators": [12], "max_depth": [10], "min_samples_leaf": [2]}
+    matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=MatcherOptions(grid=grid, seed=2))
+    points = np.zeros((len(d3), 3))
+    off = DescriptorMatcherLocalizer(matcher, points, d3, LocalizeOptions(prefilter_trees=None))
+    cand = matcher.shortlist.candidates(d2, 30)
+    full = matcher.score_candidates(off.desc3d, d2, cand)
+    head = matcher.score_candidates(off.desc3d, d2, cand, trees=slice(0, 3))
+    s0, c0 = off.score(d2, cand)
+    np.testing.assert_array_equal(c0, cand)
+    np.testing.assert_array_equal(s0, full)
+    on = DescriptorMatcherLocalizer(
+        matcher, points, d3, LocalizeOptions(prefilter_trees=3, prefilter_keep=5)
+    )
+    s1, c1 = on.score(d2, cand)
+    assert c1.shape == (40, 5)
+    for j in range(40):
+        pos = [int(np.flatnonzero(cand[j] == c)[0]) for c in c1[j]]
+        assert pos == sorted(pos)  # a subset of the shortlist, in its order ...
+        np.testing.assert_allclose(s1[j], full[j, pos], atol=1e-6)  # ... scored in full ...
+        assert head[j, pos].min() >= np.sort(head[j])[-5]  # ... the best five by three trees
+    rows = np.arange(40)
+    same = c1[rows, np.argmax(s1, axis=1)] == cand[rows, np.argmax(full, axis=1)]
+    assert same.mean() > 0.5  # mostly the full forest's choice
+    wide = DescriptorMatcherLocalizer(
+        matcher, points, d3, LocalizeOptions(prefilter_trees=3, prefilter_keep=30)
+    )
+    np.testing.assert_array_equal(wide.score(d2, cand)[0], full)

@@ -199,8 +199,14 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     f = read_features3d(scene_features)
     # the reduced scene's forest learns from about a quarter of the full scene's pairs and its
     # queries keep only 30-45 correct matches of 1000: at the default budget (500k pairs) one
-    # fresh SfM run registered 1 of 4 (inlier ratios 0.028, 0.029 < 0.03), at 800k 4 of 4
-    options = LocalizeOptions(sift=SparseOptions(max_num_features=4096), pair_budget=800_000)
+    # fresh SfM run registered 1 of 4 (inlier ratios 0.028, 0.029 < 0.03), at 800k 4 of 4;
+    # that measurement was with every query feature and the whole forest on every pair
+    options = LocalizeOptions(
+        sift=SparseOptions(max_num_features=4096),
+        pair_budget=800_000,
+        max_query_features=None,
+        prefilter_trees=None,
+    )
     split = read_split(small_synthetic / "split.csv")
     queries = images_in(split, "query")
     gt = read_gt_poses(small_synthetic / "gt_poses.csv")

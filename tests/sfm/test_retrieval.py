@@ -49,12 +49,18 @@ def test_pair_list_is_colmaps_format(tmp_path: Path):
 
 
 def test_sparse_stage_reconstructs_from_retrieval_pairs(small_synthetic: Path, tmp_path: Path):
-    """matcher retrieval with 8 neighbours on the 28-image scene: far fewer pairs than the
-    378 of exhaustive matching, every image registered, the model on the ground truth."""
+    """matcher auto on the 28-image scene with exhaustive_max_images 20 is retrieval (here 8
+    neighbours): far fewer pairs than the 378 of exhaustive matching, every image registered,
+    the model on the ground truth."""
     out = tmp_path / "sparse"
     options = step_options(
         "small",
-        sparse={"max_num_features": 2048, "matcher": "retrieval", "retrieval_neighbours": 8},
+        sparse={
+            "max_num_features": 2048,
+            "matcher": "auto",
+            "exhaustive_max_images": 20,
+            "retrieval_neighbours": 8,
+        },
     )
     report = sparse.main(
         options, **dataset_inputs(small_synthetic), **sparse_outputs(out), threads=2

@@ -99,8 +99,9 @@ def test_reader_missing_files(tmp_path: Path) -> None:
 
 
 def test_determinism(tmp_path: Path) -> None:
+    """The same seed gives the same files, whatever the number of rendering threads."""
     a = generate_scene(tmp_path / "a", SceneOptions(seed=3, **TINY))
-    b = generate_scene(tmp_path / "b", SceneOptions(seed=3, **TINY))
+    b = generate_scene(tmp_path / "b", SceneOptions(seed=3, **TINY), threads=2)
     c = generate_scene(tmp_path / "c", SceneOptions(seed=4, **TINY))
     pa, pb = pd.read_csv(a / "poses.csv"), pd.read_csv(b / "poses.csv")
     pd.testing.assert_frame_equal(pa, pb)

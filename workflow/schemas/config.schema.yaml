@@ -66,9 +66,9 @@ $defs:
           matcher:
             enum: [auto, exhaustive, sequential, retrieval]
             default: auto
-            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, sequential beyond (video datasets); retrieval matches each image with its retrieval_neighbours most similar images (bag of visual words learnt from the dataset's own SIFT, tf-idf; descloc.sfm.retrieval).
+            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, retrieval beyond; sequential pairs each image with the next sequential_overlap (video); retrieval matches each image with its retrieval_neighbours most similar images (bag of visual words learnt from the dataset's own SIFT, tf-idf; descloc.sfm.retrieval).
           retrieval_neighbours: {type: integer, minimum: 1, default: 20, description: "Matcher retrieval: each image is matched with this many most similar images (pairs are the union, so an image can have more)."}
-          exhaustive_max_images: {type: integer, minimum: 2, default: 300, description: Largest image count matched exhaustively by matcher auto.}
+          exhaustive_max_images: {type: integer, minimum: 2, default: 50, description: "Largest image count matched exhaustively by matcher auto (exhaustive matching is quadratic in the image count: 90 images are 4005 pairs)."}
           sequential_overlap: {type: integer, minimum: 1, default: 20, description: Sequential matching pairs each image with this many following ones.}
           known_intrinsics:
             enum: [fixed, refine]
@@ -200,7 +200,7 @@ $defs:
             description: The 3D keypoints a query's SIFT is matched against. trained, those with at least one positive training pair (what the forest learnt from the photos; a scanner's map has many the photos never show, which only distract); all, every keypoint of the map.
           grid:
             type: object
-            default: {n_estimators: [32, 64], max_depth: [12, 24], min_samples_leaf: [4], max_features: [sqrt]}
+            default: {n_estimators: [32], max_depth: [12, 24], min_samples_leaf: [4], max_features: [sqrt]}
             description: Random Forest settings searched on the validation split (lists of values per sklearn parameter).
             additionalProperties: false
             properties:
@@ -228,12 +228,14 @@ $defs:
         description: Query localization (descloc.localization.localizers.LocalizeOptions, descloc.localization.robust.PoseOptions, descloc.localization.sfm_baseline.BaselineOptions).
         properties:
           chunks: {type: integer, minimum: 1, default: 2, description: "Independent jobs the query list is split into (with more chunks than queries, the extra ones are empty and valid)."}
-          max_query_features: {type: [integer, "null"], minimum: 1, default: null, description: Descriptor-Matcher uses at most this many (largest-scale) query features.}
+          max_query_features: {type: [integer, "null"], minimum: 1, default: 3000, description: "Descriptor-Matcher uses at most this many (largest-scale) query features (null - all)."}
           shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null derives it from pair_budget.}
           pair_budget: {type: [integer, "null"], minimum: 1, default: 500000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
           min_score: {type: number, minimum: 0, maximum: 1, default: 0.0, description: A selected match needs at least this forest probability.}
           max_matches: {type: integer, minimum: 4, default: 1000, description: Best-scored one-to-one matches given to P3P + MLESAC.}
           max_per_keypoint: {type: integer, minimum: 1, default: 1, description: Query features one 3D keypoint may be matched with.}
+          prefilter_trees: {type: [integer, "null"], minimum: 1, default: 4, description: "A cascade for the forest's cost per query: every shortlist candidate is scored by the forest's first prefilter_trees trees, and only each query feature's prefilter_keep best by that partial score by the whole forest (null - every candidate by the whole forest)."}
+          prefilter_keep: {type: integer, minimum: 1, default: 16, description: Candidates per query feature the cascade scores with the whole forest.}
           inlier_threshold_rel: {type: number, exclusiveMinimum: 0, default: 0.006, description: Inlier reprojection threshold as a share of the image's larger side.}
           inlier_threshold_min_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: The threshold is at least this many pixels.}
           pose:

@@ -3,4 +3,4 @@
 from descloc.steps.synthesize_scene import main
 
 sm = snakemake  # noqa: F821  (injected by Snakemake)
-main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])
+main(sm.params.options, **sm.input, **sm.output, threads=sm.threads, log=sm.log[0])

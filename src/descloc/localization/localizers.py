@@ -36,13 +36,18 @@ class LocalizeOptions:
     """Options of the query step (both methods)."""
 
     sift: SparseOptions = field(default_factory=SparseOptions)  # the sparse stage's SIFT
-    max_query_features: int | None = None  # DM: use at most this many (largest-scale) features
+    max_query_features: int | None = 3000  # DM: use at most this many (largest-scale) features
     shortlist_length: int | None = None  # DM: candidates per 2D feature; None: from pair_budget
     pair_budget: int | None = 500_000  # DM: pairs the forest scores per query (spread evenly;
     # None with no shortlist_length: the matcher's validated length)
     min_score: float = 0.0  # DM: a selected match needs at least this forest probability
     max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator
     max_per_keypoint: int = 1  # DM: 2D features one 3D keypoint may be matched with
+    # DM, a cascade: every candidate is scored by the forest's first prefilter_trees trees, and
+    # only each feature's prefilter_keep best by that partial score by the whole forest
+    # (None: every candidate by the whole forest)
+    prefilter_trees: int | None = 4
+    prefilter_keep: int = 16
     inlier_threshold_rel: float = 0.006  # inlier threshold as a share of the image's larger side
     inlier_threshold_min_px: float = 4.0  # ... but at least this many pixels
     pose: PoseOptions = field(default_factory=PoseOptions)  # DM: MLESAC and verification
@@ -100,6 +105,36 @@ class DescriptorMatcherLocalizer:
         """Compile the forest kernel before the first timed query."""
         self.matcher.warm_up()
 
+    def score(self, d2: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The forest's probabilities of the (N, L) candidate pairs of the 2D descriptors
+        ``d2``, and the candidates they are of: all of them, or with the cascade of
+        ``prefilter_trees`` the ``prefilter_keep`` best per feature by the partial score of
+        those trees, scored by the whole forest (the partial sum reused)."""
+        o = self.options
+        threads = o.num_threads
+        first = o.prefilter_trees
+        if (
+            first is None
+            or o.prefilter_keep >= cand.shape[1]
+            or first >= self.matcher.compiled.num_trees
+        ):
+            return self.matcher.score_candidates(self.desc3d, d2, cand, threads=threads), cand
+        total = self.matcher.compiled.num_trees
+        part = self.matcher.score_candidates(
+            self.desc3d, d2, cand, threads=threads, trees=slice(0, first)
+        )
+        keep = o.prefilter_keep
+        top = np.argpartition(-part, keep - 1, axis=1)[:, :keep]
+        # the kept candidates in their shortlist order (a stable, repeatable layout)
+        top.sort(axis=1)
+        kept = np.take_along_axis(cand, top, axis=1)
+        rest = self.matcher.score_candidates(
+            self.desc3d, d2, kept, threads=threads, trees=slice(first, None)
+        )
+        head = np.take_along_axis(part, top, axis=1).astype(np.float64)
+        full = (head * first + rest.astype(np.float64) * (total - first)) / total
+        return full.astype(np.float32), kept
+
     def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
         o = self.options
         timing: dict[str, float] = {}
@@ -116,10 +151,11 @@ class DescriptorMatcherLocalizer:
         n, ell = cand.shape
         t1 = time.perf_counter()
         timing["shortlist"] = t1 - t0
-        scores = self.matcher.score_candidates(self.desc3d, d2, cand, threads=o.num_threads)
+        scores, cand = self.score(d2, cand)
         t2 = time.perf_counter()
         timing["forest"] = t2 - t1
-        timing["pairs"] = float(cand.size)
+        timing["pairs"] = float(n * ell)
+        n, ell = cand.shape
         # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
         best = np.argmax(scores, axis=1)
         s = scores[np.arange(n), best]

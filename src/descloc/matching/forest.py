@@ -108,11 +108,22 @@ class CompiledForest:
         self.depth = np.array([e.tree_.max_depth for e in forest.estimators_], dtype=np.int32)
         self.num_features = int(forest.n_features_in_)
 
+    @property
+    def num_trees(self) -> int:
+        return int(self.roots.size)
+
     def score_candidates(
-        self, desc3d: np.ndarray, desc2d: np.ndarray, cand: np.ndarray, *, threads: int = 2
+        self,
+        desc3d: np.ndarray,
+        desc2d: np.ndarray,
+        cand: np.ndarray,
+        *,
+        threads: int = 2,
+        trees: slice = slice(None),
     ) -> np.ndarray:
         """(N, L) float32 forest probabilities of the pairs (desc2d[j], desc3d[cand[j, c]]),
-        equal to ``predict_proba`` of the rows [desc3d[cand[j, c]], desc2d[j]]."""
+        equal to ``predict_proba`` of the rows [desc3d[cand[j, c]], desc2d[j]]; with
+        ``trees``, the mean over those trees of the forest only (a partial score)."""
         d3 = np.asarray(desc3d, dtype=np.float32)
         d2 = np.asarray(desc2d, dtype=np.float32)
         if d2.ndim != 2 or d2.shape[1] != 128 or d3.ndim != 2:
@@ -131,8 +142,11 @@ class CompiledForest:
         previous = numba.get_num_threads()
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
         try:
-            _score_candidates(self.feature, self.threshold, self.first, self.proba, self.roots,
-                              self.depth, flat, d3.shape[1], d3.size, cand, out)  # fmt: skip
+            roots, depth = self.roots[trees], self.depth[trees]
+            if roots.size == 0:
+                raise ValueError(f"trees {trees} selects none of the {self.roots.size} trees")
+            _score_candidates(self.feature, self.threshold, self.first, self.proba, roots,
+                              depth, flat, d3.shape[1], d3.size, cand, out)  # fmt: skip
         finally:
             numba.set_num_threads(previous)
         return out.astype(np.float32)

@@ -31,7 +31,7 @@ TOP1_TOLERANCE = 0.01
 
 def _default_grid() -> dict[str, list[Any]]:
     return {
-        "n_estimators": [32, 64],
+        "n_estimators": [32],  # 64 was never chosen (docs/method.md, grid search)
         "max_depth": [12, 24],
         "min_samples_leaf": [4],
         "max_features": ["sqrt"],
@@ -112,11 +112,18 @@ class Matcher:
         return self._compiled
 
     def score_candidates(
-        self, desc3d: np.ndarray, desc2d: np.ndarray, cand: np.ndarray, *, threads: int = 2
+        self,
+        desc3d: np.ndarray,
+        desc2d: np.ndarray,
+        cand: np.ndarray,
+        *,
+        threads: int = 2,
+        trees: slice = slice(None),
     ) -> np.ndarray:
         """(N, L) probabilities of the pairs (desc2d[j], desc3d[cand[j, c]]), equal to
-        :meth:`score` of those pairs, without materialising them."""
-        return self.compiled.score_candidates(desc3d, desc2d, cand, threads=threads)
+        :meth:`score` of those pairs, without materialising them (``trees``: the mean over
+        those trees only)."""
+        return self.compiled.score_candidates(desc3d, desc2d, cand, threads=threads, trees=trees)
 
     def warm_up(self) -> None:
         self.compiled.warm_up()

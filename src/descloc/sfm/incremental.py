@@ -29,9 +29,9 @@ class SparseOptions:
     max_image_size: int = 1200  # SIFT runs on images downscaled to at most this size (the
     # dense stage's undistorted images are as large: 2D and 3D features see one resolution)
     max_num_features: int = 8192  # SIFT features per image
-    # image pairs: auto is exhaustive up to exhaustive_max_images images, sequential beyond
+    # image pairs: auto is exhaustive up to exhaustive_max_images images, retrieval beyond
     matcher: Literal["auto", "exhaustive", "sequential", "retrieval"] = "auto"
-    exhaustive_max_images: int = 300
+    exhaustive_max_images: int = 50
     sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
     retrieval_neighbours: int = 20  # retrieval: each image with this many most similar ones
     num_threads: int = 2
@@ -124,9 +124,7 @@ def reconstruct_sparse(
     matching.num_threads = options.sfm_threads
     matcher = options.matcher
     if matcher == "auto":
-        matcher = (
-            "exhaustive" if len(image_names) <= options.exhaustive_max_images else "sequential"
-        )
+        matcher = "exhaustive" if len(image_names) <= options.exhaustive_max_images else "retrieval"
     if matcher == "exhaustive":
         pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
     elif matcher == "sequential":

@@ -28,21 +28,27 @@ def bag_of_words(
     over a vocabulary of ``words`` learnt by seeded mini-batch k-means on at most ``sample``
     of them."""
     rng = np.random.default_rng(seed)
-    counts = [len(d) for d in descriptors]
-    if sum(counts) == 0:
+    counts = np.array([len(d) for d in descriptors])
+    if counts.sum() == 0:
         raise ValueError("retrieval: no image has SIFT descriptors")
-    every = np.concatenate([_root_sift(d) for d in descriptors if len(d)])
-    take = rng.choice(len(every), size=min(sample, len(every)), replace=False)
-    words = max(2, min(words, len(take)))
+    # the k-means sample, drawn over all descriptors without holding them all in memory
+    take = np.sort(
+        rng.choice(int(counts.sum()), size=min(sample, int(counts.sum())), replace=False)
+    )
+    starts = np.r_[0, np.cumsum(counts)]
+    owner = np.searchsorted(starts, take, side="right") - 1
+    fit = np.concatenate([
+        _root_sift(np.asarray(descriptors[i])[take[owner == i] - starts[i]])
+        for i in np.unique(owner)
+    ])  # fmt: skip
+    words = max(2, min(words, len(fit)))
     vocab = MiniBatchKMeans(
         n_clusters=words, random_state=seed, n_init=1, batch_size=4096, max_iter=50
-    ).fit(every[np.sort(take)])
-    labels = np.split(vocab.predict(every), np.cumsum([c for c in counts if c])[:-1])
+    ).fit(fit)
     hist = np.zeros((len(descriptors), words))
-    full = iter(labels)
-    for i, c in enumerate(counts):
-        if c:
-            hist[i] = np.bincount(next(full), minlength=words)
+    for i, d in enumerate(descriptors):
+        if len(d):
+            hist[i] = np.bincount(vocab.predict(_root_sift(d)), minlength=words)
     df = (hist > 0).sum(axis=0)
     idf = np.log(len(descriptors) / np.maximum(df, 1))
     tfidf = hist / np.maximum(hist.sum(axis=1, keepdims=True), 1) * idf

@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -138,8 +139,9 @@ def _check(options: SceneOptions) -> None:
         raise ValueError(f"Invalid SceneOptions ({'; '.join(problems)}): {options}")
 
 
-def generate_scene(out_dir: Path, options: SceneOptions) -> Path:
-    """Render the synthetic street corner into ``out_dir``; returns ``out_dir``."""
+def generate_scene(out_dir: Path, options: SceneOptions, *, threads: int = 1) -> Path:
+    """Render the synthetic street corner into ``out_dir`` with ``threads`` images rendered at a
+    time (the files do not depend on it); returns ``out_dir``."""
     _check(options)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -159,15 +161,17 @@ def generate_scene(out_dir: Path, options: SceneOptions) -> Path:
         ("query", p)
         for p in trajectory(np.random.default_rng([options.seed, 5]), options.n_query, query=True)
     ]
-    rows = []
-    counters = {"train": 0, "query": 0}
-    hit_fractions = []
-    for k, (split, pose) in enumerate(tqdm(jobs, desc="rendering", unit="image")):
-        idx = counters[split]
+    names, counters = [], {"train": 0, "query": 0}
+    for split, _ in jobs:
+        names.append(f"{split}/{counters[split]:04d}")
         counters[split] += 1
-        name = f"{split}/{idx:04d}.jpg"
+
+    def shoot(k: int) -> float:
+        """Render, encode and write image ``k`` (its noise drawn from its own seed, so the
+        files do not depend on the order or the thread); returns its hit fraction."""
+        name = names[k]
         rgb, depth = render(
-            scene, pose, options.width, options.height, options.focal, options.texels_per_m
+            scene, jobs[k][1], options.width, options.height, options.focal, options.texels_per_m
         )
         rng = np.random.default_rng([options.seed, 6, k])
         img = rgb * float(np.exp(rng.normal(0.0, 0.03)))
@@ -179,15 +183,25 @@ def generate_scene(out_dir: Path, options: SceneOptions) -> Path:
             [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)],
         )
         if not ok:
-            raise OSError(f"JPEG encoding failed for {name}")
-        _write_bytes(out / "images" / name, jpg.tobytes())
+            raise OSError(f"JPEG encoding failed for {name}.jpg")
+        _write_bytes(out / "images" / f"{name}.jpg", jpg.tobytes())
         mm = np.where(depth > 0, np.clip(np.round(depth * 1000.0), 1, 65535), 0).astype(np.uint16)
         ok, png = cv2.imencode(".png", mm)
         if not ok:
             raise OSError(f"PNG encoding failed for {name}")
-        _write_bytes(out / "depth" / f"{split}/{idx:04d}.png", png.tobytes())
-        hit_fractions.append(float((depth > 0).mean()))
-        rows.append({"image": name, "split": split, **pose.as_row()})
+        _write_bytes(out / "depth" / f"{name}.png", png.tobytes())
+        return float((depth > 0).mean())
+
+    # images are independent: ``threads`` of them at a time (numpy and open3d's ray casting
+    # release the GIL); the files are the same for any thread count
+    with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:
+        hit_fractions = list(
+            tqdm(pool.map(shoot, range(len(jobs))), total=len(jobs), desc="rendering", unit="image")
+        )
+    rows = [
+        {"image": f"{name}.jpg", "split": split, **pose.as_row()}
+        for name, (split, pose) in zip(names, jobs, strict=True)
+    ]
     write_csv(out / "poses.csv", pd.DataFrame(rows))
     if hit_fractions and min(hit_fractions) < 0.6:
         logger.warning(
