@@ -48,10 +48,13 @@ def test_pair_list_is_colmaps_format(tmp_path: Path):
         write_pairs(tmp_path / "bad.txt", [("a b.jpg", "c.jpg")])
 
 
-def test_sparse_stage_reconstructs_from_retrieval_pairs(small_synthetic: Path, tmp_path: Path):
+def test_sparse_stage_reconstructs_from_retrieval_pairs(
+    small_synthetic: Path, tmp_path: Path, capfd: pytest.CaptureFixture
+):
     """matcher auto on the 28-image scene with exhaustive_max_images 20 is retrieval (here 8
     neighbours): far fewer pairs than the 378 of exhaustive matching, every image registered,
-    the model on the ground truth."""
+    the model on the ground truth; with global_ba_ratio 3 COLMAP adjusts the whole model only
+    a few times (its log; at 1.1 it is after almost every image)."""
     out = tmp_path / "sparse"
     options = step_options(
         "small",
@@ -60,6 +63,7 @@ def test_sparse_stage_reconstructs_from_retrieval_pairs(small_synthetic: Path, t
             "matcher": "auto",
             "exhaustive_max_images": 20,
             "retrieval_neighbours": 8,
+            "global_ba_ratio": 3.0,
         },
     )
     report = sparse.main(
@@ -72,6 +76,8 @@ def test_sparse_stage_reconstructs_from_retrieval_pairs(small_synthetic: Path, t
         db.close()
     assert 28 * 8 // 2 <= matched < 28 * 27 // 2 * 0.6
     assert report["registered"] == 28
+    log = capfd.readouterr().err
+    assert 1 <= log.count("Retriangulation and Global bundle adjustment") <= 6, log[-2000:]
     rec = pycolmap.Reconstruction(str(out / "model"))
     gt = read_gt_poses(small_synthetic / "gt_poses.csv")
     errors = [np.linalg.norm(im.projection_center() - gt[im.name].center)

@@ -69,6 +69,7 @@ $defs:
             description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, retrieval beyond; sequential pairs each image with the next sequential_overlap (video); retrieval matches each image with its retrieval_neighbours most similar images (bag of visual words learnt from the dataset's own SIFT, tf-idf; descloc.sfm.retrieval).
           retrieval_neighbours: {type: integer, minimum: 1, default: 20, description: "Matcher retrieval: each image is matched with this many most similar images (pairs are the union, so an image can have more)."}
           exhaustive_max_images: {type: integer, minimum: 2, default: 50, description: "Largest image count matched exhaustively by matcher auto (exhaustive matching is quadratic in the image count: 90 images are 4005 pairs)."}
+          global_ba_ratio: {type: number, minimum: 1.0, default: 1.5, description: "Mapping: COLMAP runs a global bundle adjustment each time the model has grown by this factor in registered images or in 3D points since the last one (its ba_global_frames_ratio and ba_global_points_ratio); larger is faster (COLMAP's default 1.1; 1.5 measured 0.73x the sparse stage's time on synthetic, camera errors unchanged: docs/performance.md), and the final global adjustment of the model is always run."}
           sequential_overlap: {type: integer, minimum: 1, default: 20, description: Sequential matching pairs each image with this many following ones.}
           known_intrinsics:
             enum: [fixed, refine]

@@ -34,6 +34,10 @@ class SparseOptions:
     exhaustive_max_images: int = 50
     sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
     retrieval_neighbours: int = 20  # retrieval: each image with this many most similar ones
+    # mapping: a global bundle adjustment each time the model has grown by this factor in
+    # registered images or in points since the last one (COLMAP's ba_global_frames_ratio and
+    # ba_global_points_ratio; its default 1.1); the model's final global adjustment is kept
+    global_ba_ratio: float = 1.5
     num_threads: int = 2
     seed: int = 0
     deterministic: bool = False  # extract, match and map on one thread: the same model bit
@@ -157,6 +161,8 @@ def reconstruct_sparse(
     mapping.mapper.num_threads = options.sfm_threads
     mapping.mapper.random_seed = options.seed
     mapping.triangulation.random_seed = options.seed
+    mapping.ba_global_frames_ratio = options.global_ba_ratio
+    mapping.ba_global_points_ratio = options.global_ba_ratio
     if cameras is not None and not refine_intrinsics:  # known intrinsics: keep them fixed
         mapping.ba_refine_focal_length = False
         mapping.ba_refine_principal_point = False
@@ -208,6 +214,7 @@ def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Spar
             exhaustive_max_images=sp["exhaustive_max_images"],
             sequential_overlap=sp["sequential_overlap"],
             retrieval_neighbours=sp["retrieval_neighbours"],
+            global_ba_ratio=sp["global_ba_ratio"],
             num_threads=threads,
             seed=seed,
             deterministic=bool(params["deterministic"]),
