@@ -6,6 +6,8 @@ errors of the run's table, so that a speed-up can be seen not to cost accuracy.
     .venv/bin/python bench/bench_main_job.py --repeats 3
     .venv/bin/python bench/bench_main_job.py --repeats 3 --baseline-configfile before.yaml \\
         --configfile after.yaml     # interleaved runs of both, and the ratio of medians
+    .venv/bin/python bench/bench_main_job.py --repeats 2 --baseline-configfile before.yaml \
+        --baseline-env OMP_WAIT_POLICY=     # the baseline also with these environment values
 
 Every run is in a new scratch working directory (``--directory``; nothing of this checkout's
 ``results/`` is read), with ``--cores`` (default 2). With a baseline, the runs alternate
@@ -33,12 +35,15 @@ REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 
 
-def run_once(work: Path, cores: int, configfiles: list[Path], targets: list[str]) -> dict:
-    """One main job in ``work``: wall seconds, seconds per rule, the tables' medians."""
+def run_once(
+    work: Path, cores: int, configfiles: list[Path], targets: list[str], env: dict[str, str]
+) -> dict:
+    """One main job in ``work`` (``env`` over this process's environment): wall seconds,
+    seconds per rule, the tables' medians."""
     config = ["--configfile", str(REPO / "config/datasets.yaml"), *map(str, configfiles)]
     base = [str(SNAKEMAKE), "--snakefile", str(REPO / "Snakefile"), "--directory", str(work),
             *config]  # fmt: skip
-    env = {**os.environ, "PATH": f"{SNAKEMAKE.parent}:{os.environ.get('PATH', '')}"}
+    env = {**os.environ, "PATH": f"{SNAKEMAKE.parent}:{os.environ.get('PATH', '')}", **env}
     log = work / "bench_main_job.log"
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -103,18 +108,27 @@ def main() -> None:
         default=None,
         help="a baseline's configuration, run interleaved with the candidate",
     )
+    ap.add_argument(
+        "--baseline-env",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="environment values of the baseline's runs (an empty VALUE is set empty)",
+    )
     ap.add_argument("--targets", nargs="*", default=[], help="default: the default target")
     ap.add_argument("--keep", action="store_true", help="keep the scratch directories")
     args = ap.parse_args()
-    variants = {"candidate": [p.resolve() for p in args.configfile]}
-    if args.baseline_configfile is not None:
-        variants = {"baseline": [p.resolve() for p in args.baseline_configfile], **variants}
+    variants = {"candidate": ([p.resolve() for p in args.configfile], {})}
+    if args.baseline_configfile is not None or args.baseline_env:
+        env = dict(item.split("=", 1) for item in args.baseline_env)
+        files = [p.resolve() for p in args.baseline_configfile or []]
+        variants = {"baseline": (files, env), **variants}
     runs: dict[str, list[dict]] = {k: [] for k in variants}
     scratch = Path(tempfile.mkdtemp(prefix="bench_main_job-"))
     for rep in range(args.repeats):
-        for name, files in variants.items():
+        for name, (files, env) in variants.items():
             work = scratch / f"{name}-{rep}"
-            result = run_once(work, args.cores, files, args.targets)
+            result = run_once(work, args.cores, files, args.targets, env)
             runs[name].append(result)
             print(f"repeat {rep + 1}/{args.repeats} {name}: {result['wall'] / 60:.2f} min",
                   flush=True)  # fmt: skip
