@@ -16,7 +16,7 @@ def test_exhaustive_shortlist_lists_every_keypoint() -> None:
 
 
 def test_shortlist_candidates_are_the_exact_top_l() -> None:
-    """The faiss index returns the L most similar keypoints in the CCA space, best first."""
+    """The L most similar keypoints in the CCA space, best first, however many rows."""
     d3, pairs, sift = toy_pairs(k=300)
     opts = MatcherOptions(grid={"n_estimators": [4], "max_depth": [4]}, shortlist_fit_pairs=500)
     matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
@@ -31,6 +31,9 @@ def test_shortlist_candidates_are_the_exact_top_l() -> None:
     full = sl.candidates(d2, 10_000)  # longer than the map: every keypoint, best first
     assert full.shape == (d2.shape[0], 300)
     np.testing.assert_array_equal(full[:, 0], np.argmax(sim, axis=1))
+    # 3000 rows (more than one block of rows against 300 keypoints): the same top 20
+    many = sl.candidates(d2.repeat(30, axis=0), 20)[::30]
+    np.testing.assert_allclose(np.take_along_axis(sim, many, axis=1), want, atol=1e-5)
 
 
 def test_cca_space_scores_equal_scikit_learns_cca_transform() -> None:

@@ -79,9 +79,8 @@ class Shortlist:
         self.set_keypoints(keypoints)
 
     def set_keypoints(self, desc3d: np.ndarray) -> None:
-        """Embed the map's 3D descriptors once (K, D3), into an exact inner-product index."""
+        """Embed the map's 3D descriptors once (K, D3)."""
         self.num_keypoints = int(desc3d.shape[0])
-        self.index = None
         if self.space is None:
             self.z3 = None
             return
@@ -89,10 +88,6 @@ class Shortlist:
         self.z3 = np.ascontiguousarray(
             z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12), dtype=np.float32
         )
-        import faiss
-
-        self.index = faiss.IndexFlatIP(self.z3.shape[1])  # brute force (BLAS), exact
-        self.index.add(self.z3)
 
     def embed2d(self, desc2d: np.ndarray) -> np.ndarray:
         """(N, C) float32 unit-norm embeddings of (N, 128) 2D descriptors."""
@@ -107,10 +102,18 @@ class Shortlist:
             return np.broadcast_to(np.arange(self.num_keypoints), (n, self.num_keypoints))
         ell = min(int(length or self.length), self.num_keypoints)
         z2 = np.ascontiguousarray(self.embed2d(desc2d), dtype=np.float32)
-        if ell < self.num_keypoints:
-            _, idx = self.index.search(z2, ell)  # best first
-            return idx.astype(np.int64)
         out = np.empty((n, ell), dtype=np.int64)
+        if ell < self.num_keypoints:
+            # exact top ell by cosine, in row blocks whose scores stay in cache: a selection
+            # (linear time) instead of a sort of all K, then the ell sorted, best first
+            step = max(1, 1_000_000 // max(self.num_keypoints, 1))
+            for a in range(0, n, step):
+                s = z2[a : a + step] @ self.z3.T
+                top = np.argpartition(-s, ell - 1, axis=1)[:, :ell]
+                top.sort(axis=1)
+                order = np.argsort(-np.take_along_axis(s, top, axis=1), axis=1, kind="stable")
+                out[a : a + step] = np.take_along_axis(top, order, axis=1)
+            return out
         step = max(1, 4_000_000 // max(self.num_keypoints, 1))
         for a in range(0, n, step):
             out[a : a + step] = np.argsort(-(z2[a : a + step] @ self.z3.T), axis=1, kind="stable")
