@@ -2,13 +2,15 @@
 scoring and pose estimation, for the Descriptor-Matcher and the SfM baseline, on the queries
 of a dataset whose workflow outputs exist (matcher.joblib, features3d, baseline_index.npz).
 
-Each query is localized --repeats times per method; the medians over repeats and queries are
-printed (a query's time starts after its image is read; the read is shown apart). Baselines in
-the same run: scikit-learn's predict_proba on one query's shortlist pairs against the compiled
-forest the localizer uses (ratio printed), and exhaustive scoring: the compiled forest scores
-every (2D, 3D) pair of --exhaustive-features query features (all 3D keypoints each), and the
-per-pair time gives the exhaustive cost of a whole query at equal forest settings; the ratio
-shortlist / exhaustive is printed. Not a test: these machines are shared and noisy.
+Each query is localized --repeats times per method, the methods in turn within each repeat (so
+that both see the same machine state); the medians over repeats and queries are printed, and
+each method's ratio to the SfM baseline (a query's time starts after its image is read; the
+read is shown apart). Baselines in the same run: scikit-learn's predict_proba on one query's
+shortlist pairs against the compiled forest the localizer uses (ratio printed), and exhaustive
+scoring: the compiled forest scores every (2D, 3D) pair of --exhaustive-features query features
+(all 3D keypoints each), and the per-pair time gives the exhaustive cost of a whole query at
+equal forest settings; the ratio shortlist / exhaustive is printed. Not a test: these machines
+are shared and noisy.
 
 Each method's median position and rotation errors against the dataset's ground truth are
 printed beside its time (first repeat), so that a faster setting can be seen to keep accuracy.
@@ -102,27 +104,36 @@ def main() -> None:
     gt = read_gt_poses(res.gt_poses)
     print(f"{args.dataset}: {len(queries)} queries x {args.repeats} repeats, "
           f"{len(f)} 3D keypoints, {args.threads} threads")  # fmt: skip
-    for method, loc in localizers.items():
-        rows, first = [], []
-        for _ in range(args.repeats):
+    rows: dict[str, list[dict]] = {m: [] for m in localizers}
+    first: dict[str, list[dict]] = {m: [] for m in localizers}
+    for _ in range(args.repeats):  # interleaved: each repeat runs every method in turn
+        for method, loc in localizers.items():
             results = localize_queries(loc, image_dir=out.images, names=queries, cameras=cams,
                                        model=None, options=opts)  # fmt: skip
-            rows += [{"total": r.seconds, **r.timing, "registered": r.registered}
-                     for r in results]  # fmt: skip
-            first = first or [r.row() for r in results]
-        err = localization_errors(pd.DataFrame(first), gt, method=method, queries=queries)
+            rows[method] += [{"total": r.seconds, **r.timing, "registered": r.registered}
+                             for r in results]  # fmt: skip
+            first[method] = first[method] or [r.row() for r in results]
+    totals = {}
+    for method in localizers:
+        err = localization_errors(pd.DataFrame(first[method]), gt, method=method,
+                                  queries=queries)  # fmt: skip
         err = err[err.registered]
-        keys = [k for k in rows[0] if k not in ("registered", "pairs")]
-        med = {k: statistics.median(r[k] for r in rows) for k in keys}
-        reg = sum(r["registered"] for r in rows) / args.repeats
+        keys = [k for k in rows[method][0] if k not in ("registered", "pairs")]
+        med = {k: statistics.median(r[k] for r in rows[method]) for k in keys}
+        totals[method] = med["total"]
+        reg = sum(r["registered"] for r in rows[method]) / args.repeats
         print(f"  {method:20s} median per query {med['total']:.2f} s = "
               + ", ".join(f"{k} {v:.2f}" for k, v in med.items() if k != "total")
               + f"; registered {reg:.0f}/{len(queries)}"
               + (f"; median error {err.position_error.median():.4g} m, "
                  f"{err.rotation_error_deg.median():.3g} deg" if len(err) else ""))  # fmt: skip
         if method == "descriptor_matcher":
-            pairs = statistics.median(r["pairs"] for r in rows)
+            pairs = statistics.median(r["pairs"] for r in rows[method])
             per_pair = med["forest"] / max(pairs, 1)
+    for method, total in totals.items():
+        if method != "sfm_baseline":
+            print(f"  {method} / sfm_baseline median per query: "
+                  f"{total / totals['sfm_baseline']:.3f}")  # fmt: skip
     if args.skip_forest_checks:
         return
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
