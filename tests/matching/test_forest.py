@@ -38,6 +38,30 @@ def test_compiled_forest_equals_predict_proba(depth: int | None) -> None:
     np.testing.assert_array_equal(cf.score_candidates(desc3d, desc2d, cand, threads=1), got)
 
 
+def test_compiled_forest_early_exit_gives_the_same_scores() -> None:
+    """early_exit stops a group's walk once all its pairs are at leaves: on trees whose leaves
+    lie at many depths (unlimited depth, pure leaves), every score is the same bit for bit as
+    the full fixed-depth walk, and both equal predict_proba."""
+    rng = np.random.default_rng(5)
+    desc3d, desc2d = _data(rng)
+    x = pair_features(desc3d[rng.integers(0, 80, 4000)], desc2d[rng.integers(0, 60, 4000)])
+    # one shallow pure region (x[:, 2] > 0.7) and a deep, noisy rest
+    y = np.where(x[:, 2] > 0.7, 1, (x[:, 50] + 40 * x[:, 9] + rng.normal(0, 20, 4000) > 150))
+    forest = RandomForestClassifier(n_estimators=5, random_state=0).fit(x, y.astype(int))
+    cf = CompiledForest(forest)
+    leaves = [e.tree_.compute_node_depths()[e.tree_.children_left < 0] for e in forest.estimators_]
+    assert min(d.min() for d in leaves) <= 4 < cf.depth.min()  # walks can stop early
+    cand = rng.integers(0, 80, (60, 70))
+    rows = pair_features(desc3d[cand.reshape(-1)], np.repeat(desc2d, 70, axis=0))
+    want = forest.predict_proba(rows)[:, 1].reshape(cand.shape)
+    full = cf.score_candidates(desc3d, desc2d, cand)
+    early = cf.score_candidates(desc3d, desc2d, cand, early_exit=True)
+    np.testing.assert_array_equal(early, full)
+    np.testing.assert_allclose(early, want, rtol=0, atol=1e-6)
+    part = cf.score_candidates(desc3d, desc2d, cand, trees=slice(1, 3), early_exit=True)
+    np.testing.assert_array_equal(part, cf.score_candidates(desc3d, desc2d, cand, trees=slice(1, 3)))
+
+
 def test_compiled_forest_thresholds_are_exact_at_ties() -> None:
     """Values exactly at a split threshold go left, as in scikit-learn (x <= t)."""
     rng = np.random.default_rng(1)

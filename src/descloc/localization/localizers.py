@@ -109,7 +109,8 @@ class DescriptorMatcherLocalizer:
         """The forest's probabilities of the (N, L) candidate pairs of the 2D descriptors
         ``d2``, and the candidates they are of: all of them, or with the cascade of
         ``prefilter_trees`` the ``prefilter_keep`` best per feature by the partial score of
-        those trees, scored by the whole forest (the partial sum reused)."""
+        those trees, scored by the whole forest (the partial sum reused). The first stage's
+        walks stop at the leaves (``early_exit``: most candidates end at shallow leaves)."""
         o = self.options
         threads = o.num_threads
         first = o.prefilter_trees
@@ -121,7 +122,7 @@ class DescriptorMatcherLocalizer:
             return self.matcher.score_candidates(self.desc3d, d2, cand, threads=threads), cand
         total = self.matcher.compiled.num_trees
         part = self.matcher.score_candidates(
-            self.desc3d, d2, cand, threads=threads, trees=slice(0, first)
+            self.desc3d, d2, cand, threads=threads, trees=slice(0, first), early_exit=True
         )
         keep = o.prefilter_keep
         top = np.argpartition(-part, keep - 1, axis=1)[:, :keep]

@@ -55,38 +55,62 @@ def _flatten_tree(tree: Any, positive: int) -> tuple[np.ndarray, ...]:
 LANES = 32  # pairs walked through a tree in lockstep (independent loads overlap)
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _score_candidates(feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, out):  # noqa: ANN001, E501
+@numba.njit(inline="always", nogil=True)
+def _score_feature(j, feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, early, out):  # noqa: ANN001, E501
     """out[j, c] = mean over trees of the leaf probability of pair (2D j, 3D cand[j, c]).
 
     ``flat`` is [3D descriptors (K, n3) raveled, 2D descriptors (N, 128) raveled]; a pair's
     feature f is flat[k * n3 + f] for f < n3, else flat[off2 + j * 128 + f - n3]. Each tree is
-    walked for LANES pairs at once, ``depth`` steps each, without data-dependent branches."""
-    n, ell = cand.shape
+    walked for LANES pairs at once, ``depth`` steps each, without data-dependent branches;
+    with ``early`` (a constant of the caller, so that each kernel compiles its own loop), a
+    tree's walk of the LANES pairs stops once none of them moved (all are at leaves, which
+    point to themselves)."""
+    ell = cand.shape[1]
     trees = roots.size
-    for j in numba.prange(n):
-        node = np.empty(LANES, np.int64)
-        base = np.empty(LANES, np.int64)
-        acc = np.empty(LANES, np.float64)
-        base2 = off2 + j * 128 - n3
-        for c0 in range(0, ell, LANES):
-            g = min(LANES, ell - c0)
+    node = np.empty(LANES, np.int64)
+    base = np.empty(LANES, np.int64)
+    acc = np.empty(LANES, np.float64)
+    base2 = off2 + j * 128 - n3
+    for c0 in range(0, ell, LANES):
+        g = min(LANES, ell - c0)
+        for q in range(g):
+            base[q] = cand[j, c0 + q] * n3
+            acc[q] = 0.0
+        for t in range(trees):
             for q in range(g):
-                base[q] = cand[j, c0 + q] * n3
-                acc[q] = 0.0
-            for t in range(trees):
+                node[q] = roots[t]
+            for _ in range(depth[t]):
+                moved = 0
                 for q in range(g):
-                    node[q] = roots[t]
-                for _ in range(depth[t]):
-                    for q in range(g):
-                        v = node[q]
-                        f = feature[v]
-                        i = base[q] + f if f < n3 else base2 + f
-                        node[q] = first[v] + (flat[i] > threshold[v])
-                for q in range(g):
-                    acc[q] += proba[node[q]]
+                    v = node[q]
+                    f = feature[v]
+                    i = base[q] + f if f < n3 else base2 + f
+                    w = first[v] + (flat[i] > threshold[v])
+                    if early:
+                        moved |= w ^ v
+                    node[q] = w
+                if early and moved == 0:
+                    break
             for q in range(g):
-                out[j, c0 + q] = acc[q] / trees
+                acc[q] += proba[node[q]]
+        for q in range(g):
+            out[j, c0 + q] = acc[q] / trees
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _score_candidates(feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, out):  # noqa: ANN001, E501
+    """:func:`_score_feature` for every 2D feature, in parallel; walks of ``depth`` steps."""
+    for j in numba.prange(cand.shape[0]):
+        _score_feature(j, feature, threshold, first, proba, roots, depth, flat, n3, off2, cand,
+                       False, out)  # fmt: skip
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _score_candidates_early(feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, out):  # noqa: ANN001, E501
+    """:func:`_score_feature` for every 2D feature, in parallel; walks end at the leaves."""
+    for j in numba.prange(cand.shape[0]):
+        _score_feature(j, feature, threshold, first, proba, roots, depth, flat, n3, off2, cand,
+                       True, out)  # fmt: skip
 
 
 class CompiledForest:
@@ -120,10 +144,16 @@ class CompiledForest:
         *,
         threads: int = 2,
         trees: slice = slice(None),
+        early_exit: bool = False,
     ) -> np.ndarray:
         """(N, L) float32 forest probabilities of the pairs (desc2d[j], desc3d[cand[j, c]]),
         equal to ``predict_proba`` of the rows [desc3d[cand[j, c]], desc2d[j]]; with
-        ``trees``, the mean over those trees of the forest only (a partial score)."""
+        ``trees``, the mean over those trees of the forest only (a partial score).
+
+        ``early_exit`` ends a tree's walk of a group of pairs as soon as all of them are at
+        leaves: the same scores, faster where many pairs end at shallow leaves (a cascade's
+        first stage, where most candidates are poor: docs/performance.md), slower where most
+        walks go deep (the check costs more than the steps it saves)."""
         d3 = np.asarray(desc3d, dtype=np.float32)
         d2 = np.asarray(desc2d, dtype=np.float32)
         if d2.ndim != 2 or d2.shape[1] != 128 or d3.ndim != 2:
@@ -145,20 +175,23 @@ class CompiledForest:
             roots, depth = self.roots[trees], self.depth[trees]
             if roots.size == 0:
                 raise ValueError(f"trees {trees} selects none of the {self.roots.size} trees")
-            _score_candidates(self.feature, self.threshold, self.first, self.proba, roots,
-                              depth, flat, d3.shape[1], d3.size, cand, out)  # fmt: skip
+            kernel = _score_candidates_early if early_exit else _score_candidates
+            kernel(self.feature, self.threshold, self.first, self.proba, roots, depth, flat,
+                   d3.shape[1], d3.size, cand, out)  # fmt: skip
         finally:
             numba.set_num_threads(previous)
         return out.astype(np.float32)
 
     def warm_up(self) -> None:
-        """Compile the kernel (or load it from Numba's cache) so that no timed query pays."""
-        self.score_candidates(
-            np.zeros((1, self.num_features - 128), np.float32),
-            np.zeros((1, 128), np.float32),
-            np.zeros((1, 1), np.int64),
-            threads=1,
-        )
+        """Compile the kernels (or load them from Numba's cache) so that no timed query pays."""
+        for early_exit in (False, True):
+            self.score_candidates(
+                np.zeros((1, self.num_features - 128), np.float32),
+                np.zeros((1, 128), np.float32),
+                np.zeros((1, 1), np.int64),
+                threads=1,
+                early_exit=early_exit,
+            )
 
 
 __all__ = ["CompiledForest"]

@@ -119,11 +119,14 @@ class Matcher:
         *,
         threads: int = 2,
         trees: slice = slice(None),
+        early_exit: bool = False,
     ) -> np.ndarray:
         """(N, L) probabilities of the pairs (desc2d[j], desc3d[cand[j, c]]), equal to
         :meth:`score` of those pairs, without materialising them (``trees``: the mean over
-        those trees only)."""
-        return self.compiled.score_candidates(desc3d, desc2d, cand, threads=threads, trees=trees)
+        those trees only; ``early_exit``: :meth:`CompiledForest.score_candidates`)."""
+        return self.compiled.score_candidates(
+            desc3d, desc2d, cand, threads=threads, trees=trees, early_exit=early_exit
+        )
 
     def warm_up(self) -> None:
         self.compiled.warm_up()
