@@ -59,7 +59,8 @@ def test_compiled_forest_early_exit_gives_the_same_scores() -> None:
     np.testing.assert_array_equal(early, full)
     np.testing.assert_allclose(early, want, rtol=0, atol=1e-6)
     part = cf.score_candidates(desc3d, desc2d, cand, trees=slice(1, 3), early_exit=True)
-    np.testing.assert_array_equal(part, cf.score_candidates(desc3d, desc2d, cand, trees=slice(1, 3)))
+    whole_walks = cf.score_candidates(desc3d, desc2d, cand, trees=slice(1, 3))
+    np.testing.assert_array_equal(part, whole_walks)
 
 
 def test_compiled_forest_thresholds_are_exact_at_ties() -> None:

@@ -56,7 +56,9 @@ LANES = 32  # pairs walked through a tree in lockstep (independent loads overlap
 
 
 @numba.njit(inline="always", nogil=True)
-def _score_feature(j, feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, early, out):  # noqa: ANN001, E501
+def _score_feature(
+    j, feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, early, out
+):  # noqa: ANN001, E501
     """out[j, c] = mean over trees of the leaf probability of pair (2D j, 3D cand[j, c]).
 
     ``flat`` is [3D descriptors (K, n3) raveled, 2D descriptors (N, 128) raveled]; a pair's
@@ -106,7 +108,9 @@ def _score_candidates(feature, threshold, first, proba, roots, depth, flat, n3, 
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _score_candidates_early(feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, out):  # noqa: ANN001, E501
+def _score_candidates_early(
+    feature, threshold, first, proba, roots, depth, flat, n3, off2, cand, out
+):  # noqa: ANN001, E501
     """:func:`_score_feature` for every 2D feature, in parallel; walks end at the leaves."""
     for j in numba.prange(cand.shape[0]):
         _score_feature(j, feature, threshold, first, proba, roots, depth, flat, n3, off2, cand,
