@@ -79,10 +79,14 @@ def write_yaml(path: Path, data: dict) -> Path:
     return path
 
 
-def compare(fmt: str, entry: str, reference: str, names: pd.DataFrame) -> pd.DataFrame:
-    """Per method: registered and median errors of both runs, largest differences."""
-    got = pd.read_csv(ROOT / "results" / entry / "errors.csv")
-    want = pd.read_csv(ROOT / "results" / reference / "errors.csv")
+def compare(
+    fmt: str, entry: str, reference: str, got: pd.DataFrame, want: pd.DataFrame,
+    names: pd.DataFrame,
+) -> pd.DataFrame:  # fmt: skip
+    """Per method: registered and median errors of both runs (``got``: the entry's
+    errors.csv, ``want``: the reference's), largest differences over the queries; the entry's
+    image names mapped back through the export's ``names``."""
+    got = got.copy()
     original = dict(zip(names.exported, names.image, strict=True))
     unknown = sorted(set(got.image) - set(original))
     if unknown:
@@ -168,7 +172,8 @@ def main() -> int:
             )
             print(f"== {reference}: the reference with {entry}'s split", flush=True)
             snakemake([ref_cfg], f"results/{reference}/table.csv", args.cores)
-        tables.append(compare(fmt, entry, reference, pd.read_csv(res.names_csv)))
+        errors = [pd.read_csv(ROOT / "results" / d / "errors.csv") for d in (entry, reference)]
+        tables.append(compare(fmt, entry, reference, *errors, pd.read_csv(res.names_csv)))
     table = pd.concat(tables, ignore_index=True)
     table.to_csv(args.work / "comparison.csv", index=False)
     print(table.to_string(index=False), flush=True)
