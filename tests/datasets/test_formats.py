@@ -459,13 +459,21 @@ def _bundler_cams():
     ]
 
 
-def test_bundler_conversion_projects_to_the_same_pixels(tmp_path):
+@pytest.mark.parametrize("undistorted", [False, True])
+def test_bundler_conversion_projects_to_the_same_pixels(tmp_path, undistorted):
+    """Bundler cameras become RADIAL, or SIMPLE_PINHOLE where k1 = k2 = 0 (which COLMAP's
+    undistortion copies instead of cropping and resampling); either lands on the same pixels."""
     cams = _bundler_cams()
+    if undistorted:
+        target = np.array([0.5, 0.2, 0.1])
+        cams.append(("images/0004.jpg", BundlerCamera.looking_at(60.0, 0, 0, (-2, -6, 1), target)))
     write_bundler(tmp_path, cams, bundle_path="notredame.out", size=(80, 60))
     recs = bundler.read(tmp_path)
     assert recs.units == "model units"
     got = by_name(recs)
-    assert sorted(got) == ["0001.jpg", "0002.jpg", "0003.jpg"]
+    assert sorted(got) == ["0001.jpg", "0002.jpg", "0003.jpg"] + ["0004.jpg"] * undistorted
+    models = {r.camera.model for r in got.values() if r.camera is not None}
+    assert models == ({"RADIAL", "SIMPLE_PINHOLE"} if undistorted else {"RADIAL"})
     assert got["0002.jpg"].cam_from_world is None and got["0002.jpg"].camera is None
     rng = np.random.default_rng(0)
     X = np.array([0.5, 0.2, 0.1]) + rng.uniform(-1.0, 1.0, size=(50, 3))
@@ -479,14 +487,18 @@ def test_bundler_conversion_projects_to_the_same_pixels(tmp_path):
         # same centre; Bundler looks down its -z axis
         np.testing.assert_allclose(pose.center, -bc.R.T @ bc.t, atol=1e-9)
         np.testing.assert_allclose(pose.viewing_direction, -bc.R[2], atol=1e-12)
-        assert (cam.model, cam.width, cam.height) == ("RADIAL", 80, 60)
-        np.testing.assert_allclose(cam.params, (bc.f, 40.0, 30.0, bc.k1, bc.k2), atol=1e-12)
+        if bc.k1 == bc.k2 == 0.0:  # undistorted: a pinhole camera
+            assert (cam.model, cam.width, cam.height) == ("SIMPLE_PINHOLE", 80, 60)
+            np.testing.assert_allclose(cam.params, (bc.f, 40.0, 30.0), atol=1e-12)
+        else:
+            assert (cam.model, cam.width, cam.height) == ("RADIAL", 80, 60)
+            np.testing.assert_allclose(cam.params, (bc.f, 40.0, 30.0, bc.k1, bc.k2), atol=1e-12)
         # every point is in front of the converted camera and lands on the Bundler pixel,
-        # by the formula and by COLMAP's own RADIAL model
+        # by the formula and by COLMAP's own camera model
         Xc = pose.transform(X)
         assert np.all(Xc[:, 2] > 0)
         want = bc.project(X, 80, 60)
-        pc = pycolmap.Camera.create_from_model_name(1, "RADIAL", 1.0, 80, 60)
+        pc = pycolmap.Camera.create_from_model_name(1, cam.model, 1.0, 80, 60)
         pc.params = list(cam.params)
         np.testing.assert_allclose(pc.img_from_cam(Xc), want, atol=1e-9)
         p = Xc[:, :2] / Xc[:, 2:3]

@@ -22,9 +22,12 @@ Conventions:
   COLMAP looks down +z with y down, so cam_from_world = (D R, D t) with D = diag(1, -1, -1)
   (rows 2 and 3 of R and entries 2 and 3 of t negated). Then COLMAP's normalised point is
   (p_x, -p_y) and the same polynomial applies: RADIAL (f, w/2, h/2, k1, k2), i.e.
-  u = w/2 + f r p_x, v = h/2 - f r p_y. The principal point is taken as the geometric centre
-  (w/2, h/2) in COLMAP's convention; Bundler's own centre convention may differ from it by
-  half a pixel, which is below its calibration accuracy.
+  u = w/2 + f r p_x, v = h/2 - f r p_y; with k1 = k2 = 0, SIMPLE_PINHOLE (f, w/2, h/2), the
+  same projection, which COLMAP's undistortion copies instead of resampling (for a RADIAL
+  camera it crops a pixel off the image and moves the principal point by half a pixel).
+  The principal point is taken as the geometric centre (w/2, h/2) in COLMAP's convention;
+  Bundler's own centre convention may differ from it by half a pixel, which is below its
+  calibration accuracy.
 - Image names are the list.txt paths with a leading ``images/`` removed. Units: "model
   units". No official split.
 """
@@ -170,7 +173,12 @@ def read(root: Path) -> DatasetRecords:
                 )
             rec.cam_from_world = cam_from_world_from_bundler(R, t)
             w, h = image_size(src)
-            rec.camera = Camera(model="RADIAL", width=w, height=h, params=(f, w / 2, h / 2, k1, k2))
+            if k1 == 0.0 and k2 == 0.0:  # no distortion: nothing for undistortion to resample
+                rec.camera = Camera(model="SIMPLE_PINHOLE", width=w, height=h,
+                                    params=(f, w / 2, h / 2))  # fmt: skip
+            else:
+                rec.camera = Camera(model="RADIAL", width=w, height=h,
+                                    params=(f, w / 2, h / 2, k1, k2))  # fmt: skip
         images.append(rec)
     n_reg = sum(r.cam_from_world is not None for r in images)
     logger.info("bundler %s: %d images, %d registered (%s)", root, len(images), n_reg, bundle.name)
