@@ -21,18 +21,26 @@ datasets:
     split: {method: official}
     overrides: {dense: {map_source: scanner}}
 
-  # ---- local real data (../shared/data) ----
+  # ---- real data: a local copy under data_root (../shared/data) where present, else downloaded ----
   herzjesu25:
     format: strecha
     description: Strecha Herz-Jesus-P25 (25 images, 3072x2048, metric laser-scan frame)
     images: 25  # train + query, to size its jobs before ingestion
-    source: {path: strecha/Herz-Jesus-P25}
+    source:  # the local copy where data_root has one, else openMVG's redistribution
+      path: strecha/Herz-Jesus-P25
+      download:
+        - url: "https://github.com/openMVG/SfM_quality_evaluation/archive/e2772f8163e7a945f87557949c7d3afd520b7351.zip"
+          filename: SfM_quality_evaluation.zip
+      root: SfM_quality_evaluation-e2772f8163e7a945f87557949c7d3afd520b7351/Benchmarking_Camera_Calibration_2008/Herz-Jesus-P25
     split: {method: every_nth, step: 5, offset: 0}
   templering:
     format: middlebury
     description: Middlebury templeRing (47 images, 640x480)
     images: 47  # train + query, to size its jobs before ingestion
-    source: {path: middlebury/templeRing}
+    source:  # the local copy where data_root has one, else Middlebury's archive
+      path: middlebury/templeRing
+      download: [{url: "https://vision.middlebury.edu/mview/data/data/templeRing.zip"}]
+      root: templeRing
     split: {method: every_nth, step: 5, offset: 0}
 
   # ---- the paper's datasets (downloaded into resources/) ----

@@ -70,8 +70,12 @@ def test_defaults_filled_and_overrides_merge(shipped):
             "datasets.synthetic.overrides.synthetic.width",
         ),
         (
-            lambda c: c["datasets"]["heads"]["source"].update(path="x"),
-            "datasets.heads.source: give exactly one of",
+            lambda c: c["datasets"]["heads"]["source"].update(generate=True),
+            "datasets.heads.source: give path, download (or both), or generate",
+        ),
+        (
+            lambda c: c["datasets"]["synthetic"]["source"].update(path="x"),
+            "datasets.synthetic.source: give path, download (or both), or generate",
         ),
         (
             lambda c: c["datasets"]["heads"]["source"]["download"][0].update(sha256="abc"),
@@ -91,11 +95,40 @@ def test_bad_config_names_the_key(shipped, mutate, needle):
 
 def test_missing_local_path_is_reported(shipped, tmp_path):
     shipped["data_root"] = str(tmp_path / "nowhere")
+    del shipped["datasets"]["herzjesu25"]["source"]["download"]  # a local folder only
     cfg = load_config(shipped, base_dir=REPO)
     problem = missing_source(cfg, "herzjesu25")
     assert problem is not None
     assert str(tmp_path / "nowhere" / "strecha" / "Herz-Jesus-P25") in problem
     assert missing_source(cfg, "synthetic") is None
+
+
+@pytest.mark.parametrize(
+    ("name", "local", "archive"),
+    [
+        ("herzjesu25", "strecha/Herz-Jesus-P25", "SfM_quality_evaluation.zip"),
+        ("templering", "middlebury/templeRing", "templeRing.zip"),
+    ],
+)
+def test_real_scenes_use_the_local_copy_else_their_public_download(shipped, tmp_path, name,
+                                                                   local, archive):  # fmt: skip
+    """herzjesu25 and templering read data_root's folder where it exists (as ../shared/data
+    here) and otherwise download their public archive (a fresh clone)."""
+    shipped["data_root"] = str(tmp_path / "nowhere")
+    cfg = load_config(shipped, base_dir=REPO)
+    assert cfg.source_kind(name) == "download"
+    (item,) = cfg.downloads(name)
+    assert item["url"].startswith("https://") and item["filename"] == archive
+    root = cfg.dataset(name)["source"]["root"]
+    assert root != "."
+    assert cfg.dataset_root(name) == Path("resources") / name / "extracted" / root
+    assert missing_source(cfg, name) is None  # nothing local is needed
+    (tmp_path / "data" / local).mkdir(parents=True)
+    shipped["data_root"] = str(tmp_path / "data")
+    cfg = load_config(shipped, base_dir=REPO)
+    assert cfg.source_kind(name) == "path"
+    assert cfg.dataset_root(name) == tmp_path / "data" / local  # the folder itself, not root
+    assert missing_source(cfg, name) is None
 
 
 def test_data_root_relative_to_base(shipped, tmp_path):

@@ -61,7 +61,7 @@ def _describe(err: ValidationError, prefix: str = "") -> str:
         known = ", ".join(sorted(err.schema.get("properties", {})))
         return f"unknown key {where}.{extra[0] if extra else '?'} (known keys: {known})"
     if err.validator == "oneOf" and where.endswith("source"):
-        return f"{where}: give exactly one of path, download, generate"
+        return f"{where}: give path, download (or both), or generate"
     if err.validator == "propertyNames":
         return f"{where}: invalid dataset name {err.instance!r} (use a-z, 0-9, _)"
     return f"{where}: {err.message}"
@@ -126,9 +126,14 @@ class Config:
         return _merge(self.raw["params"], self.dataset(name)["overrides"])
 
     def source_kind(self, name: str) -> str:
-        """'path', 'download' or 'generate'."""
+        """'path', 'download' or 'generate': with both a path and downloads, 'path' where
+        that folder exists (a local copy, e.g. ../shared/data), else 'download'."""
         source = self.dataset(name)["source"]
-        return next(k for k in ("path", "download", "generate") if k in source)
+        if "generate" in source:
+            return "generate"
+        if "path" in source and ("download" not in source or self.source_path(name).is_dir()):
+            return "path"
+        return "download"
 
     def source_path(self, name: str) -> Path:
         """The local folder of a ``path`` dataset (absolute, or relative to data_root)."""
@@ -210,9 +215,11 @@ class Config:
     def dataset_root(self, name: str, *, scene_dir: Path | None = None) -> Path:
         """The folder a format reader reads for dataset ``name``."""
         kind = self.source_kind(name)
-        inner = self.dataset(name)["source"]["root"]
+        source = self.dataset(name)["source"]
+        inner = source["root"]
         if kind == "path":
-            return self.source_path(name) / inner
+            # with downloads too, root is inside the archives; path is the dataset folder
+            return self.source_path(name) / ("." if "download" in source else inner)
         if kind == "download":
             return self.resources_dir / name / "extracted" / inner
         if scene_dir is None:

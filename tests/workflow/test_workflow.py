@@ -30,6 +30,22 @@ def test_dry_run_lists_ingestion_of_every_dataset(data_root):
     assert "rule synthesize_scene:" in out
 
 
+def test_fresh_clone_plans_the_real_scenes_from_their_public_downloads(tmp_path):
+    """Without ../shared/data (a user's fresh clone), herzjesu25 and templering are fetched
+    from their public archives: the plan of their tables starts with download and extract."""
+    cfg = write_user_config(tmp_path, {}, data_root=str(tmp_path / "no_shared"))
+    proc = snakemake("-n", "--forceall", "results/herzjesu25/table.csv",
+                     "results/templering/table.csv", configfile=cfg,
+                     workdir=tmp_path / "work")  # fmt: skip
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert out.count("rule download:") == 2 and out.count("rule extract:") == 2
+    for archive in ("herzjesu25/downloads/SfM_quality_evaluation.zip",
+                    "templering/downloads/templeRing.zip"):  # fmt: skip
+        assert f"resources/{archive}" in out
+    assert "rule ingest:" in out and "no_shared" not in out  # nothing read from data_root
+
+
 def test_bad_configfile_stops_the_parse_naming_the_key(tmp_path):
     cfg = write_user_config(
         tmp_path, {"mine": {"format": "folder", "source": {"path": "x"}, "splitt": {}}}

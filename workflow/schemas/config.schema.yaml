@@ -484,7 +484,9 @@ $defs:
           `params` without its defaults when the configuration is loaded).
 
   source:
-    description: Where the data comes from; exactly one of path, download, generate.
+    description: >
+      Where the data comes from: path (a local folder), download (archives), both (the local
+      folder where it exists, else the download), or generate (rendered by the workflow).
     type: object
     additionalProperties: false
     properties:
@@ -519,7 +521,10 @@ $defs:
       root:
         type: string
         default: "."
-        description: Folder inside the extracted archives (download) or inside path that holds the dataset.
+        description: >
+          Folder inside the extracted archives (download) or inside path that holds the
+          dataset. With both path and download it is the archives' (path is then the dataset
+          folder itself, as extracted from them).
       nested:
         type: boolean
         default: false
@@ -528,10 +533,8 @@ $defs:
         const: true
         description: The dataset is rendered by the workflow (format synthetic).
     oneOf:
-      - required: [path]
-        not: {anyOf: [{required: [download]}, {required: [generate]}]}
-      - required: [download]
-        not: {anyOf: [{required: [path]}, {required: [generate]}]}
+      - anyOf: [{required: [path]}, {required: [download]}]
+        not: {required: [generate]}
       - required: [generate]
         not: {anyOf: [{required: [path]}, {required: [download]}]}
 
