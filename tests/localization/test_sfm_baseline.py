@@ -341,3 +341,15 @@ def test_herzjesu25_queries() -> None:
     print(f"herzjesu25 median: {np.median(pos):.4f} m / {np.median(rot):.3f} deg")
     assert np.median(pos) < 0.05
     assert np.median(rot) < 0.5
+
+
+def test_ransac_runs_on_one_thread_whatever_the_search_threads() -> None:
+    """COLMAP's RANSAC on several threads is not repeatable on a loaded machine (a pose moved
+    in its 7th digit beside two busy processes), so the baseline's RANSAC gets one thread,
+    seeded from the options; ``num_threads`` is the faiss search's."""
+    from descloc.localization.sfm_baseline import _estimation_options
+
+    est = _estimation_options(BaselineOptions(num_threads=4, seed=7))
+    assert est.ransac.num_threads == 1
+    assert est.ransac.random_seed == 7
+    assert est.estimate_focal_length is False

@@ -76,7 +76,7 @@ class BaselineOptions:
     min_inlier_ratio: float = 0.01  # RANSAC's lowest expected inlier ratio (bounds its trials)
     max_num_trials: int = 10_000  # RANSAC trials at most
     min_inliers: int = 12  # registered when at least this many inliers
-    num_threads: int = 2
+    num_threads: int = 2  # faiss search threads (the RANSAC runs on one: _estimation_options)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -340,7 +340,10 @@ def _estimation_options(options: BaselineOptions) -> pycolmap.AbsolutePoseEstima
     est.ransac.min_inlier_ratio = float(options.min_inlier_ratio)
     est.ransac.max_num_trials = int(options.max_num_trials)
     est.ransac.random_seed = int(options.seed)
-    est.ransac.num_threads = int(options.num_threads)
+    # one thread: COLMAP's parallel RANSAC is not repeatable on a loaded machine (measured:
+    # with 2 threads beside two busy processes, one of six synthetic queries moved in the 7th
+    # digit in 3 of 4 runs; with 1, 4 of 4 equal the quiet run), and the pose is ~0.02 s
+    est.ransac.num_threads = 1
     return est
 
 
