@@ -85,7 +85,6 @@ written atomically (a temporary file beside it, then renamed). The dataset's
 from __future__ import annotations
 
 import argparse
-import hashlib
 import io
 import logging
 import math
@@ -103,6 +102,7 @@ from typing import BinaryIO
 import numpy as np
 import pandas as pd
 
+from descloc.datasets import bundler, cambridge, sevenscenes
 from descloc.datasets.base import (
     LAYOUT,
     Camera,
@@ -113,6 +113,7 @@ from descloc.datasets.base import (
     read_meta,
     read_split,
 )
+from descloc.datasets.fetch import sha256_file
 from descloc.datasets.folder import image_size, is_image
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose
@@ -130,12 +131,13 @@ DEFAULT_ROOTS: dict[str, str] = {
 EXPORT_FORMATS: tuple[str, ...] = tuple(DEFAULT_ROOTS)
 
 CAMBRIDGE_HEADER = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
-CAMBRIDGE_MAX_ABS_POSITION = 10000.0  # the reader skips rows farther out
+CAMBRIDGE_MAX_ABS_POSITION = cambridge.MAX_ABS_POSITION  # the reader skips rows farther out
 SEVENSCENES_CAMERA = Camera(
-    model="PINHOLE", width=640, height=480, params=(525.0, 525.0, 320.0, 240.0)
-)
+    model="PINHOLE", width=640, height=480,
+    params=(sevenscenes.FOCAL, sevenscenes.FOCAL, *sevenscenes.PRINCIPAL_POINT),
+)  # fmt: skip
 SEVENSCENES_INVALID_DEPTH = 65535
-BUNDLER_TO_COLMAP = np.diag([1.0, -1.0, -1.0])
+BUNDLER_TO_COLMAP = bundler.BUNDLER_TO_COLMAP
 
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the earliest a zip can hold: fixed, for identical archives
 _STORED_SUFFIXES = (".png", ".jpg", ".jpeg", ".zip")  # compressed already
@@ -636,14 +638,6 @@ def _write_members(fh: BinaryIO, members: Sequence[Member]) -> None:
                     shutil.copyfileobj(src, dst, 1 << 20)
 
 
-def _sha256(path: Path) -> str:
-    sha = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(1 << 20):
-            sha.update(chunk)
-    return sha.hexdigest()
-
-
 # --------------------------------------------------------------------------- export
 
 
@@ -689,7 +683,7 @@ def export_dataset(
         if created and not any(out.iterdir()):
             out.rmdir()  # a refused export leaves nothing behind
         raise
-    digest = _sha256(archive)
+    digest = sha256_file(archive)
     split_of = {im.name: im.split for im in data.images}
     table = pd.DataFrame(
         {

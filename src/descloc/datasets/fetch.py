@@ -59,7 +59,7 @@ def download(
         if expected is None:
             logger.info("%s already exists (no SHA-256 given); skipping download of %s", dest, url)
             return dest
-        actual = _sha256_file(dest)
+        actual = sha256_file(dest)
         if actual == expected:
             logger.info("%s already exists with matching SHA-256; skipping download", dest)
             return dest
@@ -221,7 +221,7 @@ def _normalize_digest(sha256: str) -> str:
     return digest
 
 
-def _sha256_file(path: Path) -> str:
+def sha256_file(path: Path) -> str:
     """Return the hex SHA-256 of a file."""
     sha = hashlib.sha256()
     with open(path, "rb") as fh:
