@@ -38,7 +38,12 @@ rule all_datasets:
 
 rule all_tables:
     input:
-        rules.paper_tables.output,
+        expand(
+            "results/paper/table{n}.{ext}",
+            n=[PAPER_DATASETS.index(d) + 1 for d in PAPER_SELECTED],
+            ext=["csv", "md", "tex"],
+        ),
+        rules.paper_table8.output,
 
 
 rule all_offline_tables:

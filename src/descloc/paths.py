@@ -122,10 +122,16 @@ class DatasetPaths:
         return self.results / "localize" / method / "details.csv"
 
 
-def paper_tables(base: str | os.PathLike[str] = ".") -> list[Path]:
-    """What rule paper_tables writes: the paper's tables 1-8 beside ours, three formats."""
+def paper_table(n: int, base: str | os.PathLike[str] = ".") -> list[Path]:
+    """What rule paper_table (``n`` 1-7) or paper_table8 (``n`` 8) writes: the paper's table
+    ``n`` beside ours, three formats."""
     out = Path(base) / "results" / "paper"
-    return [out / f"table{n}.{ext}" for n in range(1, 9) for ext in ("csv", "md", "tex")]
+    return [out / f"table{n}.{ext}" for ext in ("csv", "md", "tex")]
+
+
+def paper_tables(base: str | os.PathLike[str] = ".") -> list[Path]:
+    """The paper's tables 1-8 beside ours, three formats each (:func:`paper_table`)."""
+    return [p for n in range(1, 9) for p in paper_table(n, base)]
 
 
 def offline_tables(base: str | os.PathLike[str] = ".") -> list[Path]:

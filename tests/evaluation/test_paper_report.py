@@ -17,7 +17,13 @@ from descloc.evaluation.paper_numbers import (
     PAPER_TABLES,
     STAT_COLUMNS,
 )
-from descloc.evaluation.paper_report import render_latex, write_offline_tables, write_paper_tables
+from descloc.evaluation.paper_report import (
+    render_latex,
+    write_offline_tables,
+    write_paper_table,
+    write_paper_tables,
+    write_table8,
+)
 
 # ---------------------------------------------------------------- writing the tables
 
@@ -199,3 +205,24 @@ def test_latex_escapes_special_characters() -> None:
     rows = [x for x in tex.splitlines() if x.endswith(r" \\")]
     assert [_unescaped_amps(r) for r in rows] == [1, 1]
     assert r"x\_1 \& y & 10\%" in tex and tex.startswith("% 50% of a_b\n")
+
+
+def test_one_paper_table_needs_only_its_dataset(tmp_path: Path) -> None:
+    """Table 3 (Shop Facade) is written from Shop Facade's table_all.csv alone, and table 8
+    from whichever of its datasets it is given: the rest is rendered "not run"."""
+    shop = _fake_table_all(tmp_path / "shop.csv")
+    written = write_paper_table("shopfacade", shop, tmp_path / "a")
+    assert [p.name for p in written] == ["table3.csv", "table3.md", "table3.tex"]
+    t3 = pd.read_csv(tmp_path / "a" / "table3.csv")
+    assert _pick(t3, "ours", "position")["median"] == pytest.approx(OURS_ROWS[0][2])
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [p.name for p in written]
+
+    written = write_table8({"shopfacade": shop}, tmp_path / "b")
+    assert [p.name for p in written] == ["table8.csv", "table8.md", "table8.tex"]
+    t8 = pd.read_csv(tmp_path / "b" / "table8.csv")
+    ours = t8[t8.method == "Descriptor-Matcher (ours)"].iloc[0]
+    assert ours["shopfacade_pos_m"] == pytest.approx(OURS_ROWS[0][2])
+    assert math.isnan(ours["heads_pos_m"])
+    assert ours["status"].startswith("not run: oldhospital, heads, fire, pumpkin")
+    md = (tmp_path / "b" / "table8.md").read_text()
+    assert "not run on oldhospital, heads, fire, pumpkin" in md

@@ -17,7 +17,7 @@ import pytest
 
 import descloc
 import descloc.steps
-from descloc.paths import DatasetPaths, offline_tables, paper_tables
+from descloc.paths import DatasetPaths, offline_tables, paper_table, paper_tables
 
 REPO = Path(__file__).resolve().parents[2]
 RULE_FILES = [REPO / "Snakefile", *sorted((REPO / "workflow" / "rules").glob("*.smk"))]
@@ -76,7 +76,7 @@ def test_the_parser_finds_the_pipeline() -> None:
     assert {"ingest", "sparse", "dense_mvs", "localize_chunk", "evaluate"} <= set(SCRIPTED)
     assert RULES["sparse"].names("output") == ["model", "database", "unregistered", "alignment"]
     assert RULES["dense_map"].unpacks("input")
-    assert RULES["paper_tables"].names("output") == ["out"]
+    assert RULES["paper_table"].names("output") == ["out"]
 
 
 def test_rules_without_a_script_only_gather_targets() -> None:
@@ -198,7 +198,9 @@ def test_the_paths_module_is_the_rules_layout() -> None:
     missing = {n: str(p) for n, p in patterns.items() if str(p) not in written}
     assert not missing
     text = re.sub(r"\s+", "", (REPO / "workflow" / "rules" / "evaluate.smk").read_text())
-    tables = 'expand("results/paper/table{n}.{ext}",n=range(1,9),ext=["csv","md","tex"])'
-    assert tables in text and len(paper_tables()) == 24
+    for stem in ("table{n}", "table8"):  # rules paper_table (tables 1-7) and paper_table8
+        assert f'multiext("results/paper/{stem}",".csv",".md",".tex")' in text
+    assert [p.name for p in paper_table(3)] == ["table3.csv", "table3.md", "table3.tex"]
+    assert len(paper_tables()) == 24 and len(set(paper_tables())) == 24
     assert 'expand("results/paper/offline.{ext}",ext=["csv","md","tex"])' in text
     assert [p.name for p in offline_tables()] == ["offline.csv", "offline.md", "offline.tex"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -44,6 +45,56 @@ def test_fresh_clone_plans_the_real_scenes_from_their_public_downloads(tmp_path)
                     "templering/downloads/templeRing.zip"):  # fmt: skip
         assert f"resources/{archive}" in out
     assert "rule ingest:" in out and "no_shared" not in out  # nothing read from data_root
+
+
+def _planned(proc: subprocess.CompletedProcess[str]) -> dict[str, int]:
+    """The job counts per rule of a ``snakemake -n --quiet rules`` plan."""
+    counts: dict[str, int] = {}
+    for line in (proc.stdout + proc.stderr).splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1].isdigit() and parts[0] not in ("total", "job"):
+            counts[parts[0]] = int(parts[1])
+    return counts
+
+
+@pytest.mark.parametrize(
+    ("target", "dataset"), [("table3", "shopfacade"), ("table1", "southbuilding")]
+)
+def test_one_paper_table_plans_only_its_dataset(tmp_path, target, dataset):
+    """The paper's tables 1-7 are one dataset each: results/paper/table{n}.csv plans that
+    dataset's jobs and downloads nothing else (tables 1 and 3: South Building, Shop Facade)."""
+    cfg, work = write_user_config(tmp_path, {}), tmp_path / "work"
+    proc = snakemake("-n", "--quiet", "rules", "--forceall", f"results/paper/{target}.csv",
+                     configfile=cfg, workdir=work)  # fmt: skip
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    jobs = _planned(proc)
+    assert jobs["download"] == 1 and jobs["ingest"] == 1 and jobs["evaluate"] == 1, jobs
+    assert jobs["paper_table"] == 1 and "paper_table8" not in jobs, jobs
+    proc = snakemake("-n", "--forceall", f"results/paper/{target}.csv", configfile=cfg,
+                     workdir=work)  # fmt: skip
+    out = proc.stdout + proc.stderr
+    planned = set(re.findall(r"results/([a-z0-9_]+)/", out)) - {"paper"}
+    assert planned == {dataset}, planned
+
+
+def test_all_tables_builds_the_selected_paper_datasets(tmp_path):
+    """all_tables plans all seven paper datasets by default; with paper_datasets it plans
+    only those, and table 8 takes only those as inputs."""
+    cfg, work = write_user_config(tmp_path, {}), tmp_path / "work"
+    proc = snakemake("-n", "--quiet", "rules", "--forceall", "all_tables", configfile=cfg,
+                     workdir=work)  # fmt: skip
+    jobs = _planned(proc)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert jobs["download"] == 7 and jobs["paper_table"] == 7 and jobs["paper_table8"] == 1
+    proc = snakemake("-n", "--forceall", "all_tables", "--config",
+                     "paper_datasets=[shopfacade,heads]", configfile=cfg, workdir=work)  # fmt: skip
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert set(re.findall(r"results/([a-z0-9_]+)/", out)) == {"shopfacade", "heads", "paper"}
+    assert out.count("rule paper_table:") == 2 and out.count("rule download:") == 2
+    assert "results/paper/table3.csv" in out and "results/paper/table5.csv" in out
+    assert "results/paper/table1.csv" not in out
 
 
 def test_bad_configfile_stops_the_parse_naming_the_key(tmp_path):

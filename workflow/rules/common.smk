@@ -29,6 +29,13 @@ DATASETS = CFG.datasets
 TARGETS = CFG.raw["targets"]
 # the paper's tables 1-7 in its order, and the datasets available offline
 PAPER_DATASETS = list(paper_numbers.PAPER_DATASETS)
+# what all_tables builds (config paper_datasets): their tables, and table 8 with these only
+PAPER_SELECTED = [
+    d for d in PAPER_DATASETS if d in CFG.raw["paper_datasets"] and d in DATASETS
+]
+TABLE8_DATASETS = [
+    d for d in paper_numbers.PAPER_TABLE8["datasets"] if d in PAPER_SELECTED
+]
 OFFLINE_DATASETS = list(paper_numbers.OFFLINE_DATASETS)
 P = DatasetPaths(
     "{dataset}"
@@ -41,6 +48,7 @@ wildcard_constraints:
     descriptor="rift",
     method="|".join(METHODS),
     chunk=r"\d+",
+    n="[1-7]",  # results/paper/table{n}: the paper's tables 1-7 (rule paper_table)
 
 
 def step_options(*sections, keys=None, seed=False, extra=None):
@@ -234,6 +242,22 @@ def localize_options(wildcards):
         "seed": CFG.seed,
         **localize_params(CFG.params(wildcards.dataset), wildcards.method),
     }
+
+
+def paper_dataset(n):
+    """The dataset of the paper's table ``n`` (1-7), which must be configured."""
+    name = PAPER_DATASETS[int(n) - 1]
+    if name not in DATASETS:
+        raise WorkflowError(
+            f"results/paper/table{n}: the paper's table {n} is dataset {name!r}, which the "
+            "configuration does not list under datasets"
+        )
+    return name
+
+
+def paper_table_input(wildcards):
+    """The one table_all.csv that the paper's table ``n`` is made from."""
+    return DatasetPaths(paper_dataset(wildcards.n)).table_all
 
 
 def dataset_methods(wildcards):

@@ -51,19 +51,30 @@ rule plots:
         "../scripts/plots.py"
 
 
-rule paper_tables:
+rule paper_table:
     input:
-        tables=expand("results/{dataset}/table_all.csv", dataset=PAPER_DATASETS),
+        table_all=paper_table_input,
     output:
-        out=expand(
-            "results/paper/table{n}.{ext}", n=range(1, 9), ext=["csv", "md", "tex"]
-        ),
+        out=multiext("results/paper/table{n}", ".csv", ".md", ".tex"),
     log:
-        "logs/paper_tables/paper.log",
+        "logs/paper_table/table{n}.log",
     params:
-        options={"datasets": PAPER_DATASETS},
+        options=lambda wc: {"dataset": paper_dataset(wc.n)},
     script:
-        "../scripts/paper_tables.py"
+        "../scripts/paper_table.py"
+
+
+rule paper_table8:
+    input:
+        tables=expand("results/{dataset}/table_all.csv", dataset=TABLE8_DATASETS),
+    output:
+        out=multiext("results/paper/table8", ".csv", ".md", ".tex"),
+    log:
+        "logs/paper_table/table8.log",
+    params:
+        options={"datasets": TABLE8_DATASETS},
+    script:
+        "../scripts/paper_table8.py"
 
 
 rule offline_tables:

@@ -19,6 +19,12 @@ properties:
     items: {type: string}
     default: [synthetic]
     description: Datasets the default target (`snakemake` with no target) builds.
+  paper_datasets:
+    type: array
+    items: {enum: [southbuilding, notredame, shopfacade, oldhospital, heads, fire, pumpkin]}
+    uniqueItems: true
+    default: [southbuilding, notredame, shopfacade, oldhospital, heads, fire, pumpkin]
+    description: "The paper's datasets that target all_tables builds (their tables 1-7, and table 8 with these; table 8's other datasets are rendered \"not run\"). Each table `results/paper/table{n}.csv` on its own needs only its dataset."
   params:
     $ref: "#/$defs/params"
     default: {}

@@ -336,32 +336,46 @@ def _paper_caption(dataset: str, ours_path: Path | None, ours: pd.DataFrame | No
     return lines
 
 
-def write_paper_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
-    """Write ``table1``..``table7`` and ``table8`` as ``.csv``, ``.md`` and ``.tex`` in
-    ``out_dir``. ``ours`` maps dataset -> its ``table_all.csv`` (None, absent or a missing
-    file: not run yet). Returns the written paths."""
-    out_dir = Path(out_dir)
+def write_paper_table(dataset: str, ours: Path | None, out_dir: Path) -> list[Path]:
+    """Write the paper's table of ``dataset`` (one of tables 1-7) with ours beside it as
+    ``table{n}.csv``, ``.md`` and ``.tex`` in ``out_dir``. ``ours`` is the dataset's
+    ``table_all.csv`` (None or a missing file: not run). Returns the written paths."""
+    path = Path(ours) if ours is not None else None
+    mine = read_ours(path)
+    frame = paper_table_frame(dataset, mine)
+    header, rows = _paper_table_display(dataset, frame)
+    return _write_all(
+        Path(out_dir),
+        f"table{PAPER_TABLES[dataset]['table']}",
+        frame,
+        _paper_caption(dataset, path, mine),
+        header,
+        rows,
+        align="ll" + "r" * len(STAT_COLUMNS) + "lll",
+        rule_after=(3,),
+    )
+
+
+def write_table8(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
+    """Write table 8 (the paper's comparison with published methods, medians) with our rows
+    as ``table8.csv``, ``.md`` and ``.tex`` in ``out_dir``. ``ours`` maps dataset -> its
+    ``table_all.csv``; a dataset absent from it, or mapped to None or a missing file, is
+    rendered "not run"."""
     frames = {}
+    for dataset in PAPER_TABLE8["datasets"]:
+        path = ours.get(dataset)
+        frames[dataset] = read_ours(Path(path) if path is not None else None)
+    return _write_table8(frames, Path(out_dir))
+
+
+def write_paper_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
+    """Write ``table1``..``table7`` (:func:`write_paper_table`) and ``table8``
+    (:func:`write_table8`) in ``out_dir``. ``ours`` maps dataset -> its ``table_all.csv``
+    (None, absent or a missing file: not run yet). Returns the written paths."""
     written: list[Path] = []
     for dataset in PAPER_DATASETS:
-        path = ours.get(dataset)
-        path = Path(path) if path is not None else None
-        mine = read_ours(path)
-        frames[dataset] = mine
-        frame = paper_table_frame(dataset, mine)
-        header, rows = _paper_table_display(dataset, frame)
-        written += _write_all(
-            out_dir,
-            f"table{PAPER_TABLES[dataset]['table']}",
-            frame,
-            _paper_caption(dataset, path, mine),
-            header,
-            rows,
-            align="ll" + "r" * len(STAT_COLUMNS) + "lll",
-            rule_after=(3,),
-        )
-    written += _write_table8(frames, out_dir)
-    return written
+        written += write_paper_table(dataset, ours.get(dataset), out_dir)
+    return written + write_table8(ours, out_dir)
 
 
 # ---------------------------------------------------------------- table 8
