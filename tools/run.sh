@@ -10,4 +10,4 @@ case " $* " in
   *" -n "* | *" --dry-run "* | *" --dryrun "*) ;;
   *) snakemake --report results/report.html "$@" ;;  # self-contained: tables and figures
 esac
-"$ROOT/.venv/bin/python" -m descloc.cli summary
+"$ROOT/.venv/bin/python" -m descloc.cli summary --targets "$@"  # the datasets of the targets given

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -17,8 +19,10 @@ from descloc.errors import InputError
 from descloc.paths import DatasetPaths
 
 
-def summary(root: Path, names: list[str] | None = None) -> int:
-    """Print, per target dataset (or ``names``), where the results the workflow wrote are."""
+def summary(root: Path, names: list[str] | None = None, targets: list[str] | None = None) -> int:
+    """Print, per target dataset (or ``names``, or the datasets that the snakemake command
+    line ``targets`` builds: :func:`datasets_of_targets`), where the results the workflow
+    wrote are."""
     config = root / "config" / "datasets.yaml"
     if not config.is_file():
         print(
@@ -33,6 +37,8 @@ def summary(root: Path, names: list[str] | None = None) -> int:
     except (InputError, yaml.YAMLError) as err:
         print(f"descloc summary: {err}", file=sys.stderr)
         return 2
+    if targets is not None:
+        names = datasets_of_targets(targets, cfg)
     for name in names or cfg.raw["targets"]:
         d = DatasetPaths(name, base=root)
         meta = d.meta
@@ -75,16 +81,62 @@ def summary(root: Path, names: list[str] | None = None) -> int:
     return 0
 
 
+#: Target rules of the Snakefile that name no dataset in their words, and what they build.
+_TARGET_RULES = ("all", "all_datasets", "all_tables", "all_offline_tables", "all_ingested")
+
+
+def datasets_of_targets(words: list[str], cfg: Any) -> list[str]:
+    """The datasets that the snakemake command line ``words`` builds, in order, once each:
+    a path ``results/<dataset>/...``, a paper table ``results/paper/table<n>.*`` (its
+    dataset), or a target rule of the Snakefile; no target at all is the default target (the
+    config's ``targets``). Options and their values are ignored."""
+    from descloc.evaluation.paper_numbers import OFFLINE_DATASETS, PAPER_DATASETS, PAPER_TABLE8
+
+    paper = [d for d in PAPER_DATASETS if d in cfg.raw["paper_datasets"]]
+    rules = {
+        "all": list(cfg.raw["targets"]),
+        "all_datasets": list(cfg.raw["datasets"]),
+        "all_ingested": list(cfg.raw["datasets"]),
+        "all_tables": paper,
+        "all_offline_tables": list(OFFLINE_DATASETS),
+    }
+    out: list[str] = []
+    targets = False
+    for word in words:
+        m = re.fullmatch(r"(?:\./)?results/paper/table(\d)\.\w+", word)
+        if m and 1 <= int(m.group(1)) <= 8:
+            targets = True
+            n = int(m.group(1))
+            out += [d for d in PAPER_TABLE8["datasets"] if d in paper] if n == 8 else [
+                PAPER_DATASETS[n - 1]
+            ]
+        elif m := re.fullmatch(r"(?:\./)?results/([a-z][a-z0-9_]*)/.*", word):
+            targets = True
+            if m.group(1) != "paper":
+                out.append(m.group(1))
+        elif word in rules:
+            targets = True
+            out += rules[word]
+    if not targets:
+        out = rules["all"]
+    return list(dict.fromkeys(out))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="descloc")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("summary", help="print where the default target's results are")
     p.add_argument("--root", type=Path, default=Path.cwd(), help="repository root")
     p.add_argument("datasets", nargs="*", help="datasets (default: the config's targets)")
+    p.add_argument(
+        "--targets",
+        nargs=argparse.REMAINDER,
+        help="the rest is a snakemake command line: summarise the datasets its targets build",
+    )
     cli_localize.add_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "summary":
-        return summary(args.root, args.datasets)
+        return summary(args.root, args.datasets, targets=args.targets)
     if args.command == "localize":
         import logging
 
