@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 import re
 import zipfile
 from pathlib import Path
@@ -239,3 +240,29 @@ def test_the_two_dense_rules_split_the_dense_section(shipped):
     )
     map_options({"dense": {k: section[k] for k in DENSE_MAP_KEYS}})
     assert p["deterministic"] is False  # the default: multi-threaded, not bit-repeatable
+
+
+def test_source_listing_sees_photos_added_not_new_mtimes(tmp_path):
+    """A local folder's listing (rule ingest's params.listing) changes when a file is added,
+    removed or resized, not when only modification times change; downloaded and generated
+    datasets have none (their folders are rule outputs)."""
+    photos = tmp_path / "photos"
+    (photos / "sub").mkdir(parents=True)
+    for name in ("a.jpg", "sub/b.jpg"):
+        (photos / name).write_bytes(b"x" * 10)
+    raw = {"data_root": str(tmp_path), "targets": ["mine"], "datasets": {
+        "mine": {"format": "folder", "source": {"path": "photos"}},
+        "web": {"format": "cambridge", "source": {"download": [{"url": "http://h/x.zip"}]}},
+    }}  # fmt: skip
+    cfg = load_config(raw, base_dir=tmp_path)
+    first = cfg.source_listing("mine")
+    assert len(first) == 64 and cfg.source_listing("web") == ""
+    os.utime(photos / "a.jpg", (1, 1))
+    assert cfg.source_listing("mine") == first
+    (photos / "sub" / "c.jpg").write_bytes(b"y")
+    second = cfg.source_listing("mine")
+    assert second != first
+    (photos / "sub" / "c.jpg").write_bytes(b"yy")
+    assert cfg.source_listing("mine") not in (first, second)
+    (photos / "sub" / "c.jpg").unlink()
+    assert cfg.source_listing("mine") == first

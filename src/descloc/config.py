@@ -7,6 +7,7 @@ an unknown format stops it at once with a message that names the key.
 from __future__ import annotations
 
 import copy
+import hashlib
 import os
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -150,7 +151,6 @@ class Config:
         ``data-1a2b3c4d.zip``). ConfigError, naming the key: a name that is empty, starts with
         ``.`` or holds ``/``, ``\\`` or NUL; two explicit filenames that coincide.
         """
-        import hashlib
         import urllib.parse
 
         suffixes = (".tar.gz", ".tar.bz2", ".tar.xz", ".tgz", ".tbz2", ".txz", ".tar", ".zip")
@@ -211,6 +211,31 @@ class Config:
                 taken.add(filename.casefold())
             items.append({"url": url, "sha256": entry["sha256"], "filename": filename})
         return items
+
+    def source_listing(self, name: str) -> str:
+        """What a local (``path``) dataset's folder holds, as one digest: the SHA-256 of every
+        file's relative path and size, sorted ("" for downloaded or generated datasets,
+        whose folders are other rules' outputs). Rule ``ingest`` takes it as a parameter,
+        so that adding, removing or resizing a photo re-ingests the dataset (and re-runs
+        what follows), while a copy of the same folder with new modification times does not.
+        A file edited in place to the same size is not seen: ``--forcerun ingest``."""
+        if self.source_kind(name) != "path":
+            return ""
+        root = self.dataset_root(name)
+        digest = hashlib.sha256()
+        entries = []
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames.sort()
+            for f in filenames:
+                path = Path(dirpath) / f
+                try:
+                    size = path.stat().st_size
+                except OSError:  # a dangling link: ingestion will name it
+                    size = -1
+                entries.append(f"{path.relative_to(root).as_posix()}\t{size}")
+        for entry in sorted(entries):
+            digest.update(entry.encode() + b"\n")
+        return digest.hexdigest()
 
     def dataset_root(self, name: str, *, scene_dir: Path | None = None) -> Path:
         """The folder a format reader reads for dataset ``name``."""

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -153,6 +155,15 @@ def test_user_folder_dataset_is_ingested(tmp_path):
     proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
     assert proc.returncode == 0
     assert "Nothing to be done" in proc.stdout + proc.stderr
+    # new modification times (a copy of the folder) re-run nothing; a photo added does
+    for f in images.iterdir():
+        os.utime(f, (f.stat().st_atime + 100, f.stat().st_mtime + 100))
+    proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+    shutil.copy(images / "img03.jpg", images / "img10.jpg")
+    proc = snakemake("results/mine/dataset/dataset.json", configfile=cfg, workdir=work)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert json.loads((ds / "dataset.json").read_text())["counts"]["images"] == 11
 
 
 def test_folder_dataset_with_bad_image_reports_dataset_and_step(tmp_path):

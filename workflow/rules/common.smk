@@ -148,7 +148,8 @@ def ingest_source(wildcards):
     if problem:
         raise WorkflowError(problem)
     # ancient: a local dataset is read-only input; copying it anew (new mtimes) must not
-    # re-run the whole chain. Re-ingest by hand (--forcerun ingest) after editing it.
+    # re-run the whole chain. What it holds is rule ingest's params.listing instead
+    # (source_listing): a photo added, removed or resized re-ingests it.
     return ancient(str(CFG.dataset_root(name)))
 
 
@@ -158,6 +159,11 @@ def dataset_root(wildcards):
     generated = CFG.source_kind(name) == "generate"
     scene = DatasetPaths(name).scene if generated else None
     return str(CFG.dataset_root(name, scene_dir=scene))
+
+
+def source_listing(wildcards):
+    """A local dataset folder's files and sizes as one digest (Config.source_listing)."""
+    return CFG.source_listing(wildcards.dataset)
 
 
 def ingest_options(wildcards):

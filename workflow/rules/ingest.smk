@@ -35,5 +35,6 @@ rule ingest:
     params:
         options=step_options(seed=True, extra=ingest_options),
         root=dataset_root,  # the folder the format reader reads, inside the source
+        listing=source_listing,  # a local folder's files and sizes: a new photo re-ingests
     script:
         "../scripts/ingest.py"
