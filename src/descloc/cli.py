@@ -107,9 +107,11 @@ def datasets_of_targets(words: list[str], cfg: Any) -> list[str]:
         if m and 1 <= int(m.group(1)) <= 8:
             targets = True
             n = int(m.group(1))
-            out += [d for d in PAPER_TABLE8["datasets"] if d in paper] if n == 8 else [
-                PAPER_DATASETS[n - 1]
-            ]
+            out += (
+                [d for d in PAPER_TABLE8["datasets"] if d in paper]
+                if n == 8
+                else [PAPER_DATASETS[n - 1]]
+            )
         elif m := re.fullmatch(r"(?:\./)?results/([a-z][a-z0-9_]*)/.*", word):
             targets = True
             if m.group(1) != "paper":
