@@ -17,3 +17,20 @@ def test_run_stereo_backends(tmp_path: Path) -> None:
     if not pycolmap.has_cuda:
         with pytest.raises(ValueError, match="CUDA"):
             run_stereo(tmp_path, CpuStereoOptions(), backend="cuda")
+
+
+def test_cuda_available_needs_a_cuda_build_and_a_device(monkeypatch) -> None:
+    """A CUDA build of pycolmap (pycolmap-cuda12) imports on a machine without a GPU: there
+    backend auto must still choose the CPU."""
+    from descloc.mvs import backend
+
+    monkeypatch.setattr(pycolmap, "has_cuda", True, raising=False)
+    monkeypatch.setattr(pycolmap, "get_num_cuda_devices", lambda: 0, raising=False)
+    assert not backend.cuda_available()
+    assert not backend.uses_cuda("auto", backend.cuda_available())
+    assert backend.uses_cuda("cuda", backend.cuda_available())  # asked for: COLMAP refuses
+    monkeypatch.setattr(pycolmap, "get_num_cuda_devices", lambda: 1, raising=False)
+    assert backend.cuda_available() and backend.uses_cuda("auto", True)
+    monkeypatch.setattr(pycolmap, "has_cuda", False, raising=False)
+    assert not backend.cuda_available()
+    assert not backend.uses_cuda("auto", backend.cuda_available())

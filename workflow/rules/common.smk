@@ -1,7 +1,6 @@
 import sys
 from pathlib import Path
 
-import pycolmap
 from snakemake.exceptions import WorkflowError
 
 sys.path.insert(
@@ -12,6 +11,7 @@ from descloc import scheduling
 from descloc.config import ConfigError, load_config, missing_source
 from descloc.evaluation import paper_numbers
 from descloc.localization.localizers import localize_params
+from descloc.mvs.backend import cuda_available
 from descloc.mvs.dense import DENSE_MVS_KEYS
 from descloc.paths import LOCALIZERS, METHODS, REFINED, DatasetPaths
 from descloc.pointcloud.map_cloud import DENSE_MAP_KEYS
@@ -102,7 +102,7 @@ def resources_of(rule_name):
                 DatasetPaths(name).meta, CFG.dataset(name), p
             )
             gpu = (
-                scheduling.mvs_uses_gpu(p["dense"]["backend"], pycolmap.has_cuda)
+                scheduling.mvs_uses_gpu(p["dense"]["backend"], cuda_available())
                 if rule_name == "dense_mvs"
                 else None
             )

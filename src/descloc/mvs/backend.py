@@ -16,9 +16,19 @@ from descloc.mvs.cpu_stereo import CpuStereoOptions, run_cpu_stereo
 logger = logging.getLogger(__name__)
 
 
+def cuda_available() -> bool:
+    """Whether COLMAP's CUDA PatchMatch can run here: pycolmap is a CUDA build (the
+    ``pycolmap-cuda12`` wheel; the plain ``pycolmap`` wheel is not) and sees a CUDA device
+    (a CUDA build imports on a machine without a GPU, and sees none there)."""
+    if not pycolmap.has_cuda:
+        return False
+    count = getattr(pycolmap, "get_num_cuda_devices", None)
+    return count is None or int(count()) > 0
+
+
 def uses_cuda(backend: str, has_cuda: bool) -> bool:
     """Whether stereo runs on COLMAP's CUDA PatchMatch: backend ``cuda``, or ``auto`` where
-    pycolmap has CUDA (``has_cuda``: ``pycolmap.has_cuda`` of the machine that decides)."""
+    CUDA is available (``has_cuda``: :func:`cuda_available` on the machine that decides)."""
     return backend == "cuda" or (backend == "auto" and has_cuda)
 
 
@@ -36,7 +46,7 @@ def run_stereo(
     photometric maps already on disk, see :func:`run_cpu_stereo`."""
     if backend not in ("auto", "cuda", "cpu"):
         raise ValueError(f"Unknown stereo backend {backend!r}")
-    if uses_cuda(backend, pycolmap.has_cuda):
+    if uses_cuda(backend, cuda_available()):
         pm = pycolmap.PatchMatchOptions(
             geom_consistency=True,
             window_radius=options.window_radius,

@@ -18,7 +18,7 @@ import numpy as np
 import pycolmap
 
 from descloc.errors import MissingInputError
-from descloc.mvs.backend import run_stereo
+from descloc.mvs.backend import cuda_available, run_stereo, uses_cuda
 from descloc.mvs.cpu_stereo import CpuStereoOptions
 from descloc.mvs.fusion import fuse
 from descloc.utils.io import write_json, write_text
@@ -156,7 +156,7 @@ def prepare_workspace(
 
 
 def _stereo_stamp(fingerprint: dict[str, Any], options: DenseOptions) -> dict[str, Any]:
-    cuda = options.backend == "cuda" or (options.backend == "auto" and pycolmap.has_cuda)
+    cuda = uses_cuda(options.backend, cuda_available())
     stereo = asdict(options.stereo)
     for key in ("num_threads", "cache_mb"):  # how fast, not what: the maps do not depend on them
         stereo.pop(key)
