@@ -1,6 +1,7 @@
 """Figures: the cumulative error curves and the top view draw exactly the errors and the
 camera centres they are given (checked on the figures' artists), unregistered queries
-included, and are written atomically as PNG."""
+included, say what each mark is (labels, legend, units), and are written atomically as PNG;
+the top view also without ground truth."""
 
 from __future__ import annotations
 
@@ -10,16 +11,19 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.collections import LineCollection
 from scipy.spatial.transform import Rotation
 
 from descloc.evaluation.error_plots import (
-    COLOURS,
+    GT_LABEL,
+    MARKERS,
     cumulative_errors_figure,
     plot_cumulative_errors,
     plot_top_view,
     top_view_basis,
     top_view_figure,
 )
+from descloc.paths import METHOD_LABELS
 from descloc.utils.geometry import Pose
 
 
@@ -80,34 +84,69 @@ def scene() -> dict:
     return {"gt": gt, "est": est, "map": rng.normal(size=(5000, 3))}
 
 
+def _by_label(ax) -> dict:
+    return {c.get_label(): c for c in ax.collections if not c.get_label().startswith("_")}
+
+
+def _error_lines(ax) -> dict[str, np.ndarray]:
+    """The error LineCollections of an axes by method (gid ``error:METHOD``)."""
+    return {
+        c.get_gid().split(":", 1)[1]: np.asarray(c.get_segments())
+        for c in ax.collections
+        if isinstance(c, LineCollection) and (c.get_gid() or "").startswith("error:")
+    }
+
+
 def test_top_view_draws_the_given_centres(scene: dict, tmp_path: Path) -> None:
+    """Ground truth as open circles above everything, estimates as smaller filled markers of
+    the method's shape, one error line per estimate, axes labelled with the unit, a legend
+    naming every mark, and a zoom on the query with the largest error."""
     gt, est = scene["gt"], scene["est"]
     basis = top_view_basis(gt)
     np.testing.assert_allclose(np.abs(basis @ [0, 1.0, 0]), 0, atol=1e-12)  # up is not drawn
-    fig = top_view_figure(scene["map"], gt, est, train=["t1", "t2"], queries=["a", "b", "c"])
-    ax = fig.axes[0]
-    by_label = {c.get_label(): np.asarray(c.get_offsets()) for c in ax.collections}
+    fig = top_view_figure(
+        scene["map"], gt, est, train=["t1", "t2"], queries=["a", "b", "c"], unit="m",
+        dataset="scene x",
+    )  # fmt: skip
+    axes = {ax.get_label(): ax for ax in fig.axes}
+    assert set(axes) == {"map", "zoom", "legend"}
+    ax = axes["map"]
+    by_label = _by_label(ax)
+    truth = by_label[GT_LABEL]
+    np.testing.assert_allclose(truth.get_offsets(), [gt[n].center @ basis.T for n in "abc"])
+    assert len(truth.get_facecolors()) == 0 or (truth.get_facecolors()[:, 3] == 0).all()
+    assert truth.get_zorder() > max(c.get_zorder() for c in ax.collections if c is not truth)
     np.testing.assert_allclose(
-        by_label["query ground truth"], [gt[n].center @ basis.T for n in "abc"]
+        by_label["train cameras"].get_offsets(), [gt[n].center @ basis.T for n in ("t1", "t2")]
     )
-    np.testing.assert_allclose(
-        by_label["train cameras"], [gt[n].center @ basis.T for n in ("t1", "t2")]
-    )
+    lines = _error_lines(ax)
+    assert set(lines) == set(est)
     for method, poses in est.items():
+        marks = by_label[METHOD_LABELS[method]]
         np.testing.assert_allclose(
-            by_label[method], [p.center @ basis.T for p in poses.values()], atol=1e-12
+            marks.get_offsets(), [p.center @ basis.T for p in poses.values()], atol=1e-12
         )
-        # each estimate joined to its own ground truth in the method's colour
-        segments = [
-            np.asarray(ln.get_xydata())
-            for ln in ax.get_lines()
-            if ln.get_color() == COLOURS[method]
-        ]
+        assert marks.get_sizes().max() < truth.get_sizes().min()  # inside the open circle
+        assert (marks.get_facecolors()[:, 3] == 1).all()  # filled
+        # one line per registered estimate, from its own ground truth, in the method's colour
         want = [np.stack([gt[n].center @ basis.T, p.center @ basis.T]) for n, p in poses.items()]
-        assert len(segments) == len(want)
-        for got, expected in zip(segments, want, strict=True):
-            np.testing.assert_allclose(got, expected, atol=1e-12)
-    assert len(by_label["map"]) == 5000
+        np.testing.assert_allclose(lines[method], want, atol=1e-12)
+    shapes = {MARKERS[m][0] for m in est}
+    assert len(shapes) == len(est)  # a distinct marker per method
+    assert len(by_label["map points"].get_offsets()) == 5000  # all of them: not subsampled
+    assert "(m)" in ax.get_xlabel() and "(m)" in ax.get_ylabel()
+    legend = [t.get_text() for t in axes["legend"].get_legend().get_texts()]
+    assert legend == [
+        "map points", "train cameras", "Descriptor-Matcher", "SfM baseline",
+        GT_LABEL, "error: ground truth to estimate",
+    ]  # fmt: skip
+    assert "scene x" in fig._suptitle.get_text()
+    # the zoom: query a (the Descriptor-Matcher's 0.36 off), positions from its ground truth
+    zoom = axes["zoom"]
+    assert "a" in zoom.get_title()
+    np.testing.assert_allclose(_by_label(zoom)[GT_LABEL].get_offsets(), [[0, 0]], atol=1e-12)
+    assert {m: len(s) for m, s in _error_lines(zoom).items()} == {m: 1 for m in est}
+    assert "(m)" in zoom.get_xlabel()
     plt.close(fig)
     top = plot_top_view(
         scene["map"], gt, est, tmp_path / "plots" / "top.png", train=["t1", "t2"],
@@ -115,3 +154,38 @@ def test_top_view_draws_the_given_centres(scene: dict, tmp_path: Path) -> None:
     )  # fmt: skip
     assert _is_png(top)
     assert not list((tmp_path / "plots").glob(".*.tmp"))
+
+
+def test_top_view_without_ground_truth(scene: dict, tmp_path: Path) -> None:
+    """A dataset without ground truth: the map, the train cameras from the poses given and
+    the estimates; no ground-truth artist, no error line, no zoom; the cameras' up axis still
+    found (from the train cameras and the estimates)."""
+    gt, est = scene["gt"], scene["est"]
+    cams = {n: gt[n] for n in ("t1", "t2")}
+    fig = top_view_figure(
+        scene["map"], None, est, train=["t1", "t2"], train_poses=cams, unit="model units",
+        max_points=1000,
+    )  # fmt: skip
+    axes = {ax.get_label(): ax for ax in fig.axes}
+    assert set(axes) == {"map", "legend"}
+    ax = axes["map"]
+    basis = top_view_basis(gt)
+    by_label = _by_label(ax)
+    assert GT_LABEL not in by_label
+    assert not any(isinstance(c, LineCollection) for a in fig.axes for c in a.collections)
+    np.testing.assert_allclose(
+        by_label["train cameras"].get_offsets(),
+        [cams[n].center @ basis.T for n in ("t1", "t2")],
+        atol=1e-12,
+    )  # the cameras all look the same way: the same up axis as from the ground truth
+    assert len(by_label[METHOD_LABELS["sfm_baseline"]].get_offsets()) == 2
+    assert len(by_label["map points (subsampled)"].get_offsets()) == 1000
+    assert ax.get_xlabel().endswith("(model units)")
+    legend = [t.get_text() for t in axes["legend"].get_legend().get_texts()]
+    assert legend == [
+        "map points (subsampled)", "train cameras", "Descriptor-Matcher", "SfM baseline"
+    ]  # fmt: skip
+    plt.close(fig)
+    out = plot_top_view(scene["map"], None, est, tmp_path / "top.png", train=["t1", "t2"],
+                        train_poses=cams)  # fmt: skip
+    assert _is_png(out)

@@ -11,6 +11,7 @@ import numpy as np
 import pycolmap
 
 from descloc.evaluation.query_figure import (
+    MATCH_LEGEND,
     localization_figure,
     localization_figure_of,
     render_points,
@@ -35,7 +36,8 @@ def test_render_points_projects_and_keeps_the_nearest() -> None:
 
 def test_figure_draws_the_items(tmp_path: Path) -> None:
     """Each row shows the query image with its 2D inliers (lime) and their projections (red)
-    at the given pixels (COLMAP pixel centres -> image indices: -0.5), and the render."""
+    at the given pixels (COLMAP pixel centres -> image indices: -0.5), and the render; a
+    legend and a caption below the rows say what the marks and the renders are."""
     rng = np.random.default_rng(0)
     items = [
         {
@@ -49,8 +51,8 @@ def test_figure_draws_the_items(tmp_path: Path) -> None:
         for k in range(2)
     ]
     fig = localization_figure_of(items, title="t")
-    axes = fig.axes
-    assert len(axes) == 4
+    *axes, foot = fig.axes
+    assert len(axes) == 4 and foot.get_label() == "legend"
     for k, it in enumerate(items):
         a, b = axes[2 * k], axes[2 * k + 1]
         np.testing.assert_array_equal(a.get_images()[0].get_array(), it["image"])
@@ -61,6 +63,22 @@ def test_figure_draws_the_items(tmp_path: Path) -> None:
         assert len(a.get_lines()) == len(it["points2D"])  # one joining line per match
         assert a.get_title() == f"q{k}.jpg: {20 + k} inlier 2D-3D matches"
         assert b.get_title() == f"render {k}"
+    # the figure says what its marks and its renders are
+    legend = [t.get_text() for t in foot.get_legend().get_texts()]
+    assert legend == list(MATCH_LEGEND)
+    green, red, yellow = legend
+    assert green.startswith("green: a query SIFT keypoint of an inlier 2D-3D match")
+    assert red.startswith("red: the map's 3D keypoint it matched, projected with the estimated")
+    assert yellow.startswith("yellow:")
+    colours = [h.get_color() for h in foot.get_legend().legend_handles]
+    assert colours == ["lime", "red", "yellow"]  # the legend's marks are the drawn ones
+    (caption,) = [t.get_text() for t in foot.texts]
+    assert caption.startswith("Render: the coloured map points seen from the estimated pose")
+    assert "refined" not in caption  # two columns
+    plt.close(fig)
+    items[0]["render_refined"] = items[0]["render"]
+    fig = localization_figure_of(items)
+    assert "Third column: the same from the refined pose" in fig.axes[-1].texts[0].get_text()
     plt.close(fig)
     out = localization_figure(items, tmp_path / "fig.png", title="t")
     assert out.read_bytes()[:4] == b"\x89PNG" and out.stat().st_size > 3000

@@ -1,4 +1,5 @@
-"""Rule localization_figure: its rows built from the stage's files with the estimated pose."""
+"""Rule localization_figure: its rows built from the stage's files with the estimated pose,
+with and without ground truth."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pycolmap
+import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
+from descloc.errors import InputError
 from descloc.evaluation.query_figure import render_points
 from descloc.localization.results import QueryResult, write_inliers, write_results
 from descloc.pointcloud.formats import PointCloud, write_ply
@@ -21,7 +24,8 @@ from descloc.utils.geometry import Pose
 def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> None:
     """From the stage's files: with the true pose as the estimate, the inlier 3D points
     project onto their 2D points, the render is the map seen from that pose, and the
-    caption carries the query's errors from errors.csv in the dataset's unit."""
+    caption carries the query's errors from errors.csv in the dataset's unit; where the meta
+    says there is no ground truth, errors.csv is not needed and no caption carries errors."""
     R = Rotation.from_euler("zyx", [25.0, -10.0, 5.0], degrees=True).as_matrix()
     pose = Pose.from_center(R, np.array([1.0, -0.5, -6.0]))
     cam = pycolmap.Camera(model="PINHOLE", width=64, height=48, params=[50, 50, 32, 24])
@@ -36,7 +40,7 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
         [{"image": "q.png", "model": "PINHOLE", "width": 64, "height": 48, "params": "50 50 32 24"}]
     ).to_csv(ds / "cameras.csv", index=False)
     (ds / "dataset.json").write_text(
-        json.dumps({"name": "x", "units": "m", "files": {"cameras": True}})
+        json.dumps({"name": "x", "units": "m", "files": {"cameras": True, "gt_poses": True}})
     )
     write_ply(tmp_path / "map.ply", PointCloud(p3d, np.full((30, 3), 200, np.uint8)))
     r = QueryResult("q.png", True, pose.R, pose.t, 30, 30, 0.1)
@@ -54,7 +58,7 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
         ]
     ).to_csv(tmp_path / "errors.csv", index=False)  # fmt: skip
 
-    def draw(**refined: Path) -> dict:
+    def draw(**refined: Path | None) -> dict:
         (item,) = localization_figure.main(
             {"dataset": "x", "max_queries": 3},
             cameras=ds / "cameras.csv",
@@ -64,9 +68,8 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
             map=tmp_path / "map.ply",
             poses=tmp_path / "poses.csv",
             inliers=[tmp_path / "inliers.npz"],
-            errors=tmp_path / "errors.csv",
             figure=tmp_path / "localization.png",
-            **refined,
+            **{"errors": tmp_path / "errors.csv", **refined},
         )
         return item
 
@@ -92,3 +95,16 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
     write_results(tmp_path / "refined.csv", [QueryResult("q.png", False, reason="render check")])
     item = draw(refined=tmp_path / "refined.csv")
     assert "rejected" in item["caption_refined"] and (item["render_refined"] == 255).all()
+
+    # a dataset without ground truth (its meta says so): no errors.csv, captions without errors
+    with pytest.raises(InputError, match="has ground truth: give errors"):
+        draw(errors=None)
+    (ds / "dataset.json").write_text(
+        json.dumps({"name": "x", "units": "m", "files": {"cameras": True, "gt_poses": False}})
+    )
+    item = draw(errors=None, refined=tmp_path / "refined.csv")
+    assert item["caption"] == "map rendered from the estimated pose"
+    assert "error" not in item["caption_refined"]
+    item = draw(errors=tmp_path / "errors.csv")  # given anyway: not read, the meta decides
+    assert item["caption"] == "map rendered from the estimated pose"
+    np.testing.assert_allclose(item["projected"], p2d, atol=1e-3)

@@ -3,13 +3,15 @@ of the map with the ground-truth and estimated camera centres joined by lines.""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from descloc.localization.results import is_registered
+from descloc.paths import METHOD_LABELS
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
 
@@ -18,6 +20,18 @@ COLOURS = {
     "descriptor_matcher_refined": "tab:green",
     "sfm_baseline": "tab:blue",
 }
+# the top view's estimate markers (shape, area): each smaller than the one drawn before it, all
+# smaller than the open ground-truth circle, so that estimates at one place stay visible
+MARKERS = {
+    "descriptor_matcher": ("s", 40),
+    "descriptor_matcher_refined": ("D", 20),
+    "sfm_baseline": ("X", 12),
+}
+GT_SIZE = 110
+GT_LABEL = "ground truth (query)"
+TRAIN_LABEL = "train cameras"
+MAP_LABEL = "map points"
+ERROR_LABEL = "error: ground truth to estimate"
 
 
 def _figure():
@@ -70,7 +84,10 @@ def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str = "m"):
 
 
 def _up_axis(poses: list[Pose]) -> np.ndarray:
-    """The world's up direction as the cameras see it: minus their mean image-down axis."""
+    """The world's up direction as the cameras see it: minus their mean image-down axis
+    (+z where there are no cameras)."""
+    if not poses:
+        return np.array([0.0, 0.0, 1.0])
     down = np.mean([p.R.T @ np.array([0.0, 1.0, 0.0]) for p in poses], axis=0)
     n = np.linalg.norm(down)
     return -down / n if n > 0 else np.array([0.0, 0.0, 1.0])
@@ -85,67 +102,199 @@ def _plane_basis(up: np.ndarray) -> np.ndarray:
 
 def plot_top_view(
     map_points: np.ndarray,
-    gt: Mapping[str, Pose],
+    gt: Mapping[str, Pose] | None,
     estimates: Mapping[str, Mapping[str, Pose]],
     out: Path,
-    *,
-    train: list[str] | None = None,
-    queries: list[str] | None = None,
+    **kwargs: Any,
 ) -> Path:
-    """:func:`top_view_figure` saved as PNG."""
+    """:func:`top_view_figure` (same arguments, ``gt`` None for a dataset without ground
+    truth) saved as PNG."""
     plt = _figure()
-    fig = top_view_figure(map_points, gt, estimates, train=train, queries=queries)
+    fig = top_view_figure(map_points, gt, estimates, **kwargs)
     path = _save(fig, out)
     plt.close(fig)
     return path
 
 
-def top_view_basis(gt: Mapping[str, Pose]) -> np.ndarray:
-    """(2, 3): the top view's axes, perpendicular to the cameras' up direction."""
-    return _plane_basis(_up_axis(list(gt.values())))
+def top_view_basis(poses: Mapping[str, Pose]) -> np.ndarray:
+    """(2, 3): the top view's axes, perpendicular to the up direction of the cameras
+    ``poses`` (the ground truth where there is one)."""
+    return _plane_basis(_up_axis(list(poses.values())))
+
+
+def _centres(poses: Mapping[str, Pose], names: Iterable[str], basis: np.ndarray) -> np.ndarray:
+    """(N, 2) top-view positions of the camera centres of ``names`` found in ``poses``."""
+    c = [poses[n].center for n in names if n in poses]
+    return np.array(c).reshape(-1, 3) @ basis.T
+
+
+def _draw_estimates(
+    ax, gt, estimates, basis, *, names=None, origin: float | np.ndarray = 0.0
+) -> None:
+    """Each method's estimated centres (filled, the method's marker, smaller than the
+    ground-truth ring and drawn on top of the methods before it) and, with ``gt``, a
+    LineCollection per method from each ground truth to its estimate (gid ``error:METHOD``).
+    ``names``: only these queries; ``origin`` is subtracted from every position."""
+    from matplotlib.collections import LineCollection
+
+    for k, (method, est) in enumerate(estimates.items()):
+        colour = COLOURS.get(method)
+        marker, size = MARKERS.get(method, ("o", 16))
+        shown = [n for n in est if names is None or n in names]
+        if gt is not None:
+            pairs = [n for n in shown if n in gt]
+            segments = np.stack(
+                [_centres(gt, pairs, basis), _centres(est, pairs, basis)], axis=1
+            ).reshape(-1, 2, 2)
+            lines = LineCollection(segments - origin, colors=colour, linewidths=0.8,
+                                   zorder=3, gid=f"error:{method}")  # fmt: skip
+            ax.add_collection(lines)
+        c = _centres(est, shown, basis) - origin
+        ax.scatter(c[:, 0], c[:, 1], s=size, color=colour, marker=marker, linewidths=0,
+                   zorder=4 + k, label=METHOD_LABELS.get(method, method))  # fmt: skip
+
+
+def _draw_ground_truth(
+    ax, gt, names, basis, *, origin: float | np.ndarray = 0.0, size: float = GT_SIZE
+) -> None:
+    """The ground-truth centres of ``names``: open black circles above every other artist."""
+    g = _centres(gt, names, basis) - origin
+    ax.scatter(g[:, 0], g[:, 1], s=size, facecolors="none", edgecolors="k",
+               linewidths=1.0, zorder=20, label=GT_LABEL)  # fmt: skip
+
+
+def _gap(a: Pose, b: Pose, basis: np.ndarray) -> float:
+    """The distance between two camera centres in the top view (horizontal)."""
+    return float(np.linalg.norm((b.center - a.center) @ basis.T))
+
+
+def _zoom_query(gt, estimates, names, basis) -> str | None:
+    """The query whose estimate lies farthest from its ground truth in the top view (over
+    every method), the one the zoom panel shows; None where no query has both."""
+    best, far = None, -1.0
+    for est in estimates.values():
+        for n in names:
+            if n in est:
+                d = _gap(gt[n], est[n], basis)
+                if d > far:
+                    best, far = n, d
+    return best
 
 
 def top_view_figure(
     map_points: np.ndarray,
-    gt: Mapping[str, Pose],
+    gt: Mapping[str, Pose] | None,
     estimates: Mapping[str, Mapping[str, Pose]],
     *,
     train: list[str] | None = None,
     queries: list[str] | None = None,
+    train_poses: Mapping[str, Pose] | None = None,
+    unit: str = "model units",
+    dataset: str | None = None,
     max_points: int = 60_000,
     seed: int = 0,
 ):
-    """The map seen from above (:func:`top_view_basis`), train centres (green), ground-truth
-    query centres (black), estimated centres per method (labelled with the method), each
-    joined to its ground truth by a line of the method's colour."""
+    """The map seen from above (:func:`top_view_basis`) with the camera centres.
+
+    Axes ``fig.axes``: the map (``"map"``), with ground truth a zoom on one query
+    (``"zoom"``, :func:`_zoom_query`, positions relative to its ground truth), and the legend
+    (``"legend"``); each is found by its label (``ax.get_label()``).
+
+    Drawn: the map points (grey, at most ``max_points`` of them, "map points (subsampled)"
+    where that drops some), the ``train`` cameras (purple triangles) from ``train_poses``
+    (default: ``gt``), each method's estimated centres of ``estimates`` (filled markers of the
+    method's colour and shape, labelled with :data:`descloc.paths.METHOD_LABELS`) and, where
+    ``gt`` is given, the ground-truth query centres as open black circles drawn on top of
+    everything, with a thin line of the method's colour from each ground truth to each
+    estimate (the error in the top view). ``gt`` None (a dataset without ground truth): no
+    ground truth, no error lines and no zoom. ``queries``: the query names (default: every
+    ``gt`` name not in ``train``); ``unit`` labels the axes; ``dataset`` names the title."""
     plt = _figure()
-    basis = top_view_basis(gt)
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
+
+    train = list(train or [])
+    cams = train_poses if train_poses is not None else (gt or {})
+    if gt is not None:
+        q_names = [n for n in (queries if queries is not None else gt) if n in gt]
+        q_names = [n for n in q_names if n not in set(train)]
+        basis = top_view_basis(gt)
+    else:
+        q_names = []
+        seen = {n: cams[n] for n in train if n in cams}
+        seen.update({f"{m}/{n}": p for m, est in estimates.items() for n, p in est.items()})
+        basis = top_view_basis(seen)
+    zoom = _zoom_query(gt, estimates, q_names, basis) if gt is not None else None
+    layout = [["map", "zoom"], ["map", "legend"]] if zoom else [["map", "legend"]]
+    fig, axd = plt.subplot_mosaic(layout, figsize=(13, 8), width_ratios=[2.2, 1])
+    ax = axd["map"]
+    for label, a in axd.items():
+        a.set_label(label)
+
     rng = np.random.default_rng(seed)
-    pts = np.asarray(map_points)
-    if len(pts) > max_points:
+    pts = np.asarray(map_points).reshape(-1, 3)
+    subsampled = len(pts) > max_points
+    if subsampled:
         pts = pts[rng.choice(len(pts), max_points, replace=False)]
     xy = pts @ basis.T
-    fig, ax = plt.subplots(figsize=(8, 8))
-    ax.scatter(xy[:, 0], xy[:, 1], s=0.2, c="0.7", linewidths=0, label="map", rasterized=True)
-    if train:
-        c = np.array([gt[n].center for n in train if n in gt]) @ basis.T
-        ax.scatter(c[:, 0], c[:, 1], s=6, c="tab:green", marker="^", label="train cameras")
-    q_names = [n for n in (queries if queries is not None else gt) if n in gt]
-    q_names = [n for n in q_names if n not in set(train or [])]
-    g = np.array([gt[n].center for n in q_names]) @ basis.T if q_names else np.zeros((0, 2))
-    ax.scatter(g[:, 0], g[:, 1], s=18, c="k", label="query ground truth")
-    for method, est in estimates.items():
-        colour = COLOURS.get(method)
-        e = [(gt[n].center @ basis.T, p.center @ basis.T) for n, p in est.items() if n in gt]
-        if not e:
-            continue
-        for a, b in e:
-            ax.plot([a[0], b[0]], [a[1], b[1]], color=colour, lw=0.8)
-        b = np.array([b for _, b in e])
-        ax.scatter(b[:, 0], b[:, 1], s=12, color=colour, marker="x", label=f"{method}")
+    ax.scatter(xy[:, 0], xy[:, 1], s=0.2, c="0.7", linewidths=0, rasterized=True, zorder=1,
+               label=MAP_LABEL + (" (subsampled)" if subsampled else ""))  # fmt: skip
+    t = _centres(cams, train, basis)
+    if len(t):
+        ax.scatter(t[:, 0], t[:, 1], s=14, c="tab:purple", marker="^", linewidths=0, zorder=2,
+                   label=TRAIN_LABEL)  # fmt: skip
+    _draw_estimates(ax, gt, estimates, basis)
+    if gt is not None:
+        _draw_ground_truth(ax, gt, q_names, basis)
     ax.set_aspect("equal")
-    ax.legend(loc="best", fontsize=8, markerscale=2)
-    ax.set_title("Top view: map, ground-truth and estimated query centres")
+    ax.set_xlabel(f"horizontal axis 1 ({unit})")
+    ax.set_ylabel(f"horizontal axis 2 ({unit})")
+    ax.grid(True, alpha=0.2)
+    ax.set_title("seen from above, perpendicular to the cameras' mean up direction", fontsize=9)
+
+    if zoom:
+        z = axd["zoom"]
+        origin = _centres(gt, [zoom], basis)[0]
+        _draw_estimates(z, gt, estimates, basis, names={zoom}, origin=origin)
+        _draw_ground_truth(z, gt, [zoom], basis, origin=origin, size=GT_SIZE / 2)
+        z.autoscale_view()
+        half = max(np.abs(np.r_[z.get_xlim(), z.get_ylim()]).max() * 1.3, 1e-9)
+        z.set_xlim(-half, half)
+        z.set_ylim(-half, half)
+        z.set_aspect("equal")
+        z.set_xlabel(f"axis 1, from the ground truth ({unit})", fontsize=8)
+        z.set_ylabel(f"axis 2, from the ground truth ({unit})", fontsize=8)
+        z.tick_params(labelsize=7)
+        z.xaxis.set_major_locator(MaxNLocator(5))
+        z.yaxis.set_major_locator(MaxNLocator(5))
+        gap = [
+            f"{METHOD_LABELS.get(m, m)}: {_gap(gt[zoom], est[zoom], basis):.2g} {unit}"
+            for m, est in estimates.items()
+            if zoom in est
+        ]
+        z.text(0.03, 0.97, "horizontal distance to the ground truth\n" + "\n".join(gap),
+               transform=z.transAxes, va="top", fontsize=7,
+               bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})  # fmt: skip
+        z.grid(True, alpha=0.3)
+        z.set_title(f"zoom on {zoom}\n(the query with the largest error)", fontsize=9)
+        ax.annotate(zoom, origin, xytext=(8, -14), textcoords="offset points", fontsize=7)
+
+    handles, labels = ax.get_legend_handles_labels()
+    if gt is not None and estimates:
+        handles.append(Line2D([], [], color="0.3", lw=0.8))
+        labels.append(ERROR_LABEL)
+    lax = axd["legend"]
+    lax.set_axis_off()
+    note = (
+        None if gt is not None else "no ground truth for this dataset:\nestimates only, no errors"
+    )
+    legend = lax.legend(handles, labels, loc="upper left" if zoom else "center left",
+                        fontsize=9, frameon=False, title=note, title_fontsize=9,
+                        alignment="left")  # fmt: skip
+    for h, label in zip(legend.legend_handles, labels, strict=True):
+        if hasattr(h, "set_sizes"):  # the scatters' legend markers at a readable size
+            h.set_sizes([GT_SIZE if label == GT_LABEL else 30])
+    fig.suptitle(f"Top view{f' of {dataset}' if dataset else ''}: map, cameras and estimates")
     return fig
 
 
@@ -159,11 +308,25 @@ def registered_poses(poses_csv: Path) -> dict[str, Pose]:
     return out
 
 
+def sfm_poses(model: Path) -> dict[str, Pose]:
+    """The registered images of a COLMAP model folder as ``{name: Pose}`` (cam_from_world in
+    the model's frame): the train cameras of a dataset without ground truth."""
+    import pycolmap
+
+    out = {}
+    for im in pycolmap.Reconstruction(str(model)).images.values():
+        if im.has_pose:
+            T = im.cam_from_world()
+            out[im.name] = Pose(np.asarray(T.rotation.matrix()), np.asarray(T.translation))
+    return out
+
+
 __all__ = [
     "cumulative_errors_figure",
     "plot_cumulative_errors",
     "plot_top_view",
     "registered_poses",
+    "sfm_poses",
     "top_view_basis",
     "top_view_figure",
 ]

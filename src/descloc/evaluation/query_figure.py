@@ -75,20 +75,41 @@ def localization_figure(
     return Path(out)
 
 
+# what the figure's marks are, written under it (the legend) and in the caption
+MATCH_LEGEND = (
+    "green: a query SIFT keypoint of an inlier 2D-3D match (RANSAC inlier of the estimated pose)",
+    "red: the map's 3D keypoint it matched, projected with the estimated pose",
+    "yellow: joins the two (the reprojection error)",
+)
+RENDER_CAPTION = (
+    "Render: the coloured map points seen from the estimated pose (point splatting with a "
+    "z-buffer, the camera's intrinsics); white: no map point there."
+)
+REFINED_CAPTION = " Third column: the same from the refined pose (render and match)."
+
+
 def localization_figure_of(items: list[dict], *, title: str = ""):
     """One row per query: the query image with its inlier matches (green: 2D keypoint, red:
-    its 3D keypoint projected with the estimated pose, joined), the map rendered from the
-    estimated pose and, where the items have ``render_refined``, from the refined pose.
+    its 3D keypoint projected with the estimated pose, joined in yellow), the map rendered
+    from the estimated pose and, where the items have ``render_refined``, from the refined
+    pose. Below the rows, a last axes (label "legend") holds a legend (:data:`MATCH_LEGEND`) that
+    says what the marks are and a caption (its text, :data:`RENDER_CAPTION`) that says what
+    the renders are.
     ``items``: dicts with image (H, W, 3), render (H, W, 3), points2D, projected (I, 2) in
     COLMAP pixels, name, caption, and optionally render_refined, caption_refined."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     n = len(items)
     cols = 3 if any("render_refined" in it for it in items) else 2
-    fig, axes = plt.subplots(max(n, 1), cols, figsize=(5 * cols, 3.8 * max(n, 1)), squeeze=False)
+    rows = max(n, 1)
+    fig = plt.figure(figsize=(5 * cols, 3.8 * rows + 0.9))
+    gs = fig.add_gridspec(rows + 1, cols, height_ratios=[3.8] * rows + [0.9])
+    axes = [[fig.add_subplot(gs[r, c]) for c in range(cols)] for r in range(rows)]
+    foot = fig.add_subplot(gs[rows, :], label="legend")  # legend and caption, full width
     for row, it in zip(axes, items, strict=False):
         a, b = row[0], row[1]
         a.imshow(it["image"])
@@ -105,6 +126,17 @@ def localization_figure_of(items: list[dict], *, title: str = ""):
             row[2].set_title(it.get("caption_refined", "... from the refined pose"), fontsize=9)
         for ax in row:
             ax.set_axis_off()
+    dot = {"ls": "none", "marker": "o", "markersize": 5, "markeredgewidth": 0}
+    handles = [
+        Line2D([], [], color="lime", **dot),
+        Line2D([], [], color="red", **dot),
+        Line2D([], [], color="yellow", lw=1.5),
+    ]
+    foot.set_axis_off()
+    foot.legend(handles, MATCH_LEGEND, loc="upper center", ncol=1 if cols == 2 else 3,
+                fontsize=8, frameon=False)  # fmt: skip
+    foot.text(0.5, 0.0, RENDER_CAPTION + (REFINED_CAPTION if cols == 3 else ""),
+              ha="center", va="bottom", fontsize=8, transform=foot.transAxes)  # fmt: skip
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -112,6 +144,8 @@ def localization_figure_of(items: list[dict], *, title: str = ""):
 
 
 __all__ = [
+    "MATCH_LEGEND",
+    "RENDER_CAPTION",
     "localization_figure",
     "localization_figure_of",
     "render_points",

@@ -1,9 +1,11 @@
 """Rule ``localization_figure``: the paper's figure 1 for a few queries: the photo beside the
 map rendered from the Descriptor-Matcher's pose, with its inlier matches, and the map rendered
-from the refined pose where the refinement is switched on."""
+from the refined pose where the refinement is switched on. A dataset without ground truth
+(``dataset.json`` ``files.gt_poses`` false) has no errors.csv: its captions carry no errors."""
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -15,7 +17,9 @@ import pycolmap
 from PIL import Image
 
 from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.errors import InputError
 from descloc.evaluation.error_plots import registered_poses
+from descloc.evaluation.metrics import ERROR_COLUMNS
 from descloc.evaluation.query_figure import localization_figure, render_points
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
@@ -37,19 +41,21 @@ def main(
     map: PathLike,  # noqa: A002  (the rule's input name)
     poses: PathLike,
     inliers: Sequence[PathLike],
-    errors: PathLike,
     cameras: PathLike,
     images: PathLike,
     meta: PathLike,
     model: PathLike,
     figure: PathLike,
+    errors: PathLike | None = None,
     refined: PathLike | None = None,
     log: PathLike | None = None,
 ) -> list[dict[str, Any]]:
     """The first ``options["max_queries"]`` registered queries of the
     Descriptor-Matcher (by name) that have inlier matches, each captioned with its errors
-    from ``errors``; with ``refined`` (the refined method's poses.csv) a third column renders
-    the map from the refined pose, captioned with its errors or that it was rejected.
+    from ``errors`` (errors.csv: required where ``meta`` says the dataset has ground truth;
+    not read where it has none, and then no caption carries errors); with ``refined`` (the
+    refined method's poses.csv) a third column renders the map from the refined pose,
+    captioned with its errors or that it was rejected.
     Intrinsics from ``cameras`` where ``meta`` says the dataset has them, else from the SfM
     ``model``. Returns the rows drawn (name, image, render, points2D, projected, caption,
     and with ``refined`` render_refined, caption_refined)."""
@@ -61,6 +67,12 @@ def main(
             colors = np.full((len(cloud), 3), 90, np.uint8)
         estimated = registered_poses(Path(poses))
         matches = read_inliers([Path(p) for p in inliers])
+        if not has_file(info, "gt_poses"):  # no ground truth, no errors: a table without rows
+            errors = io.StringIO(",".join(ERROR_COLUMNS))
+        elif errors is None:
+            raise InputError(
+                f"localization_figure: {meta} says the dataset has ground truth: give errors"
+            )
         cams = read_cameras(cameras) if has_file(info, "cameras") else None
         sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
         e = pd.read_csv(errors, dtype={"image": str})
