@@ -21,19 +21,16 @@ include: "workflow/rules/localize.smk"
 include: "workflow/rules/evaluate.smk"
 
 
+# per dataset: table.csv and every figure; without ground truth, the poses and figures only
 rule all:
     default_target: True
     input:
-        expand("results/{dataset}/table.csv", dataset=TARGETS),
-        expand("results/{dataset}/plots/top_view.png", dataset=TARGETS),
-        expand("results/{dataset}/plots/localization.png", dataset=TARGETS),
+        lambda wc: dataset_targets(TARGETS),
 
 
 rule all_datasets:
     input:
-        expand("results/{dataset}/table.csv", dataset=DATASETS),
-        expand("results/{dataset}/plots/top_view.png", dataset=DATASETS),
-        expand("results/{dataset}/plots/localization.png", dataset=DATASETS),
+        lambda wc: dataset_targets(DATASETS),
 
 
 rule all_tables:

@@ -173,18 +173,21 @@ def main() -> int:
     # the SfM baseline's index and chunks do not depend on the map: 2 chunks, the DM's
     # and the refinement of the DM's poses against the new map: 2 chunks and their merge
     want = {"dense_map": 1, "features3d": 1, "train_pairs": 1, "train_matcher": 1,
-            "localize_chunk": 2, "refine_chunk": 2, "localize": 2, "evaluate": 1, "plots": 1,
+            "localize_chunk": 2, "refine_chunk": 2, "localize": 2, "evaluate": 1, "top_view": 1,
+            "cumulative_errors": 1,
             "localization_figure": 1}  # fmt: skip
     check(jobs == want, f"dense.sor_std_ratio re-runs dense_map and what follows: {jobs}")
     override(over, "localize", "inlier_threshold_min_px", 2.5)  # the 640-px images: 4 px
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
-    want = {"localize_chunk": 2, "refine_chunk": 2, "localize": 2, "evaluate": 1, "plots": 1,
+    want = {"localize_chunk": 2, "refine_chunk": 2, "localize": 2, "evaluate": 1, "top_view": 1,
+            "cumulative_errors": 1,
             "localization_figure": 1}  # fmt: skip
     check(jobs == want, f"localize.inlier_threshold_min_px re-runs the DM's chunks on: {jobs}")
     refine = work / "refine.yaml"
     override(refine, "refine", "min_inliers", 40)
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=refine)).stdout + p.stderr)
-    want = {"refine_chunk": 2, "localize": 1, "evaluate": 1, "plots": 1, "localization_figure": 1}
+    want = {"refine_chunk": 2, "localize": 1, "evaluate": 1, "top_view": 1,
+            "cumulative_errors": 1, "localization_figure": 1}
     check(jobs == want, f"refine.min_inliers re-runs the refinement only, and what follows: {jobs}")
     upstream = [rel for rel in IDENTICAL if rel.startswith(("sparse/", "dense/"))]
     before = {rel: (res / rel).stat().st_mtime_ns for rel in upstream}

@@ -212,6 +212,18 @@ class Config:
             items.append({"url": url, "sha256": entry["sha256"], "filename": filename})
         return items
 
+    def has_ground_truth(self, name: str) -> bool:
+        """Whether dataset ``name`` comes with ground-truth poses, hence errors and tables,
+        as its ingestion will find: a plain folder (format ``folder``) has none, a ``photos``
+        folder has them where it holds ``ground_truth.csv``, every other format has them.
+        Known when the workflow is parsed, so the DAG can stop before the error tables."""
+        fmt = self.dataset(name)["format"]
+        if fmt == "folder":
+            return False
+        if fmt == "photos" and self.source_kind(name) == "path":
+            return (self.dataset_root(name) / "ground_truth.csv").is_file()
+        return True
+
     def source_listing(self, name: str) -> str:
         """What a local (``path``) dataset's folder holds, as one digest: the SHA-256 of every
         file's relative path and size, sorted ("" for downloaded or generated datasets,

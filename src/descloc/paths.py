@@ -93,6 +93,7 @@ class DatasetPaths:
     cumulative_plot = _File("plots", "cumulative_errors.png")
     top_view_plot = _File("plots", "top_view.png")
     localization_plot = _File("plots", "localization.png")
+    view_plot = _File("plots", "view.html")
 
     def aligned_model(self, align_method: str) -> Path:
         """The sparse model in the dataset's frame, which every step after the dense stage

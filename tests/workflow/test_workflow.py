@@ -276,8 +276,9 @@ READS = {
                      "dataset/dataset.json", "sparse/model"],
     "evaluate": ["dataset/split.csv", "dataset/gt_poses.csv", "dataset/dataset.json",
                  "localize/descriptor_matcher_refined/poses.csv"],
-    "plots": ["errors.csv", "dense/map.ply", "dataset/split.csv", "dataset/gt_poses.csv",
-              "dataset/dataset.json"],
+    "top_view": ["dense/map.ply", "dataset/split.csv", "dataset/gt_poses.csv",
+                 "dataset/dataset.json", "sparse/model"],
+    "cumulative_errors": ["errors.csv", "dataset/dataset.json"],
     "localization_figure": ["dense/map.ply", "errors.csv", "dataset/cameras.csv",
                             "dataset/images", "dataset/dataset.json", "sparse/model",
                             "localize/descriptor_matcher_refined/poses.csv"],
@@ -378,7 +379,7 @@ def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
                 rule = line.split()[1].rstrip(":")
             elif line.strip().startswith("input:") and rule:
                 reads[rule] = line
-        for rule in ("evaluate", "plots", "localization_figure"):
+        for rule in ("evaluate", "top_view", "localization_figure"):
             assert (refined in reads[rule]) is want, (rule, want)
 
 

@@ -1,5 +1,6 @@
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 from snakemake.exceptions import WorkflowError
 
@@ -192,6 +193,58 @@ def ground_truth_for_alignment(wildcards):
     return {"gt_poses": str(DatasetPaths(wildcards.dataset).gt_poses)}
 
 
+def no_ground_truth(name):
+    """Why dataset ``name`` has no error tables (it has no ground truth), or None."""
+    if CFG.has_ground_truth(name):
+        return None
+    d = DatasetPaths(name)
+    return (
+        f"dataset {name!r} has no ground truth ({CFG.dataset(name)['format']} format"
+        + (", no ground_truth.csv" if CFG.dataset(name)["format"] == "photos" else "")
+        + f"), so there are no errors and no tables: its poses are "
+        f"{d.poses('<method>')} and its figures {d.top_view_plot.parent}/ "
+        "(top_view.png, localization.png, view.html)"
+    )
+
+
+def evaluated_ground_truth(wildcards):
+    """Rule evaluate's ground truth; a dataset without any stops the DAG here, saying so."""
+    problem = no_ground_truth(wildcards.dataset)
+    if problem:
+        raise WorkflowError(f"results/{wildcards.dataset}/errors.csv: {problem}")
+    return str(DatasetPaths(wildcards.dataset).gt_poses)
+
+
+def ground_truth_if_any(wildcards):
+    """The ground truth of a figure that draws it where the dataset has one (unpack)."""
+    if no_ground_truth(wildcards.dataset):
+        return {}
+    return {"gt_poses": str(DatasetPaths(wildcards.dataset).gt_poses)}
+
+
+def errors_if_any(wildcards):
+    """errors.csv for a figure that captions errors where the dataset has them (unpack)."""
+    if no_ground_truth(wildcards.dataset):
+        return {}
+    return {"errors": str(DatasetPaths(wildcards.dataset).errors)}
+
+
+def dataset_targets(names):
+    """What targets all and all_datasets build per dataset: the tables and every figure; a
+    dataset without ground truth: its poses and the figures, no tables (said on the console)."""
+    out = []
+    for name in names:
+        d = DatasetPaths(name)
+        out += [d.top_view_plot, d.localization_plot, d.view_plot]
+        problem = no_ground_truth(name)
+        if problem:
+            print(f"Note: {problem}; building those.", file=sys.stderr)
+            out += [d.poses(m) for m in dataset_methods(SimpleNamespace(dataset=name))]
+        else:
+            out += [d.table, d.cumulative_plot]
+    return [str(p) for p in out]
+
+
 def model_input(wildcards):
     """The sparse model in the dataset's frame, for every step after the dense stage."""
     return str(DatasetPaths(wildcards.dataset).aligned_model(align_method(wildcards)))
@@ -279,12 +332,14 @@ def method_poses(wildcards):
     return [str(d.poses(m)) for m in dataset_methods(wildcards)]
 
 
-def refined_figure_input(wildcards):
-    """The refined method's poses for the localization figure's third column (none when the
-    refinement is switched off)."""
-    if REFINED not in dataset_methods(wildcards):
-        return {}
-    return {"refined": str(DatasetPaths(wildcards.dataset).poses(REFINED))}
+def figure_extra_inputs(wildcards):
+    """The localization figure's optional inputs (unpack): the refined method's poses for
+    its third column (none when the refinement is switched off), and errors.csv for its
+    captions where the dataset has ground truth."""
+    out = errors_if_any(wildcards)
+    if REFINED in dataset_methods(wildcards):
+        out["refined"] = str(DatasetPaths(wildcards.dataset).poses(REFINED))
+    return out
 
 
 def localize_chunks(wildcards):

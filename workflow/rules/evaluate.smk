@@ -2,7 +2,7 @@ rule evaluate:
     input:
         poses=method_poses,
         split="results/{dataset}/dataset/split.csv",
-        gt_poses="results/{dataset}/dataset/gt_poses.csv",
+        gt_poses=evaluated_ground_truth,  # a dataset without any stops the DAG, saying so
         meta="results/{dataset}/dataset/dataset.json",
     output:
         errors="results/{dataset}/errors.csv",
@@ -24,13 +24,9 @@ rule evaluate:
         "../scripts/evaluate.py"
 
 
-rule plots:
+rule cumulative_errors:
     input:
         errors="results/{dataset}/errors.csv",
-        map="results/{dataset}/dense/map.ply",
-        poses=method_poses,
-        split="results/{dataset}/dataset/split.csv",
-        gt_poses="results/{dataset}/dataset/gt_poses.csv",
         meta="results/{dataset}/dataset/dataset.json",
     output:
         cumulative=report(
@@ -38,17 +34,34 @@ rule plots:
             caption="../report/cumulative_errors.rst",
             category="{dataset}",
         ),
+    log:
+        "logs/cumulative_errors/{dataset}.log",
+    params:
+        options=lambda wc: {"dataset": wc.dataset},
+    script:
+        "../scripts/cumulative_errors.py"
+
+
+rule top_view:
+    input:
+        unpack(ground_truth_if_any),
+        map="results/{dataset}/dense/map.ply",
+        poses=method_poses,
+        split="results/{dataset}/dataset/split.csv",
+        meta="results/{dataset}/dataset/dataset.json",
+        model=model_input,
+    output:
         top_view=report(
             "results/{dataset}/plots/top_view.png",
             caption="../report/top_view.rst",
             category="{dataset}",
         ),
     log:
-        "logs/plots/{dataset}.log",
+        "logs/top_view/{dataset}.log",
     params:
         options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
     script:
-        "../scripts/plots.py"
+        "../scripts/top_view.py"
 
 
 rule paper_table:
@@ -92,11 +105,10 @@ rule offline_tables:
 
 rule localization_figure:
     input:
-        unpack(refined_figure_input),
+        unpack(figure_extra_inputs),
         map="results/{dataset}/dense/map.ply",
         poses="results/{dataset}/localize/descriptor_matcher/poses.csv",
         inliers=figure_inliers,
-        errors="results/{dataset}/errors.csv",
         cameras="results/{dataset}/dataset/cameras.csv",
         images="results/{dataset}/dataset/images",
         meta="results/{dataset}/dataset/dataset.json",

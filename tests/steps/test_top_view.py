@@ -1,5 +1,5 @@
-"""Rule plots: with ground truth both figures; without (the dataset's meta says so) only the
-top view, its train cameras from the SfM model, and no cumulative error plot."""
+"""Rules top_view and cumulative_errors: with ground truth the top view draws the true
+positions; without (the dataset's meta says so) its train cameras come from the SfM model."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from descloc.errors import InputError
 from descloc.evaluation.error_plots import plot_top_view, sfm_poses
 from descloc.localization.results import QueryResult, write_results
 from descloc.pointcloud.formats import PointCloud, write_ply
-from descloc.steps import plots
+from descloc.steps import cumulative_errors
+from descloc.steps import top_view as step
 from descloc.utils.geometry import Pose
 
 METHODS = ["descriptor_matcher", "sfm_baseline"]
@@ -71,7 +72,9 @@ def _meta(d: Path, with_gt: bool) -> Path:
     return d / "dataset.json"
 
 
-def test_plots_with_and_without_ground_truth(files: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_top_view_with_and_without_ground_truth(
+    files: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
     d = files["dir"]
     drawn: list[tuple] = []  # the top views' (gt, train poses) as the step passes them
 
@@ -79,32 +82,32 @@ def test_plots_with_and_without_ground_truth(files: dict, monkeypatch: pytest.Mo
         drawn.append((gt, kwargs["train_poses"]))
         return plot_top_view(points, gt, est, out, **kwargs)
 
-    monkeypatch.setattr(plots, "plot_top_view", top_view)
-    common = {"map": d / "map.ply", "poses": files["poses"], "split": d / "split.csv"}
+    monkeypatch.setattr(step, "plot_top_view", top_view)
+    common = {"map": d / "map.ply", "poses": files["poses"], "split": d / "split.csv",
+              "model": files["model"]}  # fmt: skip
     options = {"dataset": "x", "methods": METHODS}
-    # with ground truth: the current rule's inputs and outputs, both figures
-    written = plots.main(
-        options, **common, meta=_meta(d, True), errors=d / "errors.csv",
-        gt_poses=d / "gt_poses.csv", cumulative=d / "gt/cumulative.png", top_view=d / "gt/top.png",
-    )  # fmt: skip
-    assert written == [d / "gt/cumulative.png", d / "gt/top.png"]
-    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in written)
+    # with ground truth: the true positions, and the train cameras at their ground truth
+    written = step.main(options, **common, meta=_meta(d, True), gt_poses=d / "gt_poses.csv",
+                        top_view=d / "gt/top.png")  # fmt: skip
+    assert written == d / "gt/top.png" and written.read_bytes()[:4] == b"\x89PNG"
     gt, train_poses = drawn[-1]
     assert sorted(gt) == sorted(files["gt"]) and train_poses is None  # train from the gt
-    with pytest.raises(InputError, match="give errors, gt_poses and cumulative"):
-        plots.main(options, **common, meta=_meta(d, True), top_view=d / "gt/top2.png")
+    with pytest.raises(InputError, match="give gt_poses"):
+        step.main(options, **common, meta=_meta(d, True), top_view=d / "gt/top2.png")
 
-    # without: no errors, no cumulative plot; the train cameras from the SfM model
-    meta = _meta(d, False)
-    written = plots.main(options, **common, meta=meta, model=files["model"],
-                         top_view=d / "own/top.png")  # fmt: skip
-    assert written == [d / "own/top.png"] and written[0].read_bytes()[:4] == b"\x89PNG"
-    assert sorted(p.name for p in (d / "own").iterdir()) == ["top.png"]
+    # without: the ground truth is not read; the train cameras from the SfM model
+    written = step.main(options, **common, meta=_meta(d, False), top_view=d / "own/top.png",
+                        gt_poses=d / "absent.csv")  # fmt: skip
+    assert written == d / "own/top.png" and written.read_bytes()[:4] == b"\x89PNG"
     gt, train_poses = drawn[-1]
     assert gt is None and sorted(train_poses) == ["q1", "t1", "t2"]  # the model's images
-    with pytest.raises(InputError, match="leave cumulative out"):
-        plots.main(options, **common, meta=meta, cumulative=d / "own/c.png",
-                   top_view=d / "own/top.png")  # fmt: skip
+
+
+def test_cumulative_errors_plots_every_method(files: dict) -> None:
+    d = files["dir"]
+    out = cumulative_errors.main({"dataset": "x"}, errors=d / "errors.csv",
+                                 meta=_meta(d, True), cumulative=d / "c/cum.png")  # fmt: skip
+    assert out == d / "c/cum.png" and out.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_sfm_poses_reads_the_registered_images(files: dict) -> None:

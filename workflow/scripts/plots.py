@@ -1,6 +1,0 @@
-"""Rule plots: its step's main, given the rule's named inputs and outputs."""
-
-from descloc.steps.plots import main
-
-sm = snakemake  # noqa: F821  (injected by Snakemake)
-main(sm.params.options, **sm.input, **sm.output, log=sm.log[0])
