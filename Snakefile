@@ -27,6 +27,7 @@ rule all:
         expand("results/{dataset}/table.csv", dataset=TARGETS),
         expand("results/{dataset}/plots/top_view.png", dataset=TARGETS),
         expand("results/{dataset}/plots/localization.png", dataset=TARGETS),
+        expand("results/{dataset}/plots/view.html", dataset=TARGETS),
 
 
 rule all_datasets:
@@ -34,6 +35,7 @@ rule all_datasets:
         expand("results/{dataset}/table.csv", dataset=DATASETS),
         expand("results/{dataset}/plots/top_view.png", dataset=DATASETS),
         expand("results/{dataset}/plots/localization.png", dataset=DATASETS),
+        expand("results/{dataset}/plots/view.html", dataset=DATASETS),
 
 
 rule all_tables:

@@ -86,13 +86,14 @@ class DatasetPaths:
     matcher = _File("model", "matcher.joblib")
     validation = _File("model", "validation.json")
     baseline_index = _File("model", "baseline_index.npz")
-    # evaluate, plots, localization_figure
+    # evaluate, plots, localization_figure, view3d
     errors = _File("errors.csv")
     table = _File("table.csv")
     table_all = _File("table_all.csv")
     cumulative_plot = _File("plots", "cumulative_errors.png")
     top_view_plot = _File("plots", "top_view.png")
     localization_plot = _File("plots", "localization.png")
+    view_plot = _File("plots", "view.html")
 
     def aligned_model(self, align_method: str) -> Path:
         """The sparse model in the dataset's frame, which every step after the dense stage

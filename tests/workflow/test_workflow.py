@@ -219,6 +219,9 @@ READS = {
     "localization_figure": ["dense/map.ply", "errors.csv", "dataset/cameras.csv",
                             "dataset/images", "dataset/dataset.json", "sparse/model",
                             "localize/descriptor_matcher_refined/poses.csv"],
+    "view3d": ["dense/map.ply", "dataset/split.csv", "dataset/gt_poses.csv",
+               "dataset/dataset.json", "dataset/cameras.csv", "sparse/model",
+               "localize/descriptor_matcher_refined/poses.csv"],
 }  # fmt: skip
 
 
@@ -227,7 +230,7 @@ def test_every_file_a_step_reads_is_a_declared_input(tmp_path):
         "-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
         str(REPO / "config/ci.yaml"), "--directory", str(tmp_path), "--",
         "results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
-        "results/synthetic_ci/plots/top_view.png",
+        "results/synthetic_ci/plots/top_view.png", "results/synthetic_ci/plots/view.html",
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     inputs: dict[str, set[str]] = {}
@@ -290,9 +293,9 @@ def test_summary_of_a_missing_root_is_one_message(tmp_path):
 
 
 def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
-    """refine.enabled false (a dataset's override): no refine_chunk jobs, and evaluate, plots
-    and the figure read the two other methods only; switched on (the default), every one of
-    them reads the refined poses."""
+    """refine.enabled false (a dataset's override): no refine_chunk jobs, and evaluate, plots,
+    the figure and the 3D view read the two other methods only; switched on (the default),
+    every one of them reads the refined poses."""
     off = tmp_path / "off.yaml"
     off.write_text(
         yaml.safe_dump(
@@ -300,7 +303,8 @@ def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
         )
     )
     targets = ["results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
-               "results/synthetic_ci/plots/top_view.png"]  # fmt: skip
+               "results/synthetic_ci/plots/top_view.png",
+               "results/synthetic_ci/plots/view.html"]  # fmt: skip
     base = ["-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
             str(REPO / "config/ci.yaml")]  # fmt: skip
     refined = "results/synthetic_ci/localize/descriptor_matcher_refined/poses.csv"
@@ -316,7 +320,7 @@ def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
                 rule = line.split()[1].rstrip(":")
             elif line.strip().startswith("input:") and rule:
                 reads[rule] = line
-        for rule in ("evaluate", "plots", "localization_figure"):
+        for rule in ("evaluate", "plots", "localization_figure", "view3d"):
             assert (refined in reads[rule]) is want, (rule, want)
 
 

@@ -102,3 +102,26 @@ rule localization_figure:
         options=lambda wc: {"dataset": wc.dataset, "max_queries": 3},
     script:
         "../scripts/localization_figure.py"
+
+
+rule view3d:
+    input:
+        map="results/{dataset}/dense/map.ply",
+        poses=method_poses,
+        split="results/{dataset}/dataset/split.csv",
+        gt_poses="results/{dataset}/dataset/gt_poses.csv",
+        meta="results/{dataset}/dataset/dataset.json",
+        model=model_input,
+        cameras="results/{dataset}/dataset/cameras.csv",
+    output:
+        view=report(
+            "results/{dataset}/plots/view.html",
+            caption="../report/view3d.rst",
+            category="{dataset}",
+        ),
+    log:
+        "logs/view3d/{dataset}.log",
+    params:
+        options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
+    script:
+        "../scripts/view3d.py"

@@ -1,3 +1,3 @@
-"""Evaluation: per-query errors and percentile tables, the paper's published numbers, plots and
-the localization figure.
+"""Evaluation: per-query errors and percentile tables, the paper's published numbers, plots, the
+localization figure and the interactive 3D view.
 """

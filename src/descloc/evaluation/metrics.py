@@ -29,6 +29,12 @@ def nearest_rank(values: np.ndarray, p: float) -> float:
     return float(v[k - 1])
 
 
+def pose_errors(gt: Pose, est: Pose) -> tuple[float, float]:
+    """An estimate's position error ||c_gt - c_est|| (in the poses' units) and rotation error
+    in degrees (:func:`descloc.utils.geometry.rotation_error_deg`)."""
+    return float(np.linalg.norm(gt.center - est.center)), rotation_error_deg(gt.R, est.R)
+
+
 def localization_errors(
     poses: pd.DataFrame,
     gt: Mapping[str, Pose],
@@ -56,9 +62,7 @@ def localization_errors(
                 raise InputError(
                     f"{where}: query {name!r} ({method}) is registered with a non-finite pose"
                 )
-            est = Pose.from_quat_t(values[:4], values[4:])
-            pe = float(np.linalg.norm(gt[name].center - est.center))
-            re = rotation_error_deg(gt[name].R, est.R)
+            pe, re = pose_errors(gt[name], Pose.from_quat_t(values[:4], values[4:]))
         rows.append(
             {
                 "method": method,
@@ -93,4 +97,5 @@ __all__ = [
     "localization_errors",
     "nearest_rank",
     "percentile_table",
+    "pose_errors",
 ]

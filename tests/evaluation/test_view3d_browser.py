@@ -1,0 +1,99 @@
+"""The 3D view in a real headless browser (Debian's ``chromium``, WebGL through SwiftShader):
+the page loads without a JavaScript error, plotly draws every group with its cameras in a
+WebGL scene, and the screenshot shows the map. Skipped without ``chromium`` on PATH, unless
+``DESCLOC_REQUIRE_CHROMIUM=1``: then that fails."""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fixtures.view_scene import view_scene
+from PIL import Image
+
+from descloc.evaluation.scene_view import ERRORS_ID, GROUND_TRUTH, RENDERED_ID, TRAIN, write_view
+
+pytestmark = pytest.mark.slow
+
+FLAGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--hide-scrollbars",
+    "--window-size=1200,900",
+    "--virtual-time-budget=15000",
+]
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium")
+    if path is None:
+        why = "chromium not on PATH (apt-get install -y chromium): the browser test cannot run"
+        if os.environ.get("DESCLOC_REQUIRE_CHROMIUM") == "1":
+            pytest.fail(f"DESCLOC_REQUIRE_CHROMIUM=1 but {why}")
+        print(why)
+        pytest.skip(why)
+    return path
+
+
+def _run(page: Path, profile: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [_chromium(), *FLAGS, f"--user-data-dir={profile}", *args, page.as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def _element(dom: str, element_id: str) -> tuple[str, str]:
+    """The attributes and the text of the element ``element_id`` in the dumped DOM."""
+    m = re.search(rf'<div id="{element_id}"([^>]*)>(.*?)</div>', dom, flags=re.DOTALL)
+    assert m is not None, f"no #{element_id} in the page"
+    return m.group(1), html.unescape(m.group(2))
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    scene = view_scene(n_points=3000)
+    return write_view(
+        tmp_path_factory.mktemp("view") / "view.html",
+        points=scene.points * 2,
+        colors=scene.colors,
+        train=scene.train,
+        gt=scene.gt,
+        estimates=scene.estimates,
+        cameras=scene.cameras,
+        unit="m",
+        title="tiny",
+    )
+
+
+def test_page_renders_every_group_without_javascript_errors(page: Path, tmp_path: Path) -> None:
+    dom = _run(page, tmp_path / "profile", "--dump-dom").stdout
+    _, errors = _element(dom, ERRORS_ID)
+    assert json.loads(errors) == [], errors
+    attributes, rendered = _element(dom, RENDERED_ID)
+    assert 'data-status="rendered"' in attributes, "plotly never finished drawing"
+    state = json.loads(rendered)
+    assert state["webgl"], "no WebGL scene: the 3D plot did not initialise"
+    drawn = {group: v["drawn"] for group, v in state["groups"].items()}
+    assert drawn == {"map": 3000, TRAIN: 7, GROUND_TRUTH: 3, "descriptor_matcher": 3,
+                     "sfm_baseline": 2}  # fmt: skip
+    assert all(v["drawn"] == v["meta"] for v in state["groups"].values())
+
+
+def test_screenshot_shows_the_coloured_map(page: Path, tmp_path: Path) -> None:
+    """Not a blank page: the map's random colours (saturated, many distinct) are on screen,
+    which only a drawn WebGL scene puts there (the legend and axes are grey and black)."""
+    shot = tmp_path / "view.png"
+    _run(page, tmp_path / "profile", f"--screenshot={shot}")
+    rgb = np.asarray(Image.open(shot).convert("RGB")).reshape(-1, 3).astype(int)
+    saturated = rgb[rgb.max(axis=1) - rgb.min(axis=1) > 60]
+    assert len(np.unique(saturated, axis=0)) > 300, "no map in the screenshot"
