@@ -86,7 +86,7 @@ class DatasetPaths:
     matcher = _File("model", "matcher.joblib")
     validation = _File("model", "validation.json")
     baseline_index = _File("model", "baseline_index.npz")
-    # evaluate, plots, localization_figure
+    # evaluate, plots, localization_figure, view3d
     errors = _File("errors.csv")
     table = _File("table.csv")
     table_all = _File("table_all.csv")

@@ -231,7 +231,8 @@ def errors_if_any(wildcards):
 
 def dataset_targets(names):
     """What targets all and all_datasets build per dataset: the tables and every figure; a
-    dataset without ground truth: its poses and the figures, no tables (said on the console)."""
+    dataset without ground truth: its poses and the figures, no tables (said on the console).
+    """
     out = []
     for name in names:
         d = DatasetPaths(name)

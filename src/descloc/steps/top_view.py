@@ -44,7 +44,9 @@ def main(
         est = {m: registered_poses(Path(p)) for m, p in zip(options["methods"], poses, strict=True)}
         if has_file(info, "gt_poses"):
             if gt_poses is None:
-                raise InputError(f"top_view: {meta} says the dataset has ground truth: give gt_poses")
+                raise InputError(
+                    f"top_view: {meta} says the dataset has ground truth: give gt_poses"
+                )
             gt, train_poses = read_gt_poses(gt_poses), None  # train cameras: the ground truth's
         else:
             gt, train_poses = None, sfm_poses(Path(model))
