@@ -24,16 +24,38 @@ fi
 
 VENV="$ROOT/.venv"
 STAMP="$VENV/.descloc-installed"
-want="$(cat "$ROOT/requirements.lock" "$ROOT/pyproject.toml" | sha256sum | cut -d' ' -f1)"
+# pycolmap: the pinned CPU wheel (cpu), or COLMAP with CUDA (cuda12: PyPI's pycolmap-cuda12 of
+# the same version, the same `import pycolmap`). DESCLOC_PYCOLMAP picks it; without it, the
+# one installed before stays. DESCLOC_SETUP_DRY_RUN=1 prints the install commands instead.
+VARIANT_FILE="$VENV/.descloc-pycolmap"
+VARIANT="${DESCLOC_PYCOLMAP:-$(cat "$VARIANT_FILE" 2>/dev/null || echo cpu)}"
+case "$VARIANT" in
+  cpu | cuda12) ;;
+  *) echo "setup: DESCLOC_PYCOLMAP must be cpu or cuda12, not '$VARIANT'" >&2; exit 1 ;;
+esac
+run() { if [ -n "${DESCLOC_SETUP_DRY_RUN:-}" ]; then echo "setup would run: $*"; else "$@"; fi; }
+want="$(cat "$ROOT/requirements.lock" "$ROOT/pyproject.toml" | sha256sum | cut -d' ' -f1) $VARIANT"
 if [ ! -x "$VENV/bin/python" ]; then
   echo "setup: creating $VENV"
-  "$PY" -m venv "$VENV"
+  run "$PY" -m venv "$VENV"
 fi
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$want" ]; then
-  echo "setup: installing pinned dependencies into $VENV (requirements.lock)"
-  "$VENV/bin/python" -m pip install -q --upgrade pip
-  "$VENV/bin/python" -m pip install -q -r "$ROOT/requirements.lock"
-  "$VENV/bin/python" -m pip install -q --no-deps -e "$ROOT"
-  echo "$want" > "$STAMP"
+  echo "setup: installing pinned dependencies into $VENV (requirements.lock; pycolmap: $VARIANT)"
+  version="$(sed -n 's/^pycolmap==//p' "$ROOT/requirements.lock")"
+  run "$VENV/bin/python" -m pip install -q --upgrade pip
+  # both wheels install the package pycolmap: never leave the two side by side
+  if "$VENV/bin/python" -m pip show -q pycolmap-cuda12 >/dev/null 2>&1; then
+    run "$VENV/bin/python" -m pip uninstall -q -y pycolmap-cuda12
+  fi
+  run "$VENV/bin/python" -m pip install -q -r "$ROOT/requirements.lock"
+  if [ "$VARIANT" = cuda12 ]; then
+    run "$VENV/bin/python" -m pip uninstall -q -y pycolmap
+    run "$VENV/bin/python" -m pip install -q "pycolmap-cuda12==$version"
+  fi
+  run "$VENV/bin/python" -m pip install -q --no-deps -e "$ROOT"
+  if [ -z "${DESCLOC_SETUP_DRY_RUN:-}" ]; then
+    echo "$VARIANT" > "$VARIANT_FILE"
+    echo "$want" > "$STAMP"
+  fi
 fi
 export PATH="$VENV/bin:$PATH"
