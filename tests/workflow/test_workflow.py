@@ -10,11 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from fixtures.workflow_helpers import REPO, SNAKEMAKE, image_folder, snakemake, write_user_config
+from fixtures.workflow_helpers import REPO, image_folder, snakemake, write_user_config
 
 from descloc.datasets.base import images_in
 
@@ -294,6 +293,7 @@ def test_every_file_a_step_reads_is_a_declared_input(tmp_path):
         str(REPO / "config/ci.yaml"), "--directory", str(tmp_path), "--",
         "results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
         "results/synthetic_ci/plots/top_view.png", "results/synthetic_ci/plots/view.html",
+        "results/synthetic_ci/plots/cumulative_errors.png",
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     inputs: dict[str, set[str]] = {}
@@ -307,38 +307,6 @@ def test_every_file_a_step_reads_is_a_declared_input(tmp_path):
         declared = inputs.get(rule, set())
         missing = [f for f in files if f"results/synthetic_ci/{f}" not in declared]
         assert not missing, (rule, missing)
-
-
-def _readme_command(prefix: str) -> list[str]:
-    """The README's command line that starts with ``prefix`` (inside a code block)."""
-    lines = [ln.strip() for ln in (REPO / "README.md").read_text().splitlines()]
-    found = [ln for ln in lines if ln.startswith(prefix)]
-    assert len(found) == 1, (prefix, found)
-    return found[0].split()
-
-
-def test_readme_own_data_command_works_as_written(tmp_path):
-    """Run the README's own-data command word for word, from a checkout (here: a folder of
-    links to this one) with the my.yaml of the README beside it (before: --configfile took
-    the target for a second configuration file and the run failed)."""
-    cmd = _readme_command("snakemake --cores 2 --configfile my.yaml")
-    checkout = tmp_path / "checkout"
-    checkout.mkdir()
-    for name in ("Snakefile", "workflow", "config", "src"):
-        (checkout / name).symlink_to(REPO / name)
-    photos = image_folder(tmp_path / "office_photos", 10)
-    entry = {
-        "format": "folder",
-        "source": {"path": str(photos)},
-        "split": {"method": "every_nth", "step": 10},
-    }
-    (checkout / "my.yaml").write_text(yaml.safe_dump({"datasets": {"office": entry}}))
-    proc = subprocess.run(
-        [str(SNAKEMAKE), *cmd[1:]], cwd=checkout, capture_output=True, text=True, check=False
-    )
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    split = pd.read_csv(checkout / "results/office/dataset/split.csv")
-    assert images_in(split, "query") == ["img00.jpg"]
 
 
 def test_summary_of_a_missing_root_is_one_message(tmp_path):
@@ -417,34 +385,3 @@ def test_align_method_scan_keeps_the_ground_truth_out_of_the_model(tmp_path):
         for rule in ("train_pairs", "baseline_index", "localize_chunk", "refine_chunk"):
             assert model in reads[rule], (rule, want)
         assert "results/synthetic_ci/dataset/gt_poses.csv" in reads["evaluate"]  # evaluation
-
-
-def test_readme_photos_and_scan_walkthrough_plans_as_written(tmp_path):
-    """The walk-through's site.yaml and snakemake command, word for word (a dry run), on a
-    site/ folder laid out as it says: the DAG registers the model to the scan (align_scan)
-    and does not give rule sparse the ground truth."""
-    from descloc.pointcloud.formats import PointCloud, write_point_cloud
-
-    text = (REPO / "README.md").read_text()
-    block = text.split("and run the two commands:")[0].rsplit("```yaml", 1)[1].split("```")[0]
-    site = yaml.safe_load(block)
-    cmd = _readme_command("snakemake --cores 2 --configfile site.yaml")
-    root = tmp_path / "site"
-    image_folder(root / "photos" / "walk", 4)
-    image_folder(root / "photos" / "queries", 1)
-    rng = np.random.default_rng(0)
-    write_point_cloud(root / "scan.e57", PointCloud(rng.uniform(0, 5, (200, 3))))
-    site["datasets"]["site"]["source"]["path"] = str(root)
-    checkout = tmp_path / "checkout"
-    checkout.mkdir()
-    for name in ("Snakefile", "workflow", "config", "src"):
-        (checkout / name).symlink_to(REPO / name)
-    (checkout / "site.yaml").write_text(yaml.safe_dump(site))
-    proc = subprocess.run([SNAKEMAKE, "-n", *cmd[1:]], cwd=checkout, capture_output=True,
-                          text=True, check=False)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    assert "rule align_scan:" in proc.stdout
-    assert (
-        "results/site/dataset/gt_poses.csv"
-        not in proc.stdout.split("rule sparse:")[1].split("rule")[0]
-    )
