@@ -27,6 +27,7 @@ from descloc.evaluation.scene_view import (
     view_figure,
     write_view,
 )
+from descloc.paths import METHOD_LABELS
 from descloc.steps import view3d as view3d_step
 from descloc.utils.geometry import Pose
 
@@ -98,7 +99,8 @@ def test_figure_has_one_frustum_trace_per_group_with_its_cameras() -> None:
     )
     groups = _groups(fig)
     assert list(groups) == ["map", TRAIN, GROUND_TRUTH, "descriptor_matcher", "sfm_baseline"]
-    assert [t.name for t in fig.data][1:] == list(groups)[1:]  # the legend's entries
+    labels = [METHOD_LABELS.get(g, g) for g in groups]  # the legend speaks words
+    assert [t.name for t in fig.data][1:] == labels[1:]
     counts = {g: m.get("cameras") for g, m in groups.items()}
     assert counts == {"map": None, TRAIN: 7, GROUND_TRUTH: 3, "descriptor_matcher": 3,
                       "sfm_baseline": 2}  # fmt: skip

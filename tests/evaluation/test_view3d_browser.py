@@ -97,3 +97,40 @@ def test_screenshot_shows_the_coloured_map(page: Path, tmp_path: Path) -> None:
     rgb = np.asarray(Image.open(shot).convert("RGB")).reshape(-1, 3).astype(int)
     saturated = rgb[rgb.max(axis=1) - rgb.min(axis=1) > 60]
     assert len(np.unique(saturated, axis=0)) > 300, "no map in the screenshot"
+
+
+RESULTS = Path(__file__).resolve().parents[2] / "results"
+
+
+@pytest.mark.parametrize("dataset", ["synthetic", "synthetic_ci"])
+def test_the_view_of_a_run_draws_its_cameras(dataset: str, tmp_path: Path) -> None:
+    """A workflow run's view.html (the default scene's: 72 train and 18 query cameras; CI's
+    reduced scene's: 24 and 6), where this checkout has run it: no JavaScript error, every
+    train camera of the split, the ground truth of every query and each method's registered
+    estimates drawn in a WebGL scene."""
+    import pandas as pd
+
+    from descloc.datasets.base import images_in, read_split
+    from descloc.localization.results import is_registered
+
+    page = RESULTS / dataset / "plots" / "view.html"
+    if not page.is_file():
+        why = f"{page} is not there: run the workflow for {dataset} first"
+        print(why)
+        pytest.skip(why)
+    split = read_split(RESULTS / dataset / "dataset" / "split.csv")
+    want = {TRAIN: len(images_in(split, "train")), GROUND_TRUTH: len(images_in(split, "query"))}
+    for poses in sorted((RESULTS / dataset / "localize").glob("*/poses.csv")):
+        registered = pd.read_csv(poses)["registered"].map(is_registered)
+        want[poses.parent.name] = int(registered.sum())
+    dom = _run(page, tmp_path / "profile", "--dump-dom").stdout
+    _, errors = _element(dom, ERRORS_ID)
+    assert json.loads(errors) == [], errors
+    attributes, rendered = _element(dom, RENDERED_ID)
+    assert 'data-status="rendered"' in attributes, "plotly never finished drawing"
+    state = json.loads(rendered)
+    assert state["webgl"]
+    drawn = {group: v["drawn"] for group, v in state["groups"].items() if group != "map"}
+    assert drawn == want
+    if dataset == "synthetic":
+        assert want[TRAIN] == 72 and want[GROUND_TRUTH] == 18

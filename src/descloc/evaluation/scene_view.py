@@ -30,6 +30,7 @@ import numpy as np
 from descloc.datasets.base import Camera
 from descloc.evaluation.error_plots import COLOURS
 from descloc.evaluation.metrics import pose_errors
+from descloc.paths import METHOD_LABELS
 from descloc.pointcloud.filters import median_spacing
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
@@ -183,7 +184,7 @@ def _frusta_trace(
         y=xyz[:, 1],
         z=xyz[:, 2],
         mode="lines",
-        name=group,
+        name=METHOD_LABELS.get(group, group),  # the legend's words; meta keeps the key
         legendgroup=group,
         line={"color": GROUP_COLOURS.get(group) or _method_colour(group), "width": width},
         text=text,
