@@ -41,6 +41,8 @@ TARGETS = [
     f"results/{DATASET}/table.csv",
     f"results/{DATASET}/plots/top_view.png",
     f"results/{DATASET}/plots/localization.png",
+    f"results/{DATASET}/plots/cumulative_errors.png",
+    f"results/{DATASET}/plots/view.html",
 ]
 # outputs that must be identical, byte for byte, between two deterministic runs
 IDENTICAL = [
