@@ -9,7 +9,7 @@ from typing import Any
 import yaml
 
 from descloc.config import load_config
-from descloc.datasets.base import images_in, read_cameras, read_split
+from descloc.datasets.base import images_in, read_cameras, read_meta, read_split, units_of
 from descloc.keypoints3d.features import read_features3d
 from descloc.localization.localizers import LocalizeOptions, localize_options
 from descloc.matching.matcher import Matcher, load_matcher
@@ -26,6 +26,7 @@ class Outputs:
     seed: int
     params: dict[str, Any]
     paths: DatasetPaths  # its files
+    unit: str  # its position unit (dataset.json): "m" or "model units"
     images: Path  # results/{dataset}/dataset/images
     queries: list[str]
     cameras: dict
@@ -48,6 +49,7 @@ def load_outputs(dataset: str, *, threads: int, base: Path = REPO) -> Outputs:
         seed=cfg.seed,
         params=params,
         paths=d,
+        unit=units_of(read_meta(d.meta)),
         images=d.images,
         queries=images_in(split, "query"),
         cameras=read_cameras(d.cameras),

@@ -36,7 +36,7 @@ import yaml
 from _outputs import load_outputs
 
 from descloc.datasets.base import read_gt_poses
-from descloc.evaluation.metrics import localization_errors
+from descloc.evaluation.metrics import localization_errors, position_error_column
 from descloc.localization.localizers import (
     BaselineLocalizer,
     DescriptorMatcherLocalizer,
@@ -110,25 +110,26 @@ def main() -> None:
         for method, loc in localizers.items():
             results = localize_queries(loc, image_dir=out.images, names=queries, cameras=cams,
                                        model=None, options=opts)  # fmt: skip
-            rows[method] += [{"total": r.seconds, **r.timing, "registered": r.registered}
-                             for r in results]  # fmt: skip
+            rows[method] += [{"total": r.seconds, **r.timing, "registered": r.registered,
+                              "pairs_scored": r.pairs_scored} for r in results]  # fmt: skip
             first[method] = first[method] or [r.row() for r in results]
     totals = {}
     for method in localizers:
         err = localization_errors(pd.DataFrame(first[method]), gt, method=method,
-                                  queries=queries)  # fmt: skip
+                                  queries=queries, unit=out.unit)  # fmt: skip
         err = err[err.registered]
-        keys = [k for k in rows[method][0] if k not in ("registered", "pairs")]
+        keys = [k for k in rows[method][0] if k not in ("registered", "pairs_scored")]
         med = {k: statistics.median(r[k] for r in rows[method]) for k in keys}
         totals[method] = med["total"]
         reg = sum(r["registered"] for r in rows[method]) / args.repeats
         print(f"  {method:20s} median per query {med['total']:.2f} s = "
               + ", ".join(f"{k} {v:.2f}" for k, v in med.items() if k != "total")
               + f"; registered {reg:.0f}/{len(queries)}"
-              + (f"; median error {err.position_error.median():.4g} m, "
+              + (f"; median error {err[position_error_column(out.unit)].median():.4g} "
+                 f"{out.unit}, "
                  f"{err.rotation_error_deg.median():.3g} deg" if len(err) else ""))  # fmt: skip
         if method == "descriptor_matcher":
-            pairs = statistics.median(r["pairs"] for r in rows[method])
+            pairs = statistics.median(r["pairs_scored"] for r in rows[method])
             per_pair = med["forest"] / max(pairs, 1)
     for method, total in totals.items():
         if method != "sfm_baseline":

@@ -30,7 +30,7 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
-from descloc.evaluation.metrics import nearest_rank
+from descloc.evaluation.metrics import nearest_rank, position_error_column, position_error_unit
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
@@ -52,6 +52,10 @@ def measure(work: Path, dataset: str) -> dict:
     mvs = json.loads((res / "dense/mvs.json").read_text())
     dmap = json.loads((res / "dense/map.json").read_text())
     err = pd.read_csv(res / "errors.csv")
+    unit = position_error_unit(err.columns)
+    if unit != "m":  # the keys below say metres
+        raise SystemExit(f"bench_resolution: {dataset} is in {unit}, not metres")
+    column = position_error_column(unit)
     out = {
         "max_image_size": mvs["max_image_size"],
         "stereo_s": mvs["seconds"].get("stereo", float("nan")),
@@ -62,10 +66,10 @@ def measure(work: Path, dataset: str) -> dict:
     for method, tag in (("descriptor_matcher", "dm"), ("sfm_baseline", "baseline")):
         e = err[err.method == method]
         reg = e[e.registered.astype(bool)]
-        out[f"{tag}_median_m"] = float(reg.position_error.median())
+        out[f"{tag}_median_m"] = float(reg[column].median())
         out[f"{tag}_median_deg"] = float(reg.rotation_error_deg.median())
         if tag == "dm":
-            out["dm_p90_m"] = nearest_rank(reg.position_error.to_numpy(), 90)
+            out["dm_p90_m"] = nearest_rank(reg[column].to_numpy(), 90)
             out["dm_registered"] = f"{len(reg)}/{len(e)}"
     out["dm_median_over_spacing"] = out["dm_median_m"] / out["spacing_m"]
     return out

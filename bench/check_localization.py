@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from descloc.datasets.base import images_in, read_gt_poses, read_split
-from descloc.evaluation.metrics import localization_errors
+from descloc.datasets.base import images_in, read_gt_poses, read_meta, read_split, units_of
+from descloc.evaluation.metrics import localization_errors, position_error_column
 from descloc.paths import METHODS, DatasetPaths
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,32 +28,34 @@ def main() -> None:
     d = DatasetPaths(args.dataset, base=REPO)
     queries = images_in(read_split(d.split), "query")
     gt = read_gt_poses(d.gt_poses)
+    unit = units_of(read_meta(d.meta))
+    column = position_error_column(unit)
     for method in METHODS:
         path = d.details(method)
         if not path.is_file():
             print(f"{method}: no {path}")
             continue
         details = pd.read_csv(path)
-        err = localization_errors(details, gt, method=method, queries=queries)
+        err = localization_errors(details, gt, method=method, queries=queries, unit=unit)
         reg = err[err.registered]
         false = reg[
-            (reg.position_error > args.max_position) | (reg.rotation_error_deg > args.max_rotation)
+            (reg[column] > args.max_position) | (reg.rotation_error_deg > args.max_rotation)
         ]
         times = {c[8:]: details[c].median() for c in details.columns if c.startswith("seconds_")}
         print(
             f"{args.dataset} {method}: {len(reg)}/{len(err)} registered, {len(false)} false; "
-            f"median {reg.position_error.median():.4f} m / "
+            f"median {reg[column].median():.4f} {unit} / "
             f"{reg.rotation_error_deg.median():.3f} deg; "
             f"median {details.seconds.median():.2f} s per query "
             + "("
             + ", ".join(f"{k} {v:.2f}" for k, v in times.items())
             + ")"
         )
-        for r in err.itertuples():
+        for r in err.rename(columns={column: "position"}).itertuples():
             d = details[details.image == r.image]
             why = "" if r.registered else f"  [{d.reason.iloc[0] if len(d) else 'missing'}]"
             print(
-                f"    {r.image}: {r.position_error:.4f} m {r.rotation_error_deg:.3f} deg, "
+                f"    {r.image}: {r.position:.4f} {unit} {r.rotation_error_deg:.3f} deg, "
                 f"{int(d.inliers.iloc[0]) if len(d) else 0} inliers{why}"
             )
 

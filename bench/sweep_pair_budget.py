@@ -18,7 +18,7 @@ import pandas as pd
 from _outputs import load_outputs
 
 from descloc.datasets.base import read_gt_poses
-from descloc.evaluation.metrics import localization_errors
+from descloc.evaluation.metrics import localization_errors, position_error_column
 from descloc.localization.localizers import DescriptorMatcherLocalizer, localize_queries
 from descloc.localization.results import write_results
 
@@ -39,15 +39,17 @@ def main() -> None:
                                    model=None, options=o)  # fmt: skip
         with tempfile.TemporaryDirectory() as tmp:
             details = pd.read_csv(write_results(Path(tmp) / "details.csv", results))
-        err = localization_errors(details, gt, method="descriptor_matcher", queries=queries)
+        err = localization_errors(details, gt, method="descriptor_matcher", queries=queries,
+                                  unit=out.unit)  # fmt: skip
         reg = err[err.registered]
-        false = int(((reg.position_error > 1) | (reg.rotation_error_deg > 10)).sum())
+        position = reg[position_error_column(out.unit)]
+        false = int(((position > 1) | (reg.rotation_error_deg > 10)).sum())
         times = {c[8:]: details[c].median() for c in details.columns if c.startswith("seconds_")}
         print(f"{args.dataset} pair_budget {budget}: {len(reg)}/{len(err)} registered, {false} "
-              f"false; median {reg.position_error.median():.4f} m / "
+              f"false; median {position.median():.4f} {out.unit} / "
               f"{reg.rotation_error_deg.median():.3f} deg; inliers {details.inliers.tolist()}; "
               f"median {details.seconds.median():.2f} s ("
-              + ", ".join(f"{k} {v:.2f}" for k, v in times.items() if k != "pairs")
+              + ", ".join(f"{k} {v:.2f}" for k, v in times.items())
               + ")", flush=True)  # fmt: skip
 
 

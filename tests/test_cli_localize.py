@@ -201,7 +201,7 @@ def test_outputs(tmp_path: Path) -> None:
     t = np.array([1.0, 2.0, -3.0])
     results = [
         QueryResult("a.jpg", True, R, t, inliers=40, matches=100, seconds=1.5,
-                    timing={"sift": 0.5}),
+                    timing={"sift": 0.5}, pairs_scored=498_000),
         QueryResult("b.jpg", False, seconds=0.5, reason="too few inliers"),
     ]  # fmt: skip
     photos = [cli_localize.Photo(n, tmp_path / n, cli_localize.Intrinsics(None, s))
@@ -216,4 +216,10 @@ def test_outputs(tmp_path: Path) -> None:
     assert details.reason.fillna("").tolist() == ["", "too few inliers"]
     assert details.intrinsics.tolist() == ["EXIF", "--camera"]
     assert details.seconds_sift[0] == 0.5
+    # the pairs the forest scored are a count, not a time
+    assert list(details.columns[-5:]) == [
+        "seconds_sift", "pairs_scored", "reason", "path", "intrinsics"
+    ]  # fmt: skip
+    assert details.pairs_scored[0] == 498_000 and "seconds_pairs" not in details.columns
+    assert (tmp_path / "out" / "details.csv").read_text().splitlines()[1].count(",498000,") == 1
     assert details.path.tolist() == [str(tmp_path / "a.jpg"), str(tmp_path / "b.jpg")]

@@ -47,6 +47,7 @@ import pandas as pd
 import yaml
 
 from descloc.datasets.export_formats import export_dataset
+from descloc.evaluation.metrics import position_error_column, position_error_unit
 
 ROOT = Path(__file__).resolve().parents[1]
 ENTRIES = {"cambridge": "shopfacade", "7scenes": "heads", "colmap": "southbuilding",
@@ -85,8 +86,15 @@ def compare(
 ) -> pd.DataFrame:  # fmt: skip
     """Per method: registered and median errors of both runs (``got``: the entry's
     errors.csv, ``want``: the reference's), largest differences over the queries; the entry's
-    image names mapped back through the export's ``names``."""
-    got = got.copy()
+    image names mapped back through the export's ``names``. The reference is in metres; the
+    export keeps the scene's frame, so an entry in "model units" (colmap, bundler) is in the
+    same metres, and each position column is read under its own unit's name."""
+    if position_error_unit(want.columns) != "m":
+        raise SystemExit(f"paper_formats: the reference {reference} is not in metres")
+    got, want = (
+        e.rename(columns={position_error_column(position_error_unit(e.columns)): "position"})
+        for e in (got, want)
+    )
     original = dict(zip(names.exported, names.image, strict=True))
     unknown = sorted(set(got.image) - set(original))
     if unknown:
@@ -104,9 +112,9 @@ def compare(
             "format": fmt, "entry": entry, "reference": reference, "method": method,
             "queries": len(g), "registered": int(reg.sum()), "registered_ref": int(reg_ref.sum()),
             "registered_differs": int((reg != reg_ref).sum()),
-            "median_position_error_m": g.position_error[reg].median(),
-            "median_position_error_ref_m": g.position_error_ref[reg_ref].median(),
-            "max_position_difference_m": (g.position_error - g.position_error_ref)[ok].abs().max(),
+            "median_position_error_m": g.position[reg].median(),
+            "median_position_error_ref_m": g.position_ref[reg_ref].median(),
+            "max_position_difference_m": (g.position - g.position_ref)[ok].abs().max(),
             "median_rotation_error_deg": g.rotation_error_deg[reg].median(),
             "median_rotation_error_ref_deg": g.rotation_error_deg_ref[reg_ref].median(),
             "max_rotation_difference_deg":

@@ -15,8 +15,9 @@ rule's :func:`~descloc.localization.localizers.query_camera`); its EXIF focal le
 reported unregistered with the reason "no intrinsics".
 
 Writes ``poses.csv`` (poses.csv's columns plus the camera centre ``cx, cy, cz`` in the map
-frame), ``details.csv`` (also the timing split, the reason a photo is not registered, the
-photo's path and where its intrinsics came from) and, with ``--figure``, one PNG per photo.
+frame), ``details.csv`` (also the timing split, the Descriptor-Matcher's count of pairs
+scored, the reason a photo is not registered, the photo's path and where its intrinsics came
+from) and, with ``--figure``, one PNG per photo.
 A missing trained file or an unreadable photo ends the command with one line naming it
 (exit status 2); anything else that goes wrong is a bug and keeps its traceback.
 """
@@ -315,15 +316,16 @@ def centres(results: list[QueryResult]) -> np.ndarray:
 
 def write_outputs(out: Path, results: list[QueryResult], photos: list[Photo]) -> pd.DataFrame:
     """``out/poses.csv`` (poses.csv's columns, then cx, cy, cz) and ``out/details.csv`` (also
-    the timing split, the reason, the photo's path and its intrinsics' source)."""
+    :meth:`~descloc.localization.results.QueryResult.diagnostics`, the photo's path and its
+    intrinsics' source)."""
     from descloc.utils.io import write_csv
 
     rows = []
     for r, p, c in zip(results, photos, centres(results), strict=True):
         row = r.row()
         row.update(dict(zip(CENTRE_COLUMNS, c, strict=True)))
-        row.update({f"seconds_{k}": v for k, v in r.timing.items()})
-        row.update({"reason": r.reason, "path": str(p.path), "intrinsics": p.intrinsics.source})
+        row.update(r.diagnostics())
+        row.update({"path": str(p.path), "intrinsics": p.intrinsics.source})
         rows.append(row)
     cols = [*POSE_COLUMNS, *CENTRE_COLUMNS]
     frame = pd.DataFrame(rows, columns=None if rows else [*cols, "reason", "path", "intrinsics"])

@@ -32,7 +32,7 @@ ERRORS = pd.DataFrame(
         "method": ["descriptor_matcher"] * 3 + ["sfm_baseline"] * 3,
         "image": ["a", "b", "c"] * 2,
         "registered": [True, True, False, True, True, True],
-        "position_error": [0.2, 0.05, np.nan, 0.001, 0.004, 0.002],
+        "position_error_m": [0.2, 0.05, np.nan, 0.001, 0.004, 0.002],
         "rotation_error_deg": [1.2, 0.3, np.nan, 0.02, 0.05, 0.03],
     }
 )
@@ -57,9 +57,23 @@ def test_cumulative_curves_are_the_sorted_errors_over_all_queries(tmp_path: Path
     np.testing.assert_allclose(y, [0, 1 / 3, 2 / 3, 1])
     assert pos_ax.get_xlabel() == "position error (m)"
     plt.close(fig)
-    out = plot_cumulative_errors(ERRORS, tmp_path / "plots" / "cumulative.png")
+    out = plot_cumulative_errors(ERRORS, tmp_path / "plots" / "cumulative.png", unit="m")
     assert _is_png(out)
     assert not list((tmp_path / "plots").glob(".*.tmp"))  # written atomically
+
+
+def test_cumulative_curves_of_a_model_units_dataset_read_its_column() -> None:
+    """errors.csv of a dataset in COLMAP's scale names its column in model units; the curve
+    reads that column and the axis says the unit; the metric column name is refused."""
+    errors = ERRORS.rename(columns={"position_error_m": "position_error_model_units"})
+    fig = cumulative_errors_figure(errors, unit="model units")
+    x, _ = _curve(fig.axes[0], "sfm_baseline (3/3)")
+    np.testing.assert_allclose(x, [0, 0.001, 0.002, 0.004])
+    assert fig.axes[0].get_xlabel() == "position error (model units)"
+    plt.close(fig)
+    with pytest.raises(KeyError, match="position_error_m"):
+        cumulative_errors_figure(errors, unit="m")
+    plt.close("all")
 
 
 @pytest.fixture()

@@ -42,7 +42,8 @@ def test_failures_are_rows_and_poses_csv_has_the_issue_columns(tmp_path: Path) -
     )  # fmt: skip
     assert [r.registered for r in results] == [False, False]
     assert "No image at" in results[0].reason and "No intrinsics" in results[1].reason
-    ok = QueryResult("query/c.jpg", True, np.eye(3), np.array([1.0, 2, 3]), 40, 100, 1.5)
+    ok = QueryResult("query/c.jpg", True, np.eye(3), np.array([1.0, 2, 3]), 40, 100, 1.5,
+                     timing={"forest": 0.25}, pairs_scored=1200)  # fmt: skip
     write_results(tmp_path / "chunks" / "0.csv", results[:1])
     write_results(tmp_path / "chunks" / "1.csv", [results[1], ok])
     df = merge_chunks(
@@ -57,6 +58,9 @@ def test_failures_are_rows_and_poses_csv_has_the_issue_columns(tmp_path: Path) -
     assert poses.loc[2, ["qw", "tx", "ty", "tz"]].tolist() == [1.0, 1.0, 2.0, 3.0]
     assert poses.loc[0, ["qw", "tx"]].isna().all()
     assert "reason" in df.columns
+    details = pd.read_csv(tmp_path / "details.csv").set_index("image")
+    assert details.loc["query/c.jpg", ["seconds_forest", "pairs_scored"]].tolist() == [0.25, 1200]
+    assert not [c for c in details.columns if c.startswith("seconds_pairs")]
 
 
 def test_pinhole_view_undistorts() -> None:

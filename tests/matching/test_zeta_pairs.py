@@ -227,12 +227,19 @@ def test_chain_localizes_queries_of_the_reduced_scene(
             model=None, options=options,
         )  # fmt: skip
         rows = [r.row() for r in results]
-        err = localization_errors(pd.DataFrame(rows), gt, method=name, queries=queries)
+        for r in results:  # a count of the forest's pairs, apart from the timings
+            assert "pairs" not in r.timing
+            if name == "descriptor_matcher":
+                assert 0 < r.pairs_scored <= options.pair_budget
+            else:
+                assert r.pairs_scored is None
+        err = localization_errors(pd.DataFrame(rows), gt, method=name, queries=queries,
+                                  unit="m")  # fmt: skip
         print(name, err.to_string())
         reg = err[err.registered]
         assert len(reg) >= 3, (name, [r.reason for r in results])
-        assert reg.position_error.median() < bound and reg.rotation_error_deg.median() < 2.0
-        assert (reg.position_error < 1.0).all()  # no false registration
+        assert reg.position_error_m.median() < bound and reg.rotation_error_deg.median() < 2.0
+        assert (reg.position_error_m < 1.0).all()  # no false registration
 
 
 def test_the_matcher_needs_the_pairs_report(tmp_path: Path) -> None:

@@ -51,29 +51,61 @@ def test_evaluate_writes_three_files(tmp_path: Path) -> None:
         "method",
         "image",
         "registered",
-        "position_error",
+        "position_error_m",
         "rotation_error_deg",
     ]
     assert set(table_all.method) == {"descriptor_matcher", "sfm_baseline"}
-    assert "method" not in table.columns and table.registered.iloc[0] == 8
+    assert table.columns[0] == "method" and set(table.method) == {"descriptor_matcher"}
+    assert list(table.columns[1:]) == [c for c in table_all.columns if c != "method"]
+    assert table.registered.iloc[0] == 8
     assert (table_all[table_all.method == "sfm_baseline"].registered == 0).all()
-    # table.csv recomputed from errors.csv, independently
+    # table.csv and table_all.csv recomputed from errors.csv, independently: table_all at
+    # full precision, table.csv to 3 significant figures, its counts integers
     reg = errors[(errors.method == "descriptor_matcher") & errors.registered]
-    v = np.sort(reg.position_error.to_numpy())
+    v = np.sort(reg.position_error_m.to_numpy())
+    dm = table_all[table_all.method == "descriptor_matcher"]
     for p in (25, 50, 75, 90, 95):
-        assert table.loc[table.error == "position", f"p{p}"].iloc[0] == pytest.approx(
-            v[int(np.ceil(p / 100 * v.size)) - 1]
-        )
+        want = v[int(np.ceil(p / 100 * v.size)) - 1]
+        assert dm.loc[dm.error == "position", f"p{p}"].iloc[0] == pytest.approx(want, rel=1e-9)
+        got = table.loc[table.error == "position", f"p{p}"].iloc[0]
+        assert got == float(f"{want:.2e}") and got == pytest.approx(want, rel=5e-3)
+    text = (tmp_path / "table.csv").read_text().splitlines()
+    assert text[0] == "method,error,median,p25,p50,p75,p90,p95,registered,queries,unit"
+    for line in text[1:]:  # at most 3 significant figures; counts without a decimal point
+        cells = line.split(",")
+        assert all(len(c.lstrip("0.-").replace(".", "")) <= 3 for c in cells[2:8]), line
+        assert cells[8:10] == ["8", "9"], line
 
 
-def _dataset(tmp_path: Path, gt: dict[str, Pose]) -> Path:
+def test_evaluate_names_the_position_column_in_model_units(tmp_path: Path) -> None:
+    """A dataset in COLMAP's arbitrary scale: errors.csv's column says model units, not
+    metres, and the tables' position rows carry that unit."""
+    poses, gt, _ = _poses_and_gt()
+    ds = _dataset(tmp_path, gt, units="model units")
+    poses.to_csv(tmp_path / "poses.csv", index=False)
+    _evaluate(tmp_path, ds, tmp_path / "poses.csv")
+    errors = pd.read_csv(tmp_path / "errors.csv")
+    assert list(errors.columns) == [
+        "method", "image", "registered", "position_error_model_units", "rotation_error_deg"
+    ]  # fmt: skip
+    table = pd.read_csv(tmp_path / "table.csv").set_index("error")
+    assert table.loc["position", "unit"] == "model units" and table.method.iloc[0] == (
+        "descriptor_matcher"
+    )
+    reg = errors[errors.registered]
+    assert table.loc["position", "median"] == pytest.approx(
+        reg.position_error_model_units.median(), rel=5e-3
+    )
+
+
+def _dataset(tmp_path: Path, gt: dict[str, Pose], units: str = "m") -> Path:
     ds = tmp_path / "dataset"
     ds.mkdir()
     pd.DataFrame({"image": sorted(gt), "split": "query"}).to_csv(ds / "split.csv", index=False)
     pd.DataFrame([{"image": n, **p.as_row()} for n, p in gt.items()]).to_csv(
         ds / "gt_poses.csv", index=False
     )
-    (ds / "dataset.json").write_text(json.dumps({"units": "m", "files": {"gt_poses": True}}))
+    (ds / "dataset.json").write_text(json.dumps({"units": units, "files": {"gt_poses": True}}))
     return ds
 
 

@@ -46,11 +46,11 @@ def test_figure_rows_use_the_estimated_pose_and_the_errors(tmp_path: Path) -> No
     pd.DataFrame(
         [
             {"method": "descriptor_matcher", "image": "q.png", "registered": True,
-             "position_error": 0.0123, "rotation_error_deg": 0.45},
+             "position_error_m": 0.0123, "rotation_error_deg": 0.45},
             {"method": "sfm_baseline", "image": "q.png", "registered": True,
-             "position_error": 9.0, "rotation_error_deg": 9.0},
+             "position_error_m": 9.0, "rotation_error_deg": 9.0},
             {"method": "descriptor_matcher_refined", "image": "q.png", "registered": True,
-             "position_error": 0.0045, "rotation_error_deg": 0.05},
+             "position_error_m": 0.0045, "rotation_error_deg": 0.05},
         ]
     ).to_csv(tmp_path / "errors.csv", index=False)  # fmt: skip
 

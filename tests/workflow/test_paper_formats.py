@@ -10,15 +10,18 @@ import pandas as pd
 import pytest
 from fixtures.workflow_helpers import REPO
 
+from descloc.evaluation.metrics import position_error_column
+
 spec = importlib.util.spec_from_file_location("paper_formats", REPO / "tools" / "paper_formats.py")
 paper_formats = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(paper_formats)
 
 
-def _errors(names: list[str], pos: list[float], reg: list[bool]) -> pd.DataFrame:
+def _errors(names: list[str], pos: list[float], reg: list[bool], unit: str = "m") -> pd.DataFrame:
+    """errors.csv's rows of a dataset in ``unit``."""
     rot = [10 * p for p in pos]
     return pd.DataFrame({"method": "descriptor_matcher", "image": names, "registered": reg,
-                         "position_error": pos, "rotation_error_deg": rot})  # fmt: skip
+                         position_error_column(unit): pos, "rotation_error_deg": rot})  # fmt: skip
 
 
 NAMES = pd.DataFrame({"image": ["query/0000.jpg", "query/0001.jpg", "train/0000.jpg"],
@@ -49,6 +52,18 @@ def test_compare_counts_a_query_registered_in_one_run_only():
                   [True, False])  # fmt: skip
     row = paper_formats.compare("cambridge", "shopfacade", "s", got, want, NAMES).iloc[0]
     assert row.registered_differs == 1 and row.registered == 1
+
+
+def test_compare_reads_a_model_units_entry_against_the_metric_reference():
+    """colmap and bundler entries are in "model units" (the export keeps the scene's metres):
+    their errors.csv's column says so, and the comparison reads each under its own name."""
+    want = _errors(["query/0000.jpg", "query/0001.jpg"], [0.10, 0.20], [True, True])
+    got = _errors(["seq1/frame00001.jpg", "seq1/frame00002.jpg"], [0.10, 0.25], [True, True],
+                  unit="model units")  # fmt: skip
+    row = paper_formats.compare("colmap", "southbuilding", "s", got, want, NAMES).iloc[0]
+    assert row.max_position_difference_m == pytest.approx(0.05)
+    with pytest.raises(SystemExit, match="not in metres"):
+        paper_formats.compare("colmap", "southbuilding", "s", want, got, NAMES)
 
 
 def test_compare_refuses_different_query_sets():

@@ -1,6 +1,7 @@
 """The workflow's own outputs, where a run has written them: every results/*/table.csv must
-be the nearest-rank percentiles of its errors.csv, recomputed here independently. CI runs the
-reduced synthetic scene end to end first (config/ci.yaml), then this test."""
+be the nearest-rank percentiles of its errors.csv, recomputed here independently (and rounded
+to table.csv's significant figures). CI runs the reduced synthetic scene end to end first
+(config/ci.yaml), then this test."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from descloc.evaluation.metrics import position_error_column, round_significant
+
 REPO = Path(__file__).resolve().parents[2]
 TABLES = sorted((REPO / "results").glob("*/table.csv"))
 
@@ -25,18 +28,20 @@ def test_table_is_recomputed_from_errors(table_path: Path) -> None:
     dm = errors[errors.method == "descriptor_matcher"]
     assert len(dm) > 0
     table = pd.read_csv(table_path).set_index("error")
+    assert (table.method == "descriptor_matcher").all()
     reg = dm[dm.registered.astype(str).str.lower() == "true"]
-    for row, col in (("position", "position_error"), ("angle", "rotation_error_deg")):
+    position = position_error_column(table.loc["position", "unit"])
+    for row, col in (("position", position), ("angle", "rotation_error_deg")):
         v = sorted(float(x) for x in reg[col])
         assert table.loc[row, "registered"] == len(v) and table.loc[row, "queries"] == len(dm)
         if not v:
             continue
         n = len(v)
         mid = (v[(n - 1) // 2] + v[n // 2]) / 2
-        assert table.loc[row, "median"] == pytest.approx(mid, rel=1e-9, abs=1e-12)
+        assert table.loc[row, "median"] == pytest.approx(round_significant(mid), rel=1e-12)
         for p in (25, 50, 75, 90, 95):
-            want = v[max(1, math.ceil(p * n / 100)) - 1]
-            assert table.loc[row, f"p{p}"] == pytest.approx(want, rel=1e-9, abs=1e-12), (row, p)
+            want = round_significant(v[max(1, math.ceil(p * n / 100)) - 1])
+            assert table.loc[row, f"p{p}"] == pytest.approx(want, rel=1e-12), (row, p)
     assert np.isfinite(table.loc["position", "median"]) or len(reg) == 0
 
 

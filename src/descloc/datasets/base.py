@@ -298,6 +298,12 @@ def read_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
     return meta
 
 
+def units_of(meta: Mapping[str, Any]) -> str:
+    """The dataset's position unit per its ``dataset.json``: "m", or "model units" (COLMAP's
+    arbitrary scale, also where an older file does not say)."""
+    return str(meta.get("units", "model units"))
+
+
 def has_file(meta: Mapping[str, Any], kind: str) -> bool:
     """Whether the dataset holds ``kind`` ('cameras', 'gt_poses' or 'scanner') per its
     ``dataset.json``: the one place later stages decide this from."""

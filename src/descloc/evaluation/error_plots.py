@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from descloc.evaluation.metrics import position_error_column
 from descloc.localization.results import is_registered
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
@@ -35,9 +36,10 @@ def _save(fig, path: Path) -> Path:
     return Path(path)
 
 
-def plot_cumulative_errors(errors: pd.DataFrame, out: Path, *, unit: str = "m") -> Path:
+def plot_cumulative_errors(errors: pd.DataFrame, out: Path, *, unit: str) -> Path:
     """Share of ALL queries localized within a position / rotation error (an unregistered
-    query never counts, so a curve tops out at the registered share), saved as PNG."""
+    query never counts, so a curve tops out at the registered share), saved as PNG;
+    ``errors`` is errors.csv of a dataset in ``unit``."""
     plt = _figure()
     fig = cumulative_errors_figure(errors, unit=unit)
     path = _save(fig, out)
@@ -45,15 +47,17 @@ def plot_cumulative_errors(errors: pd.DataFrame, out: Path, *, unit: str = "m") 
     return path
 
 
-def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str = "m"):
+def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str):
     """The figure of :func:`plot_cumulative_errors`: per method, one step curve per axis
-    (position, rotation) labelled with the method and its registered/queries count."""
+    (position, in ``unit``; rotation) labelled with the method and its registered/queries
+    count."""
     plt = _figure()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    columns = (position_error_column(unit), "rotation_error_deg")
     for method, e in errors.groupby("method", sort=False):
         n = len(e)
         reg = e[e.registered.astype(bool)]
-        for ax, col in zip(axes, ("position_error", "rotation_error_deg"), strict=True):
+        for ax, col in zip(axes, columns, strict=True):
             v = np.sort(reg[col].to_numpy(dtype=float))
             y = np.arange(1, v.size + 1) / max(n, 1)
             ax.step(np.r_[0, v], np.r_[0, y], where="post", label=f"{method} ({len(reg)}/{n})",

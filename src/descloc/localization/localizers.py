@@ -155,7 +155,7 @@ class DescriptorMatcherLocalizer:
         scores, cand = self.score(d2, cand)
         t2 = time.perf_counter()
         timing["forest"] = t2 - t1
-        timing["pairs"] = float(n * ell)
+        pairs_scored = n * ell
         n, ell = cand.shape
         # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
         best = np.argmax(scores, axis=1)
@@ -184,6 +184,7 @@ class DescriptorMatcherLocalizer:
             res,
             matches=int(keep.size),
             timing=timing,
+            pairs_scored=pairs_scored,
             inlier_points2D=features.points2D[idx[keep]][mask] if mask.size else None,
             inlier_points3D=self.points3D[kp[keep]][mask] if mask.size else None,
         )

@@ -39,7 +39,10 @@ class QueryResult:
     inliers: int = 0
     matches: int = 0
     seconds: float = 0.0
-    timing: dict[str, float] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)  # step -> seconds, nothing else
+    # Descriptor-Matcher: the shortlist's candidate pairs its forest scored (with the cascade,
+    # by its first trees; a count, not a time); None for a method that scores no pairs
+    pairs_scored: int | None = None
     reason: str = ""
     inlier_points2D: np.ndarray | None = None  # (I, 2) COLMAP pixels (as extracted)
     inlier_points3D: np.ndarray | None = None  # (I, 3) the 3D keypoints they matched
@@ -80,16 +83,21 @@ class QueryResult:
             "seconds": float(self.seconds),
         }
 
+    def diagnostics(self) -> dict[str, Any]:
+        """What details.csv adds to :meth:`row`: ``seconds_<step>`` per timed step, then
+        ``pairs_scored`` (a count, where the method scores candidate pairs) and ``reason``."""
+        out: dict[str, Any] = {f"seconds_{k}": v for k, v in self.timing.items()}
+        if self.pairs_scored is not None:
+            out["pairs_scored"] = int(self.pairs_scored)
+        out["reason"] = self.reason
+        return out
+
 
 def write_results(path: Path, results: list[QueryResult]) -> Path:
-    """poses.csv rows plus diagnostics (timing split, reason) in the same table; a chunk
+    """poses.csv rows plus diagnostics (timing split, pairs scored, reason:
+    :meth:`QueryResult.diagnostics`) in the same table; a chunk
     without queries is a valid table with the poses.csv columns and no rows."""
-    rows = []
-    for r in results:
-        row = r.row()
-        row.update({f"seconds_{k}": v for k, v in r.timing.items()})
-        row["reason"] = r.reason
-        rows.append(row)
+    rows = [{**r.row(), **r.diagnostics()} for r in results]
     frame = pd.DataFrame(rows) if rows else pd.DataFrame(columns=[*POSE_COLUMNS, "reason"])
     return write_csv(Path(path), frame)
 

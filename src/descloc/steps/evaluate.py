@@ -10,9 +10,16 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import has_file, images_in, read_gt_poses, read_meta, read_split
+from descloc.datasets.base import (
+    has_file,
+    images_in,
+    read_gt_poses,
+    read_meta,
+    read_split,
+    units_of,
+)
 from descloc.errors import InputError
-from descloc.evaluation.metrics import localization_errors, percentile_table
+from descloc.evaluation.metrics import localization_errors, percentile_table, rounded_table
 from descloc.localization.results import read_poses
 from descloc.utils.io import write_csv
 from descloc.utils.logs import job_logging
@@ -33,11 +40,13 @@ def main(
     table_all: PathLike,
     log: PathLike | None = None,
 ) -> pd.DataFrame:
-    """``errors`` (every method, every query), ``table_all`` (percentiles per method) and
-    ``table`` (the Descriptor-Matcher's), from the dataset's ``split``, ``gt_poses`` and
-    ``meta`` and one poses.csv per method of ``options["methods"]`` (in that order).
-    Nothing non-finite enters a table: ground truth and registered poses are checked where
-    they are read."""
+    """``errors`` (every method, every query, full precision, the position error's column
+    named with the dataset's unit), ``table_all`` (percentiles per method, full precision:
+    :mod:`descloc.evaluation.paper_report` reads it) and ``table`` (the Descriptor-Matcher's
+    rows, its ``method`` first, rounded for reading: :func:`rounded_table`), from the
+    dataset's ``split``, ``gt_poses`` and ``meta`` and one poses.csv per method of
+    ``options["methods"]`` (in that order). Nothing non-finite enters a table: ground truth
+    and registered poses are checked where they are read."""
     methods = list(options["methods"])
     if len(methods) != len(poses):
         raise ValueError(f"{len(poses)} poses files for the methods {methods}")
@@ -50,11 +59,16 @@ def main(
                 "nothing to evaluate; the estimated poses are in localize/<method>/poses.csv"
             )
         gt = read_gt_poses(gt_poses)
-        unit = str(info.get("units", "model units"))
+        unit = units_of(info)
         frames, tables = [], []
         for method, path in zip(methods, poses, strict=True):
             err = localization_errors(
-                read_poses(Path(path)), gt, method=method, queries=queries, where=str(path)
+                read_poses(Path(path)),
+                gt,
+                method=method,
+                queries=queries,
+                unit=unit,
+                where=str(path),
             )
             frames.append(err)
             t = percentile_table(err, unit=unit)
@@ -63,5 +77,5 @@ def main(
         every = pd.concat(tables, ignore_index=True)
         write_csv(errors, pd.concat(frames, ignore_index=True))
         write_csv(table_all, every)
-        write_csv(table, every[every.method == MAIN_METHOD].drop(columns="method"))
+        write_csv(table, rounded_table(every[every.method == MAIN_METHOD]))
     return every

@@ -14,8 +14,9 @@ import pandas as pd
 import pycolmap
 from PIL import Image
 
-from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.datasets.base import has_file, read_cameras, read_meta, units_of
 from descloc.evaluation.error_plots import registered_poses
+from descloc.evaluation.metrics import position_error_column
 from descloc.evaluation.query_figure import localization_figure, render_points
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
@@ -63,13 +64,12 @@ def main(
         matches = read_inliers([Path(p) for p in inliers])
         cams = read_cameras(cameras) if has_file(info, "cameras") else None
         sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
+        unit = units_of(info)
         e = pd.read_csv(errors, dtype={"image": str})
         e = e[e.registered.map(is_registered)]
-        errs = {
-            (r.method, r.image): (r.position_error, r.rotation_error_deg) for r in e.itertuples()
-        }
+        columns = ["method", "image", position_error_column(unit), "rotation_error_deg"]
+        errs = {(m, name): (pe, re) for m, name, pe, re in e[columns].itertuples(index=False)}
         better = registered_poses(Path(refined)) if refined is not None else None
-        unit = info.get("units", "model units")
         items = []
         chosen = sorted(set(estimated) & set(matches))[: int(options["max_queries"])]
         for name in chosen:

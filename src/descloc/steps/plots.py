@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import images_in, read_gt_poses, read_meta, read_split
+from descloc.datasets.base import images_in, read_gt_poses, read_meta, read_split, units_of
 from descloc.evaluation.error_plots import plot_cumulative_errors, plot_top_view, registered_poses
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.logs import job_logging
@@ -34,7 +34,7 @@ def main(
     """Both figures from ``errors`` (errors.csv), the ``map``, one poses.csv per method of
     ``options["methods"]`` and the dataset's ``split``, ``gt_poses`` and ``meta``."""
     with job_logging(log, step="plots", dataset=options["dataset"]):
-        unit = read_meta(meta).get("units", "model units")
+        unit = units_of(read_meta(meta))
         table = read_split(split)
         gt = read_gt_poses(gt_poses)
         a = plot_cumulative_errors(pd.read_csv(errors), Path(cumulative), unit=unit)
