@@ -59,7 +59,7 @@ def files(tmp_path: Path) -> dict:
         poses.append(tmp_path / f"{method}.csv")
     pd.DataFrame(
         {"method": [m for m in METHODS for _ in range(2)], "image": ["q1", "q2"] * 2,
-         "registered": [True, False] * 2, "position_error": [0.0, np.nan] * 2,
+         "registered": [True, False] * 2, "position_error_m": [0.0, np.nan] * 2,
          "rotation_error_deg": [0.0, np.nan] * 2}
     ).to_csv(tmp_path / "errors.csv", index=False)  # fmt: skip
     model = _model(tmp_path / "model", {n: gt[n] for n in ("t1", "t2", "q1")})

@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import read_meta
+from descloc.datasets.base import read_meta, units_of
 from descloc.evaluation.error_plots import plot_cumulative_errors
 from descloc.utils.logs import job_logging
 
@@ -27,5 +27,5 @@ def main(
 ) -> Path:
     """``cumulative`` from ``errors`` (errors.csv), in the unit of the dataset's ``meta``."""
     with job_logging(log, step="cumulative_errors", dataset=options["dataset"]):
-        unit = read_meta(meta).get("units", "model units")
+        unit = units_of(read_meta(meta))
         return plot_cumulative_errors(pd.read_csv(errors), Path(cumulative), unit=unit)

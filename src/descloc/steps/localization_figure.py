@@ -16,10 +16,10 @@ import pandas as pd
 import pycolmap
 from PIL import Image
 
-from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.datasets.base import has_file, read_cameras, read_meta, units_of
 from descloc.errors import InputError
 from descloc.evaluation.error_plots import registered_poses
-from descloc.evaluation.metrics import ERROR_COLUMNS
+from descloc.evaluation.metrics import error_columns, position_error_column
 from descloc.evaluation.query_figure import localization_figure, render_points
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
@@ -67,8 +67,9 @@ def main(
             colors = np.full((len(cloud), 3), 90, np.uint8)
         estimated = registered_poses(Path(poses))
         matches = read_inliers([Path(p) for p in inliers])
+        unit = units_of(info)
         if not has_file(info, "gt_poses"):  # no ground truth, no errors: a table without rows
-            errors = io.StringIO(",".join(ERROR_COLUMNS))
+            errors = io.StringIO(",".join(error_columns(unit)))
         elif errors is None:
             raise InputError(
                 f"localization_figure: {meta} says the dataset has ground truth: give errors"
@@ -77,11 +78,9 @@ def main(
         sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
         e = pd.read_csv(errors, dtype={"image": str})
         e = e[e.registered.map(is_registered)]
-        errs = {
-            (r.method, r.image): (r.position_error, r.rotation_error_deg) for r in e.itertuples()
-        }
+        columns = ["method", "image", position_error_column(unit), "rotation_error_deg"]
+        errs = {(m, name): (pe, re) for m, name, pe, re in e[columns].itertuples(index=False)}
         better = registered_poses(Path(refined)) if refined is not None else None
-        unit = info.get("units", "model units")
         items = []
         chosen = sorted(set(estimated) & set(matches))[: int(options["max_queries"])]
         for name in chosen:

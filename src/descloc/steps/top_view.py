@@ -12,7 +12,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import has_file, images_in, read_gt_poses, read_meta, read_split
+from descloc.datasets.base import (
+    has_file,
+    images_in,
+    read_gt_poses,
+    read_meta,
+    read_split,
+    units_of,
+)
 from descloc.errors import InputError
 from descloc.evaluation.error_plots import plot_top_view, registered_poses, sfm_poses
 from descloc.pointcloud.formats import read_point_cloud
@@ -58,6 +65,6 @@ def main(
             train=images_in(table, "train"),
             queries=images_in(table, "query"),
             train_poses=train_poses,
-            unit=info.get("units", "model units"),
+            unit=units_of(info),
             dataset=info.get("name", options["dataset"]),
         )

@@ -17,6 +17,7 @@ from descloc.datasets.base import (
     read_gt_poses,
     read_meta,
     read_split,
+    units_of,
 )
 from descloc.evaluation.error_plots import registered_poses
 from descloc.evaluation.scene_view import model_cameras, write_view
@@ -69,6 +70,6 @@ def main(
             gt=gt,
             estimates=est,
             cameras=intrinsics,
-            unit=info.get("units", "model units"),
+            unit=units_of(info),
             title=f"{info['name']}: map, train cameras, ground truth and estimates",
         )
