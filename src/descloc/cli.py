@@ -7,11 +7,8 @@ from __future__ import annotations
 
 import argparse
 import json
-<<<<<<< HEAD
-import re
-=======
 import math
->>>>>>> outputs
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -64,17 +61,11 @@ def method_lines(table: pd.DataFrame, poses: Callable[[str], Path]) -> list[str]
     return lines
 
 
-<<<<<<< HEAD
 def summary(root: Path, names: list[str] | None = None, targets: list[str] | None = None) -> int:
     """Print, per target dataset (or ``names``, or the datasets that the snakemake command
     line ``targets`` builds: :func:`datasets_of_targets`), where the results the workflow
-    wrote are."""
-=======
-def summary(root: Path, names: list[str] | None = None) -> int:
-    """Print, per target dataset (or ``names``), where the results the workflow wrote are and
-    their headline numbers, each with its unit (the dataset's for positions and lengths:
-    metres, or model units for COLMAP's arbitrary scale; degrees; seconds)."""
->>>>>>> outputs
+    wrote are and their headline numbers, each with its unit (the dataset's for positions and
+    lengths: metres, or model units for COLMAP's arbitrary scale; degrees; seconds)."""
     config = root / "config" / "datasets.yaml"
     if not config.is_file():
         print(
