@@ -51,12 +51,12 @@ def test_cumulative_curves_are_the_sorted_errors_over_all_queries(tmp_path: Path
     fig = cumulative_errors_figure(ERRORS, unit="m")
     pos_ax, rot_ax = fig.axes[:2]
     # descriptor_matcher: 2 of 3 registered -> the curve tops out at 2/3
-    x, y = _curve(pos_ax, "descriptor_matcher (2/3)")
+    x, y = _curve(pos_ax, "Descriptor-Matcher (2/3 registered)")
     np.testing.assert_allclose(x, [0, 0.05, 0.2])
     np.testing.assert_allclose(y, [0, 1 / 3, 2 / 3])
-    x, y = _curve(rot_ax, "descriptor_matcher (2/3)")
+    x, y = _curve(rot_ax, "Descriptor-Matcher (2/3 registered)")
     np.testing.assert_allclose(x, [0, 0.3, 1.2])
-    x, y = _curve(pos_ax, "sfm_baseline (3/3)")
+    x, y = _curve(pos_ax, "SfM baseline (3/3 registered)")
     np.testing.assert_allclose(x, [0, 0.001, 0.002, 0.004])
     np.testing.assert_allclose(y, [0, 1 / 3, 2 / 3, 1])
     assert pos_ax.get_xlabel() == "position error (m)"
@@ -71,7 +71,7 @@ def test_cumulative_curves_of_a_model_units_dataset_read_its_column() -> None:
     reads that column and the axis says the unit; the metric column name is refused."""
     errors = ERRORS.rename(columns={"position_error_m": "position_error_model_units"})
     fig = cumulative_errors_figure(errors, unit="model units")
-    x, _ = _curve(fig.axes[0], "sfm_baseline (3/3)")
+    x, _ = _curve(fig.axes[0], "SfM baseline (3/3 registered)")
     np.testing.assert_allclose(x, [0, 0.001, 0.002, 0.004])
     assert fig.axes[0].get_xlabel() == "position error (model units)"
     plt.close(fig)

@@ -63,8 +63,8 @@ def plot_cumulative_errors(errors: pd.DataFrame, out: Path, *, unit: str) -> Pat
 
 def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str):
     """The figure of :func:`plot_cumulative_errors`: per method, one step curve per axis
-    (position, in ``unit``; rotation) labelled with the method and its registered/queries
-    count."""
+    (position, in ``unit``; rotation) labelled with the method's name and its
+    registered/queries count."""
     plt = _figure()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     columns = (position_error_column(unit), "rotation_error_deg")
@@ -74,7 +74,8 @@ def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str):
         for ax, col in zip(axes, columns, strict=True):
             v = np.sort(reg[col].to_numpy(dtype=float))
             y = np.arange(1, v.size + 1) / max(n, 1)
-            ax.step(np.r_[0, v], np.r_[0, y], where="post", label=f"{method} ({len(reg)}/{n})",
+            label = f"{METHOD_LABELS.get(str(method), method)} ({len(reg)}/{n} registered)"
+            ax.step(np.r_[0, v], np.r_[0, y], where="post", label=label,
                     color=COLOURS.get(str(method)))  # fmt: skip
     for ax, label in zip(axes, (f"position error ({unit})", "rotation error (deg)"), strict=True):
         ax.set_xscale("symlog", linthresh=1e-3 if "deg" not in label else 1e-2)
