@@ -5,7 +5,6 @@ from the refined pose where the refinement is switched on. A dataset without gro
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -19,7 +18,7 @@ from PIL import Image
 from descloc.datasets.base import has_file, read_cameras, read_meta, units_of
 from descloc.errors import InputError
 from descloc.evaluation.error_plots import registered_poses
-from descloc.evaluation.metrics import error_columns, position_error_column
+from descloc.evaluation.metrics import position_error_column
 from descloc.evaluation.query_figure import localization_figure, render_points
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
@@ -68,18 +67,18 @@ def main(
         estimated = registered_poses(Path(poses))
         matches = read_inliers([Path(p) for p in inliers])
         unit = units_of(info)
-        if not has_file(info, "gt_poses"):  # no ground truth, no errors: a table without rows
-            errors = io.StringIO(",".join(error_columns(unit)))
-        elif errors is None:
-            raise InputError(
-                f"localization_figure: {meta} says the dataset has ground truth: give errors"
-            )
+        errs: dict[tuple[str, str], tuple[float, float]] = {}  # no ground truth: no errors
+        if has_file(info, "gt_poses"):
+            if errors is None:
+                raise InputError(
+                    f"localization_figure: {meta} says the dataset has ground truth: give errors"
+                )
+            e = pd.read_csv(errors, dtype={"image": str})
+            e = e[e.registered.map(is_registered).astype(bool)]
+            columns = ["method", "image", position_error_column(unit), "rotation_error_deg"]
+            errs = {(m, n): (pe, re) for m, n, pe, re in e[columns].itertuples(index=False)}
         cams = read_cameras(cameras) if has_file(info, "cameras") else None
         sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
-        e = pd.read_csv(errors, dtype={"image": str})
-        e = e[e.registered.map(is_registered)]
-        columns = ["method", "image", position_error_column(unit), "rotation_error_deg"]
-        errs = {(m, name): (pe, re) for m, name, pe, re in e[columns].itertuples(index=False)}
         better = registered_poses(Path(refined)) if refined is not None else None
         items = []
         chosen = sorted(set(estimated) & set(matches))[: int(options["max_queries"])]
