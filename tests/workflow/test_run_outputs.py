@@ -24,6 +24,11 @@ TABLES = sorted((REPO / "results").glob("*/table.csv"))
 @pytest.mark.skipif(not TABLES, reason="no results/*/table.csv: run the workflow first")
 @pytest.mark.parametrize("table_path", TABLES, ids=[p.parent.name for p in TABLES])
 def test_table_is_recomputed_from_errors(table_path: Path) -> None:
+    writers = [REPO / "src/descloc/steps/evaluate.py", REPO / "src/descloc/evaluation/metrics.py"]
+    if table_path.stat().st_mtime < max(w.stat().st_mtime for w in writers):
+        why = f"{table_path} is older than the code that writes it: re-run the workflow"
+        print(why)
+        pytest.skip(why)
     errors = pd.read_csv(table_path.parent / "errors.csv")
     dm = errors[errors.method == "descriptor_matcher"]
     assert len(dm) > 0
