@@ -59,6 +59,19 @@ def _element(dom: str, element_id: str) -> tuple[str, str]:
     return m.group(1), html.unescape(m.group(2))
 
 
+def _rendered(page: Path, profile: Path) -> dict:
+    """What the page recorded once plotly drew it (groups, WebGL), after checking that it
+    recorded no JavaScript error and finished drawing."""
+    dom = _run(page, profile, "--dump-dom").stdout
+    _, errors = _element(dom, ERRORS_ID)
+    assert json.loads(errors) == [], errors
+    attributes, rendered = _element(dom, RENDERED_ID)
+    assert 'data-status="rendered"' in attributes, "plotly never finished drawing"
+    state = json.loads(rendered)
+    assert state["webgl"], "no WebGL scene: the 3D plot did not initialise"
+    return state
+
+
 @pytest.fixture(scope="module")
 def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scene = view_scene(n_points=3000)
@@ -76,13 +89,7 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_page_renders_every_group_without_javascript_errors(page: Path, tmp_path: Path) -> None:
-    dom = _run(page, tmp_path / "profile", "--dump-dom").stdout
-    _, errors = _element(dom, ERRORS_ID)
-    assert json.loads(errors) == [], errors
-    attributes, rendered = _element(dom, RENDERED_ID)
-    assert 'data-status="rendered"' in attributes, "plotly never finished drawing"
-    state = json.loads(rendered)
-    assert state["webgl"], "no WebGL scene: the 3D plot did not initialise"
+    state = _rendered(page, tmp_path / "profile")
     drawn = {group: v["drawn"] for group, v in state["groups"].items()}
     assert drawn == {"map": 3000, TRAIN: 7, GROUND_TRUTH: 3, "descriptor_matcher": 3,
                      "sfm_baseline": 2}  # fmt: skip
@@ -123,13 +130,7 @@ def test_the_view_of_a_run_draws_its_cameras(dataset: str, tmp_path: Path) -> No
     for poses in sorted((RESULTS / dataset / "localize").glob("*/poses.csv")):
         registered = pd.read_csv(poses)["registered"].map(is_registered)
         want[poses.parent.name] = int(registered.sum())
-    dom = _run(page, tmp_path / "profile", "--dump-dom").stdout
-    _, errors = _element(dom, ERRORS_ID)
-    assert json.loads(errors) == [], errors
-    attributes, rendered = _element(dom, RENDERED_ID)
-    assert 'data-status="rendered"' in attributes, "plotly never finished drawing"
-    state = json.loads(rendered)
-    assert state["webgl"]
+    state = _rendered(page, tmp_path / "profile")
     drawn = {group: v["drawn"] for group, v in state["groups"].items() if group != "map"}
     assert drawn == want
     if dataset == "synthetic":

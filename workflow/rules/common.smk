@@ -215,13 +215,6 @@ def evaluated_ground_truth(wildcards):
     return str(DatasetPaths(wildcards.dataset).gt_poses)
 
 
-def ground_truth_if_any(wildcards):
-    """The ground truth of a figure that draws it where the dataset has one (unpack)."""
-    if no_ground_truth(wildcards.dataset):
-        return {}
-    return {"gt_poses": str(DatasetPaths(wildcards.dataset).gt_poses)}
-
-
 def errors_if_any(wildcards):
     """errors.csv for a figure that captions errors where the dataset has them (unpack)."""
     if no_ground_truth(wildcards.dataset):

@@ -44,10 +44,10 @@ rule cumulative_errors:
 
 rule top_view:
     input:
-        unpack(ground_truth_if_any),
         map="results/{dataset}/dense/map.ply",
         poses=method_poses,
         split="results/{dataset}/dataset/split.csv",
+        gt_poses="results/{dataset}/dataset/gt_poses.csv",  # read where meta says it has any
         meta="results/{dataset}/dataset/dataset.json",
         model=model_input,
     output:
