@@ -15,7 +15,8 @@ are shared and noisy.
 Each method's median position and rotation errors against the dataset's ground truth are
 printed beside its time (first repeat), so that a faster setting can be seen to keep accuracy.
 ``--candidate KEY=VALUE[,KEY=VALUE...]`` (repeatable; keys of the config section ``localize``,
-dotted for ``pose.*``) adds a method: the Descriptor-Matcher with those settings, same run.
+dotted for ``pose.*``) adds a method: the Descriptor-Matcher with those settings, same run
+(``sift_first_octave`` included: each method extracts its query SIFT with its own settings).
 
     .venv/bin/python bench/bench_localize.py --dataset herzjesu25 --repeats 3
     .venv/bin/python bench/bench_localize.py --dataset synthetic --candidate pair_budget=100000
@@ -40,9 +41,11 @@ from descloc.evaluation.metrics import localization_errors, position_error_colum
 from descloc.localization.localizers import (
     BaselineLocalizer,
     DescriptorMatcherLocalizer,
+    LocalizeOptions,
     baseline_options,
     localize_options,
     localize_queries,
+    sift_options,
 )
 from descloc.localization.sfm_baseline import BaselineIndex
 
@@ -77,6 +80,14 @@ def main() -> None:
         out.paths, out.queries, out.cameras, out.options, out.features, out.matcher
     )  # fmt: skip
     matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
+    # each method with its own LocalizeOptions: the query SIFT is the sparse stage's for the
+    # baseline, and may start at a later octave for a Descriptor-Matcher (sift_first_octave)
+    options = {
+        "descriptor_matcher": opts,
+        "sfm_baseline": LocalizeOptions(
+            sift=sift_options(out.params, threads=args.threads, seed=out.seed)
+        ),
+    }
     localizers = {
         "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),
         "sfm_baseline": BaselineLocalizer(
@@ -101,6 +112,7 @@ def main() -> None:
         localizers[f"descriptor_matcher[{spec}]"] = DescriptorMatcherLocalizer(
             matcher, f.points3D, f.descriptors, cand_opts
         )
+        options[f"descriptor_matcher[{spec}]"] = cand_opts
     gt = read_gt_poses(res.gt_poses)
     print(f"{args.dataset}: {len(queries)} queries x {args.repeats} repeats, "
           f"{len(f)} 3D keypoints, {args.threads} threads")  # fmt: skip
@@ -109,7 +121,7 @@ def main() -> None:
     for _ in range(args.repeats):  # interleaved: each repeat runs every method in turn
         for method, loc in localizers.items():
             results = localize_queries(loc, image_dir=out.images, names=queries, cameras=cams,
-                                       model=None, options=opts)  # fmt: skip
+                                       model=None, options=options[method])  # fmt: skip
             rows[method] += [{"total": r.seconds, **r.timing, "registered": r.registered,
                               "pairs_scored": r.pairs_scored} for r in results]  # fmt: skip
             first[method] = first[method] or [r.row() for r in results]

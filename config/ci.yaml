@@ -10,4 +10,5 @@ datasets:
     overrides:
       synthetic: {n_train: 24, n_query: 6, scanner_points: 200000}
       sparse: {max_num_features: 4096}
+      localize: {sift_first_octave: 0}  # as the synthetic entry of config/datasets.yaml
       deterministic: true  # repeatable: two runs give the same errors.csv (.ci/run checks it)

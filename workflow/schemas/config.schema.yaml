@@ -236,6 +236,7 @@ $defs:
         properties:
           chunks: {type: integer, minimum: 1, default: 2, description: "Independent jobs the query list is split into (with more chunks than queries, the extra ones are empty and valid)."}
           max_query_features: {type: [integer, "null"], minimum: 1, default: 3000, description: "Descriptor-Matcher uses at most this many (largest-scale) query features (null - all)."}
+          sift_first_octave: {type: integer, minimum: -1, maximum: 2, default: -1, description: "The Descriptor-Matcher's query SIFT starts at this octave of the sparse stage's pyramid, whose coarsest octave it keeps (-1 - the sparse stage's extraction, from the image doubled; 0 - without the doubled image - about 3x faster SIFT and only features of scale 1.6 px and up, the ones max_query_features prefers; docs/method.md, step 9). The SfM baseline always uses the sparse stage's."}
           shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null derives it from pair_budget.}
           pair_budget: {type: [integer, "null"], minimum: 1, default: 500000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
           min_score: {type: number, minimum: 0, maximum: 1, default: 0.0, description: A selected match needs at least this forest probability.}

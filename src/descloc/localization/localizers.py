@@ -290,12 +290,17 @@ def localize_params(params: Mapping[str, Any], method: str) -> dict[str, Any]:
     return {"sparse": {k: params["sparse"][k] for k in SIFT_KEYS}, "localize": lo}
 
 
-def sift_options(params: Mapping[str, Any], *, threads: int, seed: int) -> SparseOptions:
-    """The query SIFT settings (the sparse stage's) from ``params`` (section sparse)."""
+def sift_options(
+    params: Mapping[str, Any], *, threads: int, seed: int, first_octave: int = -1
+) -> SparseOptions:
+    """The query SIFT settings (the sparse stage's) from ``params`` (section sparse); the
+    Descriptor-Matcher's may start at a later octave (``first_octave``, its
+    localize.sift_first_octave), the SfM baseline's is the sparse stage's own."""
     sp = params["sparse"]
     return SparseOptions(
         max_image_size=sp["max_image_size"],
         max_num_features=sp["max_num_features"],
+        first_octave=first_octave,
         num_threads=threads,
         seed=seed,
     )
@@ -308,8 +313,9 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
     pose = PoseOptions(**lo.pop("pose"), seed=seed)
     lo.pop("chunks", None)
     lo.pop("baseline", None)
+    first_octave = lo.pop("sift_first_octave", -1)
     return LocalizeOptions(
-        sift=sift_options(params, threads=threads, seed=seed),
+        sift=sift_options(params, threads=threads, seed=seed, first_octave=first_octave),
         pose=pose,
         num_threads=threads,
         **lo,

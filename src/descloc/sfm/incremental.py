@@ -29,6 +29,10 @@ class SparseOptions:
     max_image_size: int = 1200  # SIFT runs on images downscaled to at most this size (the
     # dense stage's undistorted images are as large: 2D and 3D features see one resolution)
     max_num_features: int = 8192  # SIFT features per image
+    # the pyramid's first octave: -1 (COLMAP's default, SfM's) starts from the image doubled;
+    # a later one drops the finest octaves and keeps the same coarsest one (the query SIFT of
+    # the Descriptor-Matcher, localize.sift_first_octave; docs/method.md, step 9)
+    first_octave: int = -1
     # image pairs: auto is exhaustive up to exhaustive_max_images images, retrieval beyond
     matcher: Literal["auto", "exhaustive", "sequential", "retrieval"] = "auto"
     exhaustive_max_images: int = 50
@@ -56,6 +60,16 @@ def sift_extraction_options(options: SparseOptions) -> pycolmap.FeatureExtractio
     extraction.max_image_size = options.max_image_size
     extraction.num_threads = options.sfm_threads
     extraction.sift.max_num_features = options.max_num_features
+    default = extraction.sift.first_octave
+    if options.first_octave != default:  # octaves first_octave .. the default's coarsest
+        num = extraction.sift.num_octaves - (options.first_octave - default)
+        if options.first_octave < default or num < 1:
+            raise ValueError(
+                f"SIFT first_octave {options.first_octave}: must be {default} .. "
+                f"{default + extraction.sift.num_octaves - 1}"
+            )
+        extraction.sift.first_octave = options.first_octave
+        extraction.sift.num_octaves = num
     return extraction
 
 
