@@ -82,6 +82,12 @@ def test_defaults_filled_and_overrides_merge(shipped):
             lambda c: c["datasets"]["heads"]["source"]["download"][0].update(sha256="abc"),
             "datasets.heads.source.download.0.sha256",
         ),
+        (
+            lambda c: c["datasets"]["herzjesu25"].update(
+                overrides={"localize": {"sift_first_octave": 3}}
+            ),
+            "datasets.herzjesu25.overrides.localize.sift_first_octave",
+        ),
         (lambda c: c.update(targets=["nosuch"]), "nosuch"),
         (lambda c: c["datasets"].update({"Bad-Name": {}}), "Bad-Name"),
     ],

@@ -80,3 +80,28 @@ def test_query_sift_equals_colmaps_extraction_when_downscaled(
         assert fresh.points2D[:, 0].max() > 400  # in original pixels, not the thumbnail's
     with pytest.raises(FileNotFoundError, match="missing.jpg"):
         extractor.read(small_synthetic / "images" / "missing.jpg")
+
+
+def test_a_later_first_octave_drops_only_the_finest_octaves(small_synthetic: Path) -> None:
+    """first_octave 0 (the Descriptor-Matcher's query SIFT on synthetic) extracts the octaves of
+    the sparse stage's pyramid from 0 up: no feature of the doubled image's scales (below
+    1.6 px), the same coarsest octave (no larger features than the sparse stage's), and the
+    features of the scales both have at the same places."""
+    from descloc.datasets.base import images_in, read_split
+
+    name = images_in(read_split(small_synthetic / "split.csv"), "query")[0]
+    full = _extract(small_synthetic / "images", [name], SparseOptions())[name]
+    later = _extract(small_synthetic / "images", [name], SparseOptions(first_octave=0))[name]
+    assert 100 < len(later) < 0.5 * len(full)
+    assert later.scales.min() >= 1.6 - 1e-3 > np.quantile(full.scales, 0.5)
+    assert later.scales.max() <= full.scales.max() * 1.05  # no octave beyond the sparse's
+    # each feature of the sparse stage's extraction above the doubled image's scales has one
+    # of the later extraction within a pixel at about its scale
+    big = full.scales >= 2.4
+    d = np.linalg.norm(full.points2D[big][:, None] - later.points2D[None], axis=2)
+    ratio = later.scales[None] / full.scales[big][:, None]
+    found = ((d < 1.0) & (np.abs(np.log(ratio)) < 0.2)).any(axis=1)
+    assert found.mean() > 0.9, found.mean()
+    for bad in (-2, 3):
+        with pytest.raises(ValueError, match="first_octave"):
+            SiftExtractor(SparseOptions(first_octave=bad))
