@@ -41,11 +41,10 @@ from descloc.evaluation.metrics import localization_errors, position_error_colum
 from descloc.localization.localizers import (
     BaselineLocalizer,
     DescriptorMatcherLocalizer,
-    LocalizeOptions,
+    baseline_localize_options,
     baseline_options,
     localize_options,
     localize_queries,
-    sift_options,
 )
 from descloc.localization.sfm_baseline import BaselineIndex
 
@@ -84,9 +83,7 @@ def main() -> None:
     # baseline, and may start at a later octave for a Descriptor-Matcher (sift_first_octave)
     options = {
         "descriptor_matcher": opts,
-        "sfm_baseline": LocalizeOptions(
-            sift=sift_options(out.params, threads=args.threads, seed=out.seed)
-        ),
+        "sfm_baseline": baseline_localize_options(out.params, threads=args.threads, seed=out.seed),
     }
     localizers = {
         "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),

@@ -15,7 +15,7 @@ datasets:
     source: {generate: true}
     split: {method: official}  # a train and a query trajectory
     # the Descriptor-Matcher's query SIFT without the doubled image: 2.4x faster per query and
-    # more accurate here (0.041 -> 0.032 m median, one trained matcher; on herzjesu25 it was
+    # more accurate here (0.043 -> 0.031 m median, one trained matcher; on herzjesu25 it was
     # less accurate, 11.3 -> 14.0 mm, so the default stays the sparse stage's): docs/method.md
     overrides: {localize: {sift_first_octave: 0}}
   synthetic_scanner:

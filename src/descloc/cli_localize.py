@@ -283,7 +283,7 @@ def _localizer(method: str, options: dict[str, Any], d: DatasetPaths, params: di
     if method == "sfm_baseline":
         from descloc.localization.sfm_baseline import BaselineIndex
 
-        opts = loc.LocalizeOptions(sift=loc.sift_options(options, threads=threads, seed=seed))
+        opts = loc.baseline_localize_options(options, threads=threads, seed=seed)
         return loc.BaselineLocalizer(
             BaselineIndex.load(d.baseline_index),
             loc.baseline_options(options, threads=threads, seed=seed),

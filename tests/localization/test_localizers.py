@@ -186,7 +186,11 @@ def test_each_method_gets_only_its_own_parameters() -> None:
     import yaml
 
     from descloc.config import load_config
-    from descloc.localization.localizers import localize_options, localize_params, sift_options
+    from descloc.localization.localizers import (
+        baseline_localize_options,
+        localize_options,
+        localize_params,
+    )
 
     repo = P(__file__).resolve().parents[2]
     cfg = load_config(yaml.safe_load((repo / "config/datasets.yaml").read_text()), base_dir=repo)
@@ -208,7 +212,7 @@ def test_each_method_gets_only_its_own_parameters() -> None:
     # sparse stage's extraction (octave -1), and so does every method elsewhere by default
     assert "sift_first_octave" in dm["localize"] and "sift_first_octave" not in base["localize"]
     assert localize_options(dm, threads=1, seed=0).sift.first_octave == 0
-    assert sift_options(base, threads=1, seed=0).first_octave == -1
+    assert baseline_localize_options(base, threads=1, seed=0).sift.first_octave == -1
     other = localize_params(cfg.params("herzjesu25"), "descriptor_matcher")
     assert localize_options(other, threads=1, seed=0).sift.first_octave == -1
     with pytest.raises(ValueError, match="Unknown localization method"):

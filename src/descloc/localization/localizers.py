@@ -313,13 +313,21 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
     pose = PoseOptions(**lo.pop("pose"), seed=seed)
     lo.pop("chunks", None)
     lo.pop("baseline", None)
-    first_octave = lo.pop("sift_first_octave", -1)
+    first_octave = lo.pop("sift_first_octave")
     return LocalizeOptions(
         sift=sift_options(params, threads=threads, seed=seed, first_octave=first_octave),
         pose=pose,
         num_threads=threads,
         **lo,
     )
+
+
+def baseline_localize_options(
+    params: Mapping[str, Any], *, threads: int, seed: int
+) -> LocalizeOptions:
+    """LocalizeOptions of the SfM baseline's queries: the sparse stage's own SIFT (the rest of
+    LocalizeOptions is the Descriptor-Matcher's)."""
+    return LocalizeOptions(sift=sift_options(params, threads=threads, seed=seed))
 
 
 def baseline_options(params: Mapping[str, Any], *, threads: int, seed: int) -> BaselineOptions:

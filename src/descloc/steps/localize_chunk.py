@@ -68,7 +68,7 @@ def main(
 
             if index is None:
                 raise ValueError("the SfM baseline needs index=")
-            opts = loc.LocalizeOptions(sift=loc.sift_options(options, threads=threads, seed=seed))
+            opts = loc.baseline_localize_options(options, threads=threads, seed=seed)
             localizer = loc.BaselineLocalizer(
                 BaselineIndex.load(Path(index)),
                 loc.baseline_options(options, threads=threads, seed=seed),
