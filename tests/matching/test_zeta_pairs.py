@@ -162,7 +162,14 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     small_synthetic: Path, small_sparse: Path, scene_features: Path, tmp_path: Path
 ) -> None:
     """pairs -> matcher -> Descriptor-Matcher localization of the reduced scene's 4 queries,
-    and the SfM baseline on the same queries (the scene's scanner cloud is the map)."""
+    and the SfM baseline on the same queries (the scene's scanner cloud is the map).
+
+    No false registration means: a registered Descriptor-Matcher pose rests on true matches,
+    i.e. its inliers lie near their ground-truth projections. Its position error is not
+    bounded per query: 25-60 true matches on the scene's near-planar wall (depths 6.3-9 m at
+    7-8 m) leave the pose weakly constrained. On 2026-12-20 six fresh SfM runs gave errors of
+    0.04-0.57 m, and one CI run 1.28 m / 9.1 deg; in the five runs inspected every inlier
+    was within 6.2 px of its ground-truth projection (threshold 4 px)."""
     import pandas as pd
 
     from descloc.evaluation.metrics import localization_errors
@@ -239,7 +246,19 @@ def test_chain_localizes_queries_of_the_reduced_scene(
         reg = err[err.registered]
         assert len(reg) >= 3, (name, [r.reason for r in results])
         assert reg.position_error_m.median() < bound and reg.rotation_error_deg.median() < 2.0
-        assert (reg.position_error_m < 1.0).all()  # no false registration
+        if name == "sfm_baseline":
+            assert (reg.position_error_m < 0.05).all()
+            continue
+        for r in results:  # no false registration: the inliers are true matches
+            if not r.registered:
+                continue
+            g, cam = gt[r.image], cams[r.image].to_pycolmap()
+            proj = cam.img_from_cam((g.R @ r.inlier_points3D.T).T + g.t)
+            off = np.linalg.norm(proj - r.inlier_points2D, axis=1)
+            # chance inliers of a wrong pose would lie anywhere in the image: one in 800
+            # within 8 px of its ground-truth projection on these 640 x 480 images
+            near = off < 2 * options.threshold_px(cam.width, cam.height)
+            assert near.mean() >= 0.9, (r.image, r.inliers, np.round(np.sort(off), 1))
 
 
 def test_the_matcher_needs_the_pairs_report(tmp_path: Path) -> None:
