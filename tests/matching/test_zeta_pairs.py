@@ -166,10 +166,11 @@ def test_chain_localizes_queries_of_the_reduced_scene(
 
     No false registration means: a registered Descriptor-Matcher pose rests on true matches,
     i.e. its inliers lie near their ground-truth projections. Its position error is not
-    bounded per query: 25-60 true matches on the scene's near-planar wall (depths 6.3-9 m at
-    7-8 m) leave the pose weakly constrained. On 2026-12-20 six fresh SfM runs gave errors of
-    0.04-0.57 m, and one CI run 1.28 m / 9.1 deg; in the five runs inspected every inlier
-    was within 6.2 px of its ground-truth projection (threshold 4 px)."""
+    bounded per query: 22-57 true matches on the scene's near-planar wall (the two poses most
+    off, 0.52 and 0.57 m, at depths of 6.3-7.3 and 7.3-9.0 m) leave it weakly constrained.
+    On 2026-12-20 six fresh SfM runs gave errors of 0.04-0.57 m, and one CI run 1.28 m /
+    9.1 deg; in the five runs inspected every inlier was within 6.2 px of its ground-truth
+    projection (threshold 4 px)."""
     import pandas as pd
 
     from descloc.evaluation.metrics import localization_errors
@@ -255,7 +256,7 @@ def test_chain_localizes_queries_of_the_reduced_scene(
             g, cam = gt[r.image], cams[r.image].to_pycolmap()
             proj = cam.img_from_cam((g.R @ r.inlier_points3D.T).T + g.t)
             off = np.linalg.norm(proj - r.inlier_points2D, axis=1)
-            # chance inliers of a wrong pose would lie anywhere in the image: one in 800
+            # chance inliers of a wrong pose would lie anywhere in the image: one in 1500
             # within 8 px of its ground-truth projection on these 640 x 480 images
             near = off < 2 * options.threshold_px(cam.width, cam.height)
             assert near.mean() >= 0.9, (r.image, r.inliers, np.round(np.sort(off), 1))
