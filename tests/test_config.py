@@ -233,8 +233,9 @@ def test_url_without_a_usable_file_name_is_refused(shipped, url):
 def test_the_two_dense_rules_split_the_dense_section(shipped):
     """dense_mvs and dense_map each get only the keys of section dense they read (a change of
     the others does not re-run them); together they are the whole section."""
-    from descloc.mvs.dense import DENSE_MVS_KEYS, dense_options
-    from descloc.pointcloud.map_cloud import DENSE_MAP_KEYS, map_options
+    from descloc.mvs.dense import dense_options
+    from descloc.pointcloud.map_cloud import map_options
+    from descloc.rule_params import DENSE_MAP_KEYS, DENSE_MVS_KEYS
 
     cfg = load_config(shipped, base_dir=REPO)
     section = cfg.params("synthetic")["dense"]

@@ -48,7 +48,8 @@ from descloc.localization.intrinsics import (
     parse_camera,
 )
 from descloc.localization.results import POSE_COLUMNS, QueryResult
-from descloc.paths import METHODS, REFINED, DatasetPaths
+from descloc.paths import LOCALIZERS, METHODS, REFINED, DatasetPaths
+from descloc.rule_params import localize_params
 
 logger = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".ppm", ".pgm", ".webp")
@@ -408,12 +409,12 @@ def run(args: argparse.Namespace) -> int:
     threads = max(int(args.threads), 1)
 
     t0 = time.perf_counter()
-    located = loc.LOCALIZERS[0] if method == REFINED else method
+    located = LOCALIZERS[0] if method == REFINED else method
     options = {
         "dataset": name,
         "method": located,
         "seed": cfg.seed,
-        **loc.localize_params(params, located),
+        **localize_params(params, located),
     }
     localizer, opts = _localizer(located, options, d, params, threads)
     print(

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.mvs.backend import uses_cuda
+from descloc.mvs.cuda import uses_cuda
 
 # the rules with an entry in the section (the others are light: tables, figures, downloads)
 HEAVY_RULES = (
@@ -92,7 +92,7 @@ def image_count(
 
 def mvs_uses_gpu(backend: str, has_cuda: bool) -> bool:
     """Whether rule dense_mvs asks for a GPU: where its stereo runs on CUDA
-    (descloc.mvs.backend.uses_cuda) as decided on the planning machine (a cluster whose login
+    (descloc.mvs.cuda.uses_cuda) as decided on the planning machine (a cluster whose login
     node has no CUDA but whose GPU nodes do: set ``dense.backend: cuda``)."""
     return uses_cuda(backend, has_cuda)
 

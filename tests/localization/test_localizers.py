@@ -186,11 +186,8 @@ def test_each_method_gets_only_its_own_parameters() -> None:
     import yaml
 
     from descloc.config import load_config
-    from descloc.localization.localizers import (
-        baseline_localize_options,
-        localize_options,
-        localize_params,
-    )
+    from descloc.localization.localizers import baseline_localize_options, localize_options
+    from descloc.rule_params import localize_params
 
     repo = P(__file__).resolve().parents[2]
     cfg = load_config(yaml.safe_load((repo / "config/datasets.yaml").read_text()), base_dir=repo)

@@ -22,15 +22,15 @@ def test_run_stereo_backends(tmp_path: Path) -> None:
 def test_cuda_available_needs_a_cuda_build_and_a_device(monkeypatch) -> None:
     """A CUDA build of pycolmap (pycolmap-cuda12) imports on a machine without a GPU: there
     backend auto must still choose the CPU."""
-    from descloc.mvs import backend
+    from descloc.mvs import cuda
 
     monkeypatch.setattr(pycolmap, "has_cuda", True, raising=False)
     monkeypatch.setattr(pycolmap, "get_num_cuda_devices", lambda: 0, raising=False)
-    assert not backend.cuda_available()
-    assert not backend.uses_cuda("auto", backend.cuda_available())
-    assert backend.uses_cuda("cuda", backend.cuda_available())  # asked for: COLMAP refuses
+    assert not cuda.cuda_available()
+    assert not cuda.uses_cuda("auto", cuda.cuda_available())
+    assert cuda.uses_cuda("cuda", cuda.cuda_available())  # asked for: COLMAP refuses
     monkeypatch.setattr(pycolmap, "get_num_cuda_devices", lambda: 1, raising=False)
-    assert backend.cuda_available() and backend.uses_cuda("auto", True)
+    assert cuda.cuda_available() and cuda.uses_cuda("auto", True)
     monkeypatch.setattr(pycolmap, "has_cuda", False, raising=False)
-    assert not backend.cuda_available()
-    assert not backend.uses_cuda("auto", backend.cuda_available())
+    assert not cuda.cuda_available()
+    assert not cuda.uses_cuda("auto", cuda.cuda_available())

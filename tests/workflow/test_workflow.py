@@ -13,7 +13,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
-from fixtures.workflow_helpers import REPO, image_folder, snakemake, write_user_config
+from fixtures.workflow_helpers import (
+    REPO,
+    image_folder,
+    job_inputs,
+    job_stats,
+    snakemake,
+    write_user_config,
+)
 
 from descloc.datasets.base import images_in
 
@@ -48,16 +55,6 @@ def test_fresh_clone_plans_the_real_scenes_from_their_public_downloads(tmp_path)
     assert "rule ingest:" in out and "no_shared" not in out  # nothing read from data_root
 
 
-def _planned(proc: subprocess.CompletedProcess[str]) -> dict[str, int]:
-    """The job counts per rule of a ``snakemake -n --quiet rules`` plan."""
-    counts: dict[str, int] = {}
-    for line in (proc.stdout + proc.stderr).splitlines():
-        parts = line.split()
-        if len(parts) == 2 and parts[1].isdigit() and parts[0] not in ("total", "job"):
-            counts[parts[0]] = int(parts[1])
-    return counts
-
-
 @pytest.mark.parametrize(
     ("target", "dataset"), [("table3", "shopfacade"), ("table1", "southbuilding")]
 )
@@ -65,16 +62,13 @@ def test_one_paper_table_plans_only_its_dataset(tmp_path, target, dataset):
     """The paper's tables 1-7 are one dataset each: results/paper/table{n}.csv plans that
     dataset's jobs and downloads nothing else (tables 1 and 3: South Building, Shop Facade)."""
     cfg, work = write_user_config(tmp_path, {}), tmp_path / "work"
-    proc = snakemake("-n", "--quiet", "rules", "--forceall", f"results/paper/{target}.csv",
-                     configfile=cfg, workdir=work)  # fmt: skip
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out
-    jobs = _planned(proc)
-    assert jobs["download"] == 1 and jobs["ingest"] == 1 and jobs["evaluate"] == 1, jobs
-    assert jobs["paper_table"] == 1 and "paper_table8" not in jobs, jobs
     proc = snakemake("-n", "--forceall", f"results/paper/{target}.csv", configfile=cfg,
                      workdir=work)  # fmt: skip
     out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    jobs = job_stats(out)
+    assert jobs["download"] == 1 and jobs["ingest"] == 1 and jobs["evaluate"] == 1, jobs
+    assert jobs["paper_table"] == 1 and "paper_table8" not in jobs, jobs
     planned = set(re.findall(r"results/([a-z0-9_]+)/", out)) - {"paper"}
     assert planned == {dataset}, planned
 
@@ -85,8 +79,8 @@ def test_all_tables_builds_the_selected_paper_datasets(tmp_path):
     cfg, work = write_user_config(tmp_path, {}), tmp_path / "work"
     proc = snakemake("-n", "--quiet", "rules", "--forceall", "all_tables", configfile=cfg,
                      workdir=work)  # fmt: skip
-    jobs = _planned(proc)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    jobs = job_stats(proc.stdout + proc.stderr)
     assert jobs["download"] == 7 and jobs["paper_table"] == 7 and jobs["paper_table8"] == 1
     proc = snakemake("-n", "--forceall", "all_tables", "--config",
                      "paper_datasets=[shopfacade,heads]", configfile=cfg, workdir=work)  # fmt: skip
@@ -186,11 +180,42 @@ def test_folder_dataset_with_bad_image_reports_dataset_and_step(tmp_path):
     assert "Traceback" not in log
 
 
-@pytest.mark.parametrize("target", ["all", "all_datasets"])
-def test_targets_exist(target):
+@pytest.fixture(scope="module")
+def target_rules() -> list[str]:
+    """The workflow's target rules, as ``snakemake --list-target-rules`` lists them."""
     proc = snakemake("--list-target-rules")
-    assert proc.returncode == 0
-    assert target in proc.stdout
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.split()
+
+
+@pytest.mark.parametrize("target", ["all", "all_datasets"])
+def test_targets_exist(target_rules, target):
+    assert target in target_rules
+
+
+# what parsing the workflow may not import: every snakemake command parses it (a dry run,
+# each SLURM job's own start), and these take seconds to load (scipy.stats, numba's kernels)
+HEAVY = ("numba", "open3d", "scipy", "sklearn", "cv2", "matplotlib", "faiss", "plotly",
+         "laspy", "pye57")  # fmt: skip
+
+
+def test_parsing_the_workflow_imports_nothing_heavy():
+    """The Snakefile's own imports (workflow/rules/common.smk) stay light: a dry run loads
+    none of the libraries the steps compute with."""
+    code = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('MODULES', *sorted({m.split('.')[0] for m in "
+        "sys.modules})))\n"
+        "from snakemake.cli import main\n"
+        "main()\n"
+    )
+    cmd = [sys.executable, "-c", code, "-n", "--cores", "1", "--", "all"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (line,) = [ln for ln in proc.stdout.splitlines() if ln.startswith("MODULES ")]
+    loaded = set(line.split()[1:])
+    assert "descloc" in loaded and "snakemake" in loaded  # it did parse the workflow
+    assert not loaded & set(HEAVY), sorted(loaded & set(HEAVY))
 
 
 def _zip_folder(folder: Path, archive: Path, top: str) -> Path:
@@ -287,24 +312,30 @@ READS = {
 }  # fmt: skip
 
 
-def test_every_file_a_step_reads_is_a_declared_input(tmp_path):
-    proc = snakemake(
-        "-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
-        str(REPO / "config/ci.yaml"), "--directory", str(tmp_path), "--",
-        "results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
-        "results/synthetic_ci/plots/top_view.png", "results/synthetic_ci/plots/view.html",
-        "results/synthetic_ci/plots/cumulative_errors.png",
-    )  # fmt: skip
+CI_TARGETS = ["results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
+              "results/synthetic_ci/plots/top_view.png", "results/synthetic_ci/plots/view.html",
+              "results/synthetic_ci/plots/cumulative_errors.png"]  # fmt: skip
+CI_CONFIG = ["--configfile", str(REPO / "config/datasets.yaml"), str(REPO / "config/ci.yaml")]
+
+
+def ci_plan(workdir: Path, *configfiles: Path) -> dict[str, list[set[str]]]:
+    """Every job's inputs in the plan (-n --forceall) of CI's reduced scene, all its targets,
+    with ``configfiles`` over config/ci.yaml."""
+    proc = snakemake("-n", "--forceall", *CI_CONFIG, *map(str, configfiles), "--directory",
+                     str(workdir), "--", *CI_TARGETS)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    inputs: dict[str, set[str]] = {}
-    rule = None
-    for line in proc.stdout.splitlines():
-        if line.startswith(("rule ", "localrule ")):
-            rule = line.split()[1].rstrip(":")
-        elif line.strip().startswith("input:") and rule:
-            inputs.setdefault(rule, set()).update(line.split(":", 1)[1].strip().split(", "))
+    return job_inputs(proc.stdout)
+
+
+@pytest.fixture(scope="module")
+def default_plan(tmp_path_factory) -> dict[str, list[set[str]]]:
+    """:func:`ci_plan` with the shipped settings: what three tests below read."""
+    return ci_plan(tmp_path_factory.mktemp("plan"))
+
+
+def test_every_file_a_step_reads_is_a_declared_input(default_plan):
     for rule, files in READS.items():
-        declared = inputs.get(rule, set())
+        declared = set().union(*default_plan.get(rule, [set()]))
         missing = [f for f in files if f"results/synthetic_ci/{f}" not in declared]
         assert not missing, (rule, missing)
 
@@ -323,7 +354,7 @@ def test_summary_of_a_missing_root_is_one_message(tmp_path):
     )
 
 
-def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
+def test_refine_switched_off_leaves_the_refined_method_out(tmp_path, default_plan):
     """refine.enabled false (a dataset's override): no refine_chunk jobs, and evaluate, plots,
     the figure and the 3D view read the two other methods only; switched on (the default),
     every one of them reads the refined poses."""
@@ -333,29 +364,16 @@ def test_refine_switched_off_leaves_the_refined_method_out(tmp_path):
             {"datasets": {"synthetic_ci": {"overrides": {"refine": {"enabled": False}}}}}
         )
     )
-    targets = ["results/synthetic_ci/table.csv", "results/synthetic_ci/plots/localization.png",
-               "results/synthetic_ci/plots/top_view.png",
-               "results/synthetic_ci/plots/view.html"]  # fmt: skip
-    base = ["-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
-            str(REPO / "config/ci.yaml")]  # fmt: skip
     refined = "results/synthetic_ci/localize/descriptor_matcher_refined/poses.csv"
-    for extra, want in (([str(off)], False), ([], True)):
-        proc = snakemake(*base, *extra, "--directory", str(tmp_path / "w"), "--", *targets)
-        assert proc.returncode == 0, proc.stderr
-        text = proc.stdout
-        assert ("rule refine_chunk:" in text) is want
-        reads: dict[str, str] = {}
-        rule = None
-        for line in text.splitlines():
-            if line.startswith(("rule ", "localrule ")):
-                rule = line.split()[1].rstrip(":")
-            elif line.strip().startswith("input:") and rule:
-                reads[rule] = line
+    for jobs, want in ((ci_plan(tmp_path / "w", off), False), (default_plan, True)):
+        assert ("refine_chunk" in jobs) is want
+        for rule in ("evaluate", "top_view", "localization_figure", "view3d", "cumulative_errors"):
+            assert len(jobs[rule]) == 1, rule
         for rule in ("evaluate", "top_view", "localization_figure", "view3d"):
-            assert (refined in reads[rule]) is want, (rule, want)
+            assert (refined in jobs[rule][0]) is want, (rule, want)
 
 
-def test_align_method_scan_keeps_the_ground_truth_out_of_the_model(tmp_path):
+def test_align_method_scan_keeps_the_ground_truth_out_of_the_model(tmp_path, default_plan):
     """align.method scan: rule sparse does not take gt_poses.csv, rule align_scan registers
     the MVS cloud to the scan, and every step after the dense stage reads align/model (the map
     from the scan); with the default, sparse reads the ground truth and align_scan is absent."""
@@ -366,22 +384,12 @@ def test_align_method_scan_keeps_the_ground_truth_out_of_the_model(tmp_path):
                 "align": {"method": "scan"}, "dense": {"map_source": "scanner"}}}}}
         )
     )  # fmt: skip
-    base = ["-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
-            str(REPO / "config/ci.yaml")]  # fmt: skip
-    for extra, want in (([str(scan)], True), ([], False)):
-        proc = snakemake(*base, *extra, "--directory", str(tmp_path / "w"), "--",
-                         "results/synthetic_ci/table.csv")  # fmt: skip
-        assert proc.returncode == 0, proc.stderr
-        reads: dict[str, str] = {}
-        rule = None
-        for line in proc.stdout.splitlines():
-            if line.startswith(("rule ", "localrule ")):
-                rule = line.split()[1].rstrip(":")
-            elif line.strip().startswith("input:") and rule:
-                reads[rule] = line
-        assert ("align_scan" in reads) is want
-        assert ("results/synthetic_ci/dataset/gt_poses.csv" in reads["sparse"]) is not want
+    gt = "results/synthetic_ci/dataset/gt_poses.csv"
+    for jobs, want in ((ci_plan(tmp_path / "w", scan), True), (default_plan, False)):
+        assert ("align_scan" in jobs) is want
+        (sparse,) = jobs["sparse"]
+        assert (gt in sparse) is not want
         model = "results/synthetic_ci/align/model" if want else "results/synthetic_ci/sparse/model"
         for rule in ("train_pairs", "baseline_index", "localize_chunk", "refine_chunk"):
-            assert model in reads[rule], (rule, want)
-        assert "results/synthetic_ci/dataset/gt_poses.csv" in reads["evaluate"]  # evaluation
+            assert jobs[rule] and all(model in job for job in jobs[rule]), (rule, want)
+        assert gt in jobs["evaluate"][0]  # evaluation

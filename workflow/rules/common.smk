@@ -11,11 +11,9 @@ sys.path.insert(
 from descloc import scheduling
 from descloc.config import ConfigError, load_config, missing_source
 from descloc.evaluation import paper_numbers
-from descloc.localization.localizers import localize_params
-from descloc.mvs.backend import cuda_available
-from descloc.mvs.dense import DENSE_MVS_KEYS
+from descloc.mvs.cuda import cuda_available
 from descloc.paths import LOCALIZERS, METHODS, REFINED, DatasetPaths
-from descloc.pointcloud.map_cloud import DENSE_MAP_KEYS
+from descloc.rule_params import DENSE_MAP_KEYS, DENSE_MVS_KEYS, localize_params
 
 try:
     CFG = load_config(

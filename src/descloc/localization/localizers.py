@@ -20,7 +20,6 @@ from descloc.datasets.base import Camera
 from descloc.errors import InputError
 from descloc.localization.results import QueryResult
 from descloc.localization.robust import PoseOptions, estimate_pose
-from descloc.paths import LOCALIZERS
 from descloc.sfm.incremental import SparseOptions
 from descloc.sfm.sift import Features2D, SiftExtractor
 
@@ -269,25 +268,6 @@ def localize_files(
             report(r)
         out.append(r)
     return out
-
-
-# the keys of the config sections each localization rule reads (a change of the others
-# does not re-run it): both methods extract the query's SIFT as the sparse stage does
-SIFT_KEYS = ("max_image_size", "max_num_features")
-
-
-def localize_params(params: Mapping[str, Any], method: str) -> dict[str, Any]:
-    """What the localize_chunk job of ``method`` reads of a dataset's ``params``: the SIFT
-    settings of section sparse and, of section localize, the baseline's subsection for the
-    SfM baseline and everything else (but the chunk count) for the Descriptor-Matcher."""
-    if method not in LOCALIZERS:
-        raise ValueError(f"Unknown localization method: {method!r} (one of {LOCALIZERS})")
-    lo = {k: v for k, v in params["localize"].items() if k != "chunks"}
-    if method == "sfm_baseline":
-        lo = {"baseline": lo["baseline"]}
-    else:
-        lo.pop("baseline")
-    return {"sparse": {k: params["sparse"][k] for k in SIFT_KEYS}, "localize": lo}
 
 
 def sift_options(

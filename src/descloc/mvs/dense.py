@@ -18,8 +18,9 @@ import numpy as np
 import pycolmap
 
 from descloc.errors import MissingInputError
-from descloc.mvs.backend import cuda_available, run_stereo, uses_cuda
+from descloc.mvs.backend import run_stereo
 from descloc.mvs.cpu_stereo import CpuStereoOptions
+from descloc.mvs.cuda import cuda_available, uses_cuda
 from descloc.mvs.fusion import fuse
 from descloc.utils.io import write_json, write_text
 
@@ -242,11 +243,6 @@ def reconstruct_dense(
         t2 - t1,
     )
     return report
-
-
-# the keys of the config section dense that its rule dense_mvs reads (a change of the others
-# does not re-run it; those of the rule dense_map: descloc.pointcloud.map_cloud.DENSE_MAP_KEYS)
-DENSE_MVS_KEYS = ("backend", "mode", "max_image_size", "fusion", "stereo")
 
 
 def dense_options(params: Mapping[str, Any], *, threads: int) -> DenseOptions:

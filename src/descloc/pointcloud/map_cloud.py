@@ -21,10 +21,6 @@ from descloc.pointcloud.formats import read_point_cloud, write_ply
 
 logger = logging.getLogger(__name__)
 
-# the keys of the config section dense that the rule dense_map reads (a change of the others
-# does not re-run it; those of the rule dense_mvs: descloc.mvs.dense.DENSE_MVS_KEYS)
-DENSE_MAP_KEYS = ("map_source", "sor_neighbors", "sor_std_ratio")
-
 
 @dataclass(kw_only=True)
 class MapOptions:

@@ -43,7 +43,7 @@ def main(
     ``cameras`` where ``meta`` says the dataset has them, else from the SfM ``model``.
     Writes ``chunk`` (the poses with timings and reasons) and ``inliers`` (the registered
     queries' inlier matches). Options: ``dataset``, ``method``, ``chunk``, ``chunks``,
-    ``seed`` and what :func:`~descloc.localization.localizers.localize_params` gives."""
+    ``seed`` and what :func:`~descloc.rule_params.localize_params` gives."""
     method, k, n = options["method"], int(options["chunk"]), int(options["chunks"])
     with job_logging(log, step=f"localize {method} {k}", dataset=options["dataset"]):
         seed = int(options["seed"])
