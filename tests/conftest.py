@@ -98,24 +98,38 @@ def server(tmp_path: Path) -> Iterator[tuple[Path, str]]:
 OFFICIAL_SPLIT = split_config("official")
 
 
-@pytest.fixture(scope="session")
-def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A reduced synthetic scene (24 train + 4 query images), ingested; its scene folder is
-    the sibling ``scene``."""
+def _reduced_scene(root: Path, **changed: float) -> Path:
+    """The reduced synthetic scene (24 train + 4 query images, a 200,000-point scan), with the
+    SceneOptions ``changed``, rendered into ``root/scene`` and ingested into ``root/dataset``,
+    which is returned."""
     from descloc.steps import ingest
     from descloc.synthetic.scene import SceneOptions, generate_scene
 
-    root = tmp_path_factory.mktemp("small_synthetic")
-    scene = generate_scene(
-        root / "scene", SceneOptions(n_train=24, n_query=4, scanner_points=200_000)
-    )
-    options = {"format": "synthetic", "split": OFFICIAL_SPLIT, "link_images": False}
+    options = SceneOptions(**{"n_train": 24, "n_query": 4, "scanner_points": 200_000, **changed})
+    scene = generate_scene(root / "scene", options, threads=2)
+    ingest_options = {"format": "synthetic", "split": OFFICIAL_SPLIT, "link_images": False}
     return ingest.main(
-        {"dataset": "small", "seed": 0, "scanner": None, **options},
+        {"dataset": "small", "seed": 0, "scanner": None, **ingest_options},
         source=scene,
         root=scene,
         **normalized_outputs(root / "dataset"),
     ).parent
+
+
+@pytest.fixture(scope="session")
+def small_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A reduced synthetic scene (24 train + 4 query images at 640x480), ingested; its scene
+    folder is the sibling ``scene``. The accuracy checks of the chain run on it."""
+    return _reduced_scene(tmp_path_factory.mktemp("small_synthetic"))
+
+
+@pytest.fixture(scope="session")
+def small_synthetic_320(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same reduced scene at 320x240 (and a 20,000-point scan), ingested: for the sparse
+    stage's own behaviour, where it registers every image as at 640x480, in a third of the
+    time (docs/development.md, the suite's timings)."""
+    size = {"width": 320, "height": 240, "focal": 262.5, "scanner_points": 20_000}
+    return _reduced_scene(tmp_path_factory.mktemp("small_synthetic_320"), **size)
 
 
 @pytest.fixture(scope="session")
@@ -132,3 +146,43 @@ def small_sparse(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory
         threads=2,
     )
     return out
+
+
+# the dense runs that several test modules read (fixtures/mvs_scene.py builds them)
+
+
+@pytest.fixture(scope="session")
+def street_mvs(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The dense stage itself (COLMAP's undistortion, the CPU stereo, COLMAP's fusion) on the
+    street corner at 480x360 with its exact sparse model: the stereo's and the fusion's tests
+    read the same run."""
+    from fixtures.mvs_scene import street_dense
+
+    return street_dense(tmp_path_factory.mktemp("mvs"))
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The tiny scene (8 views at 160x120) with its exact sparse model, for the dense stage's
+    and the map stage's tests."""
+    from fixtures.mvs_scene import tiny_scene
+
+    return tiny_scene(tmp_path_factory.mktemp("tiny_dense"))
+
+
+@pytest.fixture(scope="session")
+def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """One paper-mode dense run of :func:`tiny` (its folder and report)."""
+    from fixtures.mvs_scene import tiny_paper_run
+
+    return tiny_paper_run(tiny, tmp_path_factory.mktemp("paper_run"))
+
+
+@pytest.fixture(scope="session")
+def scan_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The synthetic scene at its default resolution and 1,000,000-point scan, with 2 train and
+    3 query images: what the refinement's tests render and match against."""
+    from descloc.synthetic.scene import SceneOptions, generate_scene
+
+    root = tmp_path_factory.mktemp("scan_scene") / "scene"
+    return generate_scene(root, SceneOptions(n_train=2, n_query=3), threads=2)

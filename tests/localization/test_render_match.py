@@ -56,7 +56,7 @@ def test_depth_at_is_bilinear_and_refuses_edges_and_holes() -> None:
 
 
 @pytest.mark.slow
-def test_refinement_on_the_synthetic_scene(tmp_path) -> None:
+def test_refinement_on_the_synthetic_scene(scan_scene) -> None:
     """On the synthetic scene's coloured 1M-point scan (spacing h about 1.8 cm): a pose 4 cm
     and 1 degree off is refined to within half the spacing and 0.1 degree; a pose 2 m and
     5 degrees off is rejected by the verification, with the reason; the true pose passes."""
@@ -67,10 +67,9 @@ def test_refinement_on_the_synthetic_scene(tmp_path) -> None:
     from descloc.localization.render_match import RenderMatcher, RenderMatchOptions, read_grey
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud
-    from descloc.synthetic.scene import SceneOptions, generate_scene
     from descloc.utils.geometry import Pose, rotation_error_deg
 
-    root = generate_scene(tmp_path / "scene", SceneOptions(n_train=2, n_query=3))
+    root = scan_scene
     cloud = read_point_cloud(root / "scanner.ply")
     spacing = median_spacing(cloud.points)
     rng = np.random.default_rng(0)

@@ -8,16 +8,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pycolmap
-import pytest
-from fixtures.mvs_scene import once_per_session, street_dense
 
 from descloc.mvs.colmap_io import read_array
 from descloc.mvs.views import workspace_views
-
-
-@pytest.fixture(scope="module")
-def dense(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return once_per_session("mvs", tmp_path_factory, street_dense)
 
 
 def _gt_depth(scene: Path, name: str) -> np.ndarray:
@@ -59,11 +52,11 @@ def _gt_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return n
 
 
-def test_stereo_writes_every_map(dense: dict) -> None:
-    ws = dense["workspace"]
+def test_stereo_writes_every_map(street_mvs: dict) -> None:
+    ws = street_mvs["workspace"]
     rec = pycolmap.Reconstruction(str(ws / "sparse"))
     expected = {rec.image(i).name for i in rec.reg_image_ids()}
-    assert set(dense["names"]) == expected
+    assert set(street_mvs["names"]) == expected
     for name in expected:
         cam = rec.camera(rec.find_image_with_name(name).camera_id)
         for kind in ("photometric", "geometric"):
@@ -74,14 +67,14 @@ def test_stereo_writes_every_map(dense: dict) -> None:
             assert np.all(np.isfinite(d)) and np.all(d >= 0)
 
 
-def test_depth_maps_match_ground_truth(dense: dict) -> None:
+def test_depth_maps_match_ground_truth(street_mvs: dict) -> None:
     """Geometric maps: median relative error below 0.3% (2.4 cm at the facades' 8 m; a 0.1
     pixel matching error at these baselines is 0.05-0.2%, a map of wrong matches is > 1%),
     under 2% of pixels off by more than 5%, and a third of the pixels with ground truth
     covered on average (the views at the ends of the path share little)."""
-    scene, ws = dense["scene"], dense["workspace"]
+    scene, ws = street_mvs["scene"], street_mvs["workspace"]
     fractions, medians, gross = [], [], []
-    for name in dense["names"]:
+    for name in street_mvs["names"]:
         gt = _gt_depth(scene, name)
         d = read_array(ws / "stereo" / "depth_maps" / f"{name}.geometric.bin")
         both = (d > 0) & (gt > 0)
@@ -99,8 +92,8 @@ def test_depth_maps_match_ground_truth(dense: dict) -> None:
     assert np.mean(gross) < 0.02, gross
 
 
-def test_normals_point_towards_the_camera(dense: dict) -> None:
-    ws = dense["workspace"]
+def test_normals_point_towards_the_camera(street_mvs: dict) -> None:
+    ws = street_mvs["workspace"]
     rec = pycolmap.Reconstruction(str(ws / "sparse"))
     angles = []
     for view in workspace_views(rec):
@@ -117,7 +110,7 @@ def test_normals_point_towards_the_camera(dense: dict) -> None:
             [Kinv[0, 0] * u + Kinv[0, 2], Kinv[1, 1] * v + Kinv[1, 2], np.ones_like(d)], -1
         )[valid]
         assert np.all((nv * rays).sum(1) < 0)  # towards the camera
-        gt = _gt_normals(_gt_depth(dense["scene"], view.name), view.K)[valid]
+        gt = _gt_normals(_gt_depth(street_mvs["scene"], view.name), view.K)[valid]
         ok = np.isfinite(gt).all(1)
         cos = np.clip((gt[ok] * nv[ok]).sum(1), -1, 1)
         angles.append(np.degrees(np.arccos(cos)))

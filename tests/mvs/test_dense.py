@@ -12,28 +12,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pycolmap
-import pytest
 from fixtures.mvs_scene import (
-    once_per_session,
     run_tiny,
     tiny_options,
-    tiny_paper_run,
-    tiny_scene,
 )
 
 from descloc.mvs.colmap_io import read_array
 from descloc.mvs.dense import STEREO_STAMP, WORKSPACE_STAMP, reconstruct_dense
 from descloc.pointcloud.formats import read_point_cloud
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return once_per_session("tiny_dense", tmp_path_factory, tiny_scene)
-
-
-@pytest.fixture(scope="module")
-def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return once_per_session("paper_run", tmp_path_factory, lambda out: tiny_paper_run(tiny, out))
 
 
 def _workspace_images(ws: Path) -> list[str]:

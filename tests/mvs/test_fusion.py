@@ -14,19 +14,12 @@ from fixtures.mvs_scene import (
     cloud_metrics,
     distances_to,
     mesh_distances,
-    once_per_session,
     read_points,
-    street_dense,
 )
 
 from descloc.mvs.colmap_io import read_array
 from descloc.mvs.fusion import read_fused_visibility, read_visibility
 from descloc.mvs.views import workspace_views
-
-
-@pytest.fixture(scope="module")
-def dense(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return once_per_session("mvs", tmp_path_factory, street_dense)
 
 
 def test_read_visibility(tmp_path: Path) -> None:
@@ -52,10 +45,10 @@ def test_distances_to_hand_computed() -> None:
         distances_to(np.zeros((2, 6)), reference)
 
 
-def test_fused_cloud_is_accurate(dense: dict) -> None:
+def test_fused_cloud_is_accurate(street_mvs: dict) -> None:
     """Median distance to the scanner cloud near its own sampling limit (200k points on
     ~1500 m2: nearest-neighbour spacing about 4 cm) and to the true surfaces below 1 cm."""
-    scene, fused = dense["scene"], dense["fused"]
+    scene, fused = street_mvs["scene"], street_mvs["fused"]
     assert Path(f"{fused}.vis").is_file()
     points = read_points(fused)
     assert len(points) > 20_000
@@ -82,12 +75,12 @@ def _agreement(point: np.ndarray, view, depth: np.ndarray) -> tuple[bool, bool]:
     return True, bool(np.any(np.abs(patch - x[2]) < 0.02 * x[2]))
 
 
-def test_fused_visibility_names_images_that_see_the_point(dense: dict) -> None:
+def test_fused_visibility_names_images_that_see_the_point(street_mvs: dict) -> None:
     """The files the dense stage writes (fused.ply.vis and fused.ply.images.txt) read by the
     map stage's reader name the images that see each point: the .vis indices are positions
     in the workspace model's registered images (as read from disk: by image id), which the
     fixture makes differ from the name order."""
-    ws, fused = dense["workspace"], dense["fused"]
+    ws, fused = street_mvs["workspace"], street_mvs["fused"]
     vis = read_fused_visibility(Path(f"{fused}.vis"), Path(f"{fused}.images.txt"))
     points = read_points(fused)
     assert len(vis) == len(points)
@@ -116,14 +109,14 @@ def test_fused_visibility_names_images_that_see_the_point(dense: dict) -> None:
     assert wrong_agree < 0.8 * total
 
 
-def test_fusion_reconstruction_has_no_tracks(dense: dict, tmp_path: Path) -> None:
+def test_fusion_reconstruction_has_no_tracks(street_mvs: dict, tmp_path: Path) -> None:
     """pycolmap.stereo_fusion's returned model holds the fused points without tracks: the
     .vis file is the only record of which images made a point."""
     options = pycolmap.StereoFusionOptions()
     options.min_num_pixels = 3
     rec = pycolmap.stereo_fusion(
         output_path=str(tmp_path / "f.ply"),
-        workspace_path=str(dense["workspace"]),
+        workspace_path=str(street_mvs["workspace"]),
         input_type="geometric",
         options=options,
         output_type="PLY",

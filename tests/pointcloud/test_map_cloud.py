@@ -9,22 +9,11 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 import pytest
-from fixtures.mvs_scene import once_per_session, tiny_paper_run, tiny_scene
 
 from descloc.errors import InputError
 from descloc.mvs.fusion import read_visibility
 from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply
 from descloc.pointcloud.map_cloud import MapOptions, build_map, scanner_cloud
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return once_per_session("tiny_dense", tmp_path_factory, tiny_scene)
-
-
-@pytest.fixture(scope="module")
-def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return once_per_session("paper_run", tmp_path_factory, lambda out: tiny_paper_run(tiny, out))
 
 
 def test_map_drops_the_points_only_queries_made(tiny: dict, paper_run: dict, tmp_path: Path):

@@ -49,7 +49,7 @@ def test_pair_list_is_colmaps_format(tmp_path: Path):
 
 
 def test_sparse_stage_reconstructs_from_retrieval_pairs(
-    small_synthetic: Path, tmp_path: Path, capfd: pytest.CaptureFixture
+    small_synthetic_320: Path, tmp_path: Path, capfd: pytest.CaptureFixture
 ):
     """matcher auto on the 28-image scene with exhaustive_max_images 20 is retrieval (here 8
     neighbours): far fewer pairs than the 378 of exhaustive matching, every image registered,
@@ -67,7 +67,7 @@ def test_sparse_stage_reconstructs_from_retrieval_pairs(
         },
     )
     report = sparse.main(
-        options, **dataset_inputs(small_synthetic), **sparse_outputs(out), threads=2
+        options, **dataset_inputs(small_synthetic_320), **sparse_outputs(out), threads=2
     )
     db = pycolmap.Database.open(out / "database.db")
     try:
@@ -79,7 +79,7 @@ def test_sparse_stage_reconstructs_from_retrieval_pairs(
     log = capfd.readouterr().err
     assert 1 <= log.count("Retriangulation and Global bundle adjustment") <= 6, log[-2000:]
     rec = pycolmap.Reconstruction(str(out / "model"))
-    gt = read_gt_poses(small_synthetic / "gt_poses.csv")
+    gt = read_gt_poses(small_synthetic_320 / "gt_poses.csv")
     errors = [np.linalg.norm(im.projection_center() - gt[im.name].center)
               for im in rec.images.values() if im.has_pose]  # fmt: skip
     assert np.median(errors) < 0.005 * 40.0  # as the exhaustive stage's test

@@ -18,15 +18,16 @@ from descloc.utils.geometry import Pose
 
 
 @pytest.mark.slow
-def test_refine_chunk_refines_rejects_and_passes_failures_on(tmp_path: Path) -> None:
+def test_refine_chunk_refines_rejects_and_passes_failures_on(
+    scan_scene: Path, tmp_path: Path
+) -> None:
     from descloc.datasets import get_reader
     from descloc.datasets.base import records_in
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud
     from descloc.steps import refine_chunk
-    from descloc.synthetic.scene import SceneOptions, generate_scene
 
-    root = generate_scene(tmp_path / "scene", SceneOptions(n_train=2, n_query=3))
+    root = scan_scene
     cloud = read_point_cloud(root / "scanner.ply")
     spacing = median_spacing(cloud.points)
     (tmp_path / "map.json").write_text(json.dumps({"median_spacing": spacing}))

@@ -1,5 +1,6 @@
-"""The sparse stage: SfM over train + query, unregistered images recorded, ground-truth
-alignment from the train centres, COLMAP frame kept where there is no ground truth."""
+"""The sparse stage, on the reduced scene at 320x240: SfM over train + query, unregistered
+images recorded, ground-truth alignment from the train centres, COLMAP frame kept where there
+is no ground truth."""
 
 from __future__ import annotations
 
@@ -23,10 +24,10 @@ def run_sparse(dataset: str, d: Path, out: Path) -> dict:
     return sparse.main(options, **dataset_inputs(d), **sparse_outputs(out), threads=2)
 
 
-def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Path) -> None:
+def test_sparse_stage_aligns_to_ground_truth(small_synthetic_320: Path, tmp_path: Path) -> None:
     # a corrupt image must be recorded as unregistered, not crash the stage
-    corrupt = small_synthetic.parent / "dataset_corrupt"
-    shutil.copytree(small_synthetic, corrupt)
+    corrupt = small_synthetic_320.parent / "dataset_corrupt"
+    shutil.copytree(small_synthetic_320, corrupt)
     bad = corrupt / "images" / "query" / "0001.jpg"
     bad.write_bytes(b"not a jpeg at all")
     out = tmp_path / "sparse"
@@ -56,11 +57,11 @@ def test_sparse_stage_aligns_to_ground_truth(small_synthetic: Path, tmp_path: Pa
     )
 
 
-def test_without_ground_truth_keeps_colmap_frame(small_synthetic: Path, tmp_path: Path) -> None:
+def test_without_ground_truth_keeps_colmap_frame(small_synthetic_320: Path, tmp_path: Path) -> None:
     """dataset.json decides: a gt_poses.csv (and cameras.csv) that the dataset says it does
     not have (e.g. left by another format's ingestion) is not used."""
     ds = tmp_path / "nogt"
-    shutil.copytree(small_synthetic, ds)
+    shutil.copytree(small_synthetic_320, ds)
     set_files(ds, gt_poses=False, cameras=False)
     out = tmp_path / "sparse"
     report = run_sparse("nogt", ds, out)

@@ -14,4 +14,4 @@ SMALL = SceneOptions(n_train=8, n_query=3, scanner_points=20_000)
 
 @pytest.fixture(scope="session")
 def scene_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return generate_scene(tmp_path_factory.mktemp("synthetic") / "scene", SMALL)
+    return generate_scene(tmp_path_factory.mktemp("synthetic") / "scene", SMALL, threads=2)

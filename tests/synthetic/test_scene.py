@@ -130,7 +130,7 @@ def test_sfm_registers_default_scene(tmp_path: Path) -> None:
     from descloc.sfm.incremental import SparseOptions, reconstruct_sparse
 
     t0 = time.perf_counter()
-    root = generate_scene(tmp_path / "scene", SceneOptions())
+    root = generate_scene(tmp_path / "scene", SceneOptions(), threads=2)
     t1 = time.perf_counter()
     records = read(root)
     assert len(records.images) == 90
