@@ -1,7 +1,8 @@
-"""Fault suite on CI's reduced synthetic scene (config/ci.yaml, deterministic setting on).
+"""Fault suite on one of CI's synthetic scenes (config/ci.yaml, deterministic setting on; by
+default synthetic_mini, the smallest scene the checks need).
 
-Given a finished reference run (``--reference``, the repository root after `.ci/run`'s
-reduced-scene run), it runs the same target again in a scratch folder and checks:
+Given a finished reference run of the dataset (``--reference``, the repository root after
+`.ci/run` has run it), it runs the same targets again in a scratch folder and checks:
 
 1. a SIGKILL of the whole run in the middle of the dense stage's stereo, then (after
    ``snakemake --unlock``) a rerun with ``--rerun-incomplete``, gives the reference run's
@@ -16,7 +17,7 @@ reduced-scene run), it runs the same target again in a scratch folder and checks
 
 Each check prints PASS or FAIL; the exit status is the number of failures. Usage:
 
-    python tools/fault_suite.py --reference . --work /tmp/fault_suite
+    python tools/fault_suite.py --reference . --work /tmp/fault_suite [--dataset synthetic_ci]
 """
 
 from __future__ import annotations
@@ -36,14 +37,9 @@ import pandas as pd
 from descloc.paths import METHODS
 
 REPO = Path(__file__).resolve().parents[1]
-DATASET = "synthetic_ci"
-TARGETS = [
-    f"results/{DATASET}/table.csv",
-    f"results/{DATASET}/plots/top_view.png",
-    f"results/{DATASET}/plots/localization.png",
-    f"results/{DATASET}/plots/cumulative_errors.png",
-    f"results/{DATASET}/plots/view.html",
-]
+DATASET = "synthetic_mini"  # --dataset
+TARGETS = ["table.csv", "plots/top_view.png", "plots/localization.png",
+           "plots/cumulative_errors.png", "plots/view.html"]  # fmt: skip
 # outputs that must be identical, byte for byte, between two deterministic runs
 IDENTICAL = [
     "errors.csv",
@@ -75,7 +71,7 @@ def snakemake_cmd(work: Path, *args: str, extra_config: Path | None = None) -> l
     return [
         sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"),
         "--directory", str(work), "--cores", "2", *args, "--configfile", *configs, "--",
-        *TARGETS,
+        *(f"results/{DATASET}/{t}" for t in TARGETS),
     ]  # fmt: skip
 
 
@@ -104,7 +100,7 @@ def jobs_of_dry_run(text: str) -> dict[str, int]:
     return jobs
 
 
-def kill_in_stereo(work: Path, log: Path, min_maps: int = 6, timeout: float = 3600) -> int:
+def kill_in_stereo(work: Path, log: Path, min_maps: int = 4, timeout: float = 3600) -> int:
     """Start the run; SIGKILL its whole process group once the stereo has written
     ``min_maps`` photometric depth maps (and not finished). Returns the maps written."""
     maps = work / "results" / DATASET / "dense" / "workspace" / "stereo" / "depth_maps"
@@ -121,17 +117,20 @@ def kill_in_stereo(work: Path, log: Path, min_maps: int = 6, timeout: float = 36
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
                 return n
-            time.sleep(0.2)
+            time.sleep(0.05)
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     raise RuntimeError(f"the run ended before the stereo wrote {min_maps} maps (see {log})")
 
 
 def main() -> int:
+    global DATASET
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--reference", type=Path, default=REPO, help="folder of a finished run")
     ap.add_argument("--work", type=Path, required=True, help="scratch folder (emptied first)")
+    ap.add_argument("--dataset", default=DATASET, help="a dataset of config/ci.yaml")
     args = ap.parse_args()
+    DATASET = args.dataset
     ref = args.reference.resolve() / "results" / DATASET
     work = args.work.resolve()
     if not (ref / "table.csv").is_file():
