@@ -186,3 +186,52 @@ def scan_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     root = tmp_path_factory.mktemp("scan_scene") / "scene"
     return generate_scene(root, SceneOptions(n_train=2, n_query=3), threads=2)
+
+
+# The expensive session fixtures (a rendering and a reconstruction each). A test that reads
+# one is slow. Under pytest-xdist (tools/test.sh: -n CORES --dist loadgroup) the tests that read
+# one run on one worker, so that it is built once; the others keep to their module (its
+# module-scoped fixtures); the groups with slow tests are handed out first.
+_SHARED = {"small_synthetic": "small", "small_sparse": "small", "small_synthetic_320": "small_320",
+           "street_mvs": "street", "tiny": "tiny", "paper_run": "tiny", "scan_scene": "scan",
+           "scene_dir": "scene_dir"}  # fmt: skip
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m selects on the markers
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    xdist = config.pluginmanager.hasplugin("xdist")
+    for item in items:
+        shared = sorted({_SHARED[f] for f in getattr(item, "fixturenames", ()) if f in _SHARED})
+        if shared:
+            item.add_marker(pytest.mark.slow)
+        if xdist:
+            item.add_marker(pytest.mark.xdist_group(shared[0] if shared else item.module.__name__))
+    if xdist:
+        slow = {i.get_closest_marker("xdist_group").args[0] for i in items
+                if i.get_closest_marker("slow")}  # fmt: skip
+        items.sort(key=lambda i: i.get_closest_marker("xdist_group").args[0] not in slow)
+
+
+# the slow marker plans the quick loop (-m "not slow") and the order above: a test that takes
+# longer than this without it is listed at the end of the run, to be marked
+UNMARKED_SLOW_S = 5.0
+_seconds: dict[str, float] = {}
+_unmarked: set[str] = set()
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.when in ("setup", "call"):
+        _seconds[report.nodeid] = _seconds.get(report.nodeid, 0.0) + report.duration
+        if "slow" not in report.keywords:
+            _unmarked.add(report.nodeid)
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    late = sorted(((s, n) for n, s in _seconds.items() if n in _unmarked and s > UNMARKED_SLOW_S),
+                  reverse=True)  # fmt: skip
+    if late:
+        terminalreporter.write_line(
+            f"tests that took over {UNMARKED_SLOW_S:g} s without the slow marker (mark them):"
+        )
+        for seconds, nodeid in late:
+            terminalreporter.write_line(f"  {seconds:6.1f} s  {nodeid}")

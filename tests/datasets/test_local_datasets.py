@@ -162,6 +162,7 @@ def test_herzjesu_cameras_upright_and_on_a_path(herzjesu):
     assert np.sum(turn > 25.0) <= 1
 
 
+@pytest.mark.slow
 def test_herzjesu_epipolar_geometry(herzjesu):
     for i in range(0, 25, 4):
         j = nearest_view(herzjesu, i)
@@ -224,6 +225,7 @@ def test_temple_cameras_on_a_ring_around_the_object(temple):
     assert np.linalg.norm(X - centre) < 0.05  # the axes meet at the object
 
 
+@pytest.mark.slow
 def test_temple_epipolar_geometry(temple):
     # every third view, including the ones the README says were turned by 180 degrees
     for i in range(0, 47, 3):

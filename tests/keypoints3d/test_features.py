@@ -28,6 +28,7 @@ def corner() -> PointCloud:
     return textured_corner()
 
 
+@pytest.mark.slow
 def test_lengths_follow_the_spacing_and_descriptors_are_scale_free(corner: PointCloud) -> None:
     a = compute_features3d(corner, Features3DOptions(sift_min_contrast=0.002))
     big = PointCloud(corner.points * 10.0, corner.colors)
@@ -48,6 +49,7 @@ def test_lengths_follow_the_spacing_and_descriptors_are_scale_free(corner: Point
     assert len(np.unique(a.points3D, axis=0)) == len(a)  # repeated levels are merged
 
 
+@pytest.mark.slow
 def test_absolute_units_and_a_smaller_scale_give_more_keypoints(corner: PointCloud) -> None:
     h = median_spacing(corner.points)
     rel = compute_features3d(corner, Features3DOptions(sift_min_scale=2.0))
@@ -81,6 +83,7 @@ def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path
     assert (back.points3D.max(axis=0) <= corner.points.max(axis=0) + 1e-3).all()
 
 
+@pytest.mark.slow
 def test_the_steps_threads_split_kdtree_queries_without_changing_a_bit(
     corner: PointCloud, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

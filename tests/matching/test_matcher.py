@@ -23,6 +23,7 @@ from descloc.matching.matcher import (
 SMALL_GRID = {"n_estimators": [16], "max_depth": [8, 12], "min_samples_leaf": [2]}
 
 
+@pytest.mark.slow
 def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
     d3, pairs, sift = toy_pairs()
     options = MatcherOptions(grid=SMALL_GRID, shortlist_fit_pairs=2000, seed=1)
@@ -76,6 +77,7 @@ def test_a_matcher_of_an_older_format_is_refused_by_name(tmp_path: Path) -> None
         load_matcher(path, np.zeros((10, 32), np.float32))
 
 
+@pytest.mark.slow
 def test_training_is_seeded() -> None:
     d3, pairs, sift = toy_pairs(k=300)
     opts = MatcherOptions(grid={"n_estimators": [8], "max_depth": [6]}, shortlist_fit_pairs=500)
@@ -107,6 +109,7 @@ def test_bad_options_and_pairs() -> None:
         train_matcher(desc3d=d3, pairs=pairs, options=MatcherOptions(grid=SMALL_GRID))
 
 
+@pytest.mark.slow
 def test_queries_search_only_the_keypoints_it_was_trained_on(tmp_path: Path) -> None:
     """search_keypoints trained (the default): the shortlist holds only the 3D keypoints with
     a positive training pair (a scan's unphotographed keypoints only distract), and keeps
@@ -136,6 +139,7 @@ def test_queries_search_only_the_keypoints_it_was_trained_on(tmp_path: Path) -> 
     np.testing.assert_array_equal(every.searched, np.arange(600))
 
 
+@pytest.mark.slow
 def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
     """localize.prefilter_trees: each feature keeps its prefilter_keep best candidates by the
     first trees' partial score, and those are scored by the whole forest (their scores equal

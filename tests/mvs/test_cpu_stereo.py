@@ -8,9 +8,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pycolmap
+import pytest
 
 from descloc.mvs.colmap_io import read_array
 from descloc.mvs.views import workspace_views
+
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
 
 
 def _gt_depth(scene: Path, name: str) -> np.ndarray:

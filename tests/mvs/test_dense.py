@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pycolmap
+import pytest
 from fixtures.mvs_scene import (
     run_tiny,
     tiny_options,
@@ -20,6 +21,8 @@ from fixtures.mvs_scene import (
 from descloc.mvs.colmap_io import read_array
 from descloc.mvs.dense import STEREO_STAMP, WORKSPACE_STAMP, reconstruct_dense
 from descloc.pointcloud.formats import read_point_cloud
+
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
 
 
 def _workspace_images(ws: Path) -> list[str]:

@@ -48,6 +48,7 @@ def test_pair_list_is_colmaps_format(tmp_path: Path):
         write_pairs(tmp_path / "bad.txt", [("a b.jpg", "c.jpg")])
 
 
+@pytest.mark.slow
 def test_sparse_stage_reconstructs_from_retrieval_pairs(
     small_synthetic_320: Path, tmp_path: Path, capfd: pytest.CaptureFixture
 ):

@@ -17,6 +17,8 @@ from fixtures.options import step_options
 from descloc.datasets.base import read_gt_poses
 from descloc.steps import sparse
 
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
+
 
 def run_sparse(dataset: str, d: Path, out: Path) -> dict:
     """Rule sparse on dataset folder ``d`` into ``out`` (2048 SIFT features per image)."""

@@ -6,7 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+import pytest
 from fixtures.synthetic_files import mesh_raycaster, read_depth, read_poses, read_scanner
+
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
 
 
 def test_depth_agrees_with_mesh(scene_dir: Path) -> None:

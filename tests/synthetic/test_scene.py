@@ -98,6 +98,7 @@ def test_reader_missing_files(tmp_path: Path) -> None:
         read(tmp_path)
 
 
+@pytest.mark.slow
 def test_determinism(tmp_path: Path) -> None:
     """The same seed gives the same files, whatever the number of rendering threads."""
     a = generate_scene(tmp_path / "a", SceneOptions(seed=3, **TINY))
@@ -130,7 +131,8 @@ def test_sfm_registers_default_scene(tmp_path: Path) -> None:
     from descloc.sfm.incremental import SparseOptions, reconstruct_sparse
 
     t0 = time.perf_counter()
-    root = generate_scene(tmp_path / "scene", SceneOptions(), threads=2)
+    # the default scene's images (the scan, drawn from its own seed, is not SfM's input)
+    root = generate_scene(tmp_path / "scene", SceneOptions(scanner_points=20_000), threads=2)
     t1 = time.perf_counter()
     records = read(root)
     assert len(records.images) == 90

@@ -12,6 +12,8 @@ import pytest
 from fixtures.format_fixtures import ring_poses, write_middlebury, write_strecha
 from fixtures.workflow_helpers import snakemake, write_user_config
 
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
+
 K = np.array([[80.0, 0, 48], [0, 80.0, 32], [0, 0, 1]])
 
 

@@ -19,6 +19,8 @@ from fixtures.workflow_helpers import REPO, SNAKEMAKE, image_folder
 
 from descloc.pointcloud.formats import PointCloud, write_ply
 
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
+
 README = REPO / "README.md"
 BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 

@@ -19,6 +19,8 @@ from descloc.config import load_config, load_schema
 from descloc.evaluation.paper_numbers import PAPER_DATASETS
 from descloc.scheduling import planned_jobs
 
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
+
 CI = ["--configfile", str(REPO / "config/datasets.yaml"), str(REPO / "config/ci.yaml")]
 TARGET = "results/synthetic_ci/table.csv"
 MULTI_THREADED = ("sparse", "dense_mvs", "features3d", "train_matcher", "localize_chunk",

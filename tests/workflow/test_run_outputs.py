@@ -5,6 +5,7 @@ to table.csv's significant figures). CI runs the reduced synthetic scene end to 
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import subprocess
@@ -58,7 +59,8 @@ REFINED = sorted((REPO / "results").glob("*/localize/descriptor_matcher_refined/
 def test_refined_poses_extend_the_descriptor_matchers(path: Path) -> None:
     """The refined method reuses the Descriptor-Matcher's output: the same queries, registered
     only where the Descriptor-Matcher registered them, each taking longer by the refinement;
-    its rows in table_all.csv count what its poses.csv registered."""
+    its rows in table_all.csv count what its poses.csv registered (a dataset without ground
+    truth, e.g. a folder of photos, has no table)."""
     refined = pd.read_csv(path, dtype={"image": str}).set_index("image")
     dm = pd.read_csv(path.parents[1] / "descriptor_matcher" / "poses.csv", dtype={"image": str})
     dm = dm.set_index("image")
@@ -68,7 +70,12 @@ def test_refined_poses_extend_the_descriptor_matchers(path: Path) -> None:
     assert not (reg & ~dm_reg.reindex(refined.index)).any()
     longer = refined.seconds[reg] > dm.seconds.reindex(refined.index)[reg]
     assert longer.all()
-    table = pd.read_csv(path.parents[2] / "table_all.csv")
+    results = path.parents[2]
+    if not (results / "table_all.csv").is_file():  # only a dataset without ground truth
+        meta = json.loads((results / "dataset" / "dataset.json").read_text())
+        assert not meta["files"]["gt_poses"], f"{results} has ground truth but no table_all.csv"
+        return
+    table = pd.read_csv(results / "table_all.csv")
     rows = table[table.method == "descriptor_matcher_refined"].set_index("error")
     assert rows.loc["position", "registered"] == reg.sum()
     assert rows.loc["position", "queries"] == len(refined)

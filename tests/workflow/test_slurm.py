@@ -28,9 +28,13 @@ def _cluster_state() -> str:
 _STATE = _cluster_state()
 if _STATE and os.environ.get("DESCLOC_REQUIRE_SLURM"):  # CI, after tools/slurm_up.sh
     raise RuntimeError(f"DESCLOC_REQUIRE_SLURM is set but no SLURM cluster answers: {_STATE}")
-pytestmark = pytest.mark.skipif(
-    bool(_STATE), reason=f"no SLURM cluster answers ({_STATE}); bash tools/slurm_up.sh starts one"
-)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        bool(_STATE),
+        reason=f"no SLURM cluster answers ({_STATE}); bash tools/slurm_up.sh starts one",
+    ),
+]
 
 
 def run(work: Path, config: Path, *targets: str) -> subprocess.CompletedProcess[str]:

@@ -24,6 +24,8 @@ from fixtures.workflow_helpers import (
 
 from descloc.datasets.base import images_in
 
+pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
+
 
 def test_dry_run_lists_ingestion_of_every_dataset(data_root):
     # --forceall: list every job even where this checkout already has results
