@@ -199,7 +199,7 @@ _SHARED = {"small_synthetic": "small", "small_sparse": "small", "small_synthetic
 
 @pytest.hookimpl(tryfirst=True)  # before -m selects on the markers
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    xdist = config.pluginmanager.hasplugin("xdist")
+    xdist = bool(getattr(config.option, "numprocesses", None))  # -n N, not 0 or absent
     for item in items:
         shared = sorted({_SHARED[f] for f in getattr(item, "fixturenames", ()) if f in _SHARED})
         if shared:
