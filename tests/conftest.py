@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from fixtures.dataset_files import dataset_inputs, normalized_outputs, sparse_outputs
 from fixtures.options import split_config, step_options
+from fixtures.suite_plan import plan_items
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -188,28 +189,9 @@ def scan_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return generate_scene(root, SceneOptions(n_train=2, n_query=3), threads=2)
 
 
-# The expensive session fixtures (a rendering and a reconstruction each). A test that reads
-# one is slow. Under pytest-xdist (tools/test.sh: -n CORES --dist loadgroup) the tests that read
-# one run on one worker, so that it is built once; the others keep to their module (its
-# module-scoped fixtures); the groups with slow tests are handed out first.
-_SHARED = {"small_synthetic": "small", "small_sparse": "small", "small_synthetic_320": "small_320",
-           "street_mvs": "street", "tiny": "tiny", "paper_run": "tiny", "scan_scene": "scan",
-           "scene_dir": "scene_dir"}  # fmt: skip
-
-
 @pytest.hookimpl(tryfirst=True)  # before -m selects on the markers
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    xdist = bool(getattr(config.option, "numprocesses", None))  # -n N, not 0 or absent
-    for item in items:
-        shared = sorted({_SHARED[f] for f in getattr(item, "fixturenames", ()) if f in _SHARED})
-        if shared:
-            item.add_marker(pytest.mark.slow)
-        if xdist:
-            item.add_marker(pytest.mark.xdist_group(shared[0] if shared else item.module.__name__))
-    if xdist:
-        slow = {i.get_closest_marker("xdist_group").args[0] for i in items
-                if i.get_closest_marker("slow")}  # fmt: skip
-        items.sort(key=lambda i: i.get_closest_marker("xdist_group").args[0] not in slow)
+    plan_items(config, items)  # fixtures/suite_plan.py: the slow marker, xdist's groups
 
 
 # the slow marker plans the quick loop (-m "not slow") and the order above: a test that takes

@@ -1,16 +1,19 @@
-"""Check a workflow run made through profiles/slurm against SLURM's own accounting and
-against a local run of the same configuration.
+"""Check a workflow run made through profiles/slurm against SLURM's own accounting and,
+given one, against a local run of the same configuration.
 
     python tools/check_slurm_run.py --plan plan.txt --since 2026-12-15T10:00:00 \\
-        --results WORKDIR/results/synthetic_ci --reference results/synthetic_ci
+        --results WORKDIR/results/synthetic_mini [--reference results/synthetic_mini]
 
 ``--plan`` is the listing of ``snakemake -n --forceall --profile profiles/slurm ...`` for the
 same targets (what should have run). From ``sacct`` (jobs started since ``--since``) it
 checks that every planned job that is not a localrule ran as exactly one SLURM job (the
 plugin's comment ``rule_<rule>_wildcards_<values>`` names it), COMPLETED with exit code 0,
-allocated the planned threads and asked for the planned memory; that no other job ran; and
-that the run's tables and errors are byte for byte those of the local ``--reference``
-(the configuration must be deterministic). Exits 1 naming what differs.
+allocated the planned threads and asked for the planned memory; that no other job ran
+(so run it before other SLURM jobs start); that the run's tables and errors exist; and, with
+``--reference``, that they are byte for byte those of that local run (the configuration
+must be deterministic). CI gives no ``--reference``: its fault suite runs the same scene
+locally and compares every output with this run's (docs/development.md). Exits 1 naming
+what differs.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ def main() -> int:
     ap.add_argument("--plan", type=Path, required=True)
     ap.add_argument("--since", required=True, help="sacct -S: when the SLURM run started")
     ap.add_argument("--results", type=Path, required=True, help="results/<dataset> of the run")
-    ap.add_argument("--reference", type=Path, required=True, help="the local run's")
+    ap.add_argument("--reference", type=Path, help="results/<dataset> of a local run")
     args = ap.parse_args()
     problems: list[str] = []
 
@@ -78,7 +81,8 @@ def main() -> int:
     for key, rows in sorted(ran.items()):
         problems.append(f"unplanned SLURM jobs {key!r}: {[r['JobID'] for r in rows]}")
     for name in COMPARED:
-        a, b = args.results / name, args.reference / name
+        a = args.results / name
+        b = args.reference / name if args.reference else a
         if not a.is_file() or not b.is_file():
             problems.append(f"{name}: missing ({a} or {b})")
         elif a.read_bytes() != b.read_bytes():
@@ -90,8 +94,10 @@ def main() -> int:
     if problems:
         print("check_slurm_run: FAILED\n  " + "\n  ".join(problems), file=sys.stderr)
         return 1
+    compared = ("equal the local run's byte for byte" if args.reference
+                else "written (no local run given to compare)")  # fmt: skip
     print(f"check_slurm_run: each ran as one COMPLETED SLURM job with its planned CPUs and "
-          f"memory; {', '.join(COMPARED)} equal the local run's byte for byte")  # fmt: skip
+          f"memory; {', '.join(COMPARED)} {compared}")  # fmt: skip
     return 0
 
 

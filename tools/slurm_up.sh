@@ -151,6 +151,7 @@ for _ in $(seq 60); do
   case "$state" in down*|drain*) $SUDO scontrol update nodename="$NODE" state=resume 2>/dev/null || true;; esac
   sleep 1
 done
-[ "$(sinfo -h -n "$NODE" -o %T 2>/dev/null)" = "idle" ] || die "node $NODE is not idle: $(sinfo -h -N -o '%N %T %E' 2>&1)"
+[ "$(sinfo -h -n "$NODE" -o %T 2>/dev/null)" = "idle" ] \
+  || die "node $NODE is not idle: $(sinfo -h -N -o '%N %T %E' 2>&1); its jobs (a job recovered from an earlier cluster's state holds it until it ends; scancel it): $(squeue -h -o '%i %j %T %M' 2>&1 | tr '\n' ';')"
 sacct -n -X -S now >/dev/null 2>&1 || die "sacct does not answer"
 log "cluster $CLUSTER up: node $NODE idle ($CPUS CPUs, $MEM_MB MB), partition main, account $ACCOUNT"
