@@ -138,14 +138,14 @@ def test_sfm_registers_default_scene(tmp_path: Path) -> None:
     assert len(records.images) == 90
     names = [r.name for r in records.images]
     cameras = {r.name: r.camera for r in records.images if r.camera is not None}
-    # 2048 SIFT features per image rather than COLMAP's default 8192 keep the SfM short
-    # (timings in docs/performance.md)
+    # 1024 SIFT features per image rather than COLMAP's default 8192 keep the SfM short; 90/90
+    # register as with 2048 and 8192 (timings in docs/performance.md)
     rec = reconstruct_sparse(
         root / "images",
         tmp_path / "sfm",
         image_names=names,
         cameras=cameras,
-        options=SparseOptions(max_num_features=2048),
+        options=SparseOptions(max_num_features=1024),
     )
     t2 = time.perf_counter()
     registered = {img.name for img in rec.images.values() if img.has_pose}
