@@ -8,7 +8,7 @@ Given a finished reference run of the dataset (``--reference``, the repository r
    ``snakemake --unlock``) a rerun with ``--rerun-incomplete``, gives the reference run's
    outputs (errors.csv, the tables, the sparse model, the fused cloud and the map byte for
    byte; poses.csv but for its timing column); the rerun kept the depth maps the killed run
-   had written;
+   had written and read them (its job log's count), not computed them again;
 2. a second run of the finished target has nothing to do;
 3. changing a parameter of one stage re-runs that stage and those after it, and only those
    (a dry run for a mid-pipeline parameter, dense.sor_std_ratio), and a real run of a
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -155,6 +156,12 @@ def main() -> int:
         return len(failures)
     mvs = json.loads((res / "dense" / "mvs.json").read_text())
     check(mvs["maps"] == "resumed", "the rerun resumed the killed run's depth maps", mvs["maps"])
+    # ... and read them rather than computing them again (the stamp above says only that it
+    # could): the CPU stereo's summary in the rerun's job log counts the maps it read
+    log = (work / "logs" / "dense_mvs" / f"{DATASET}.log").read_text()
+    read = [int(k) for k in re.findall(r"cpu stereo: \d+ images \((\d+) resumed from disk\)", log)]
+    check(bool(read) and read[-1] >= n, f"the rerun read the {n} maps the killed run wrote",
+          f"the CPU stereo's summaries say {read} maps read from disk")  # fmt: skip
     for rel in IDENTICAL:
         same = (res / rel).read_bytes() == (ref / rel).read_bytes()
         check(same, f"{rel} is identical to the uninterrupted run's")
