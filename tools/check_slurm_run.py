@@ -82,10 +82,10 @@ def main() -> int:
         problems.append(f"unplanned SLURM jobs {key!r}: {[r['JobID'] for r in rows]}")
     for name in COMPARED:
         a = args.results / name
-        b = args.reference / name if args.reference else a
-        if not a.is_file() or not b.is_file():
-            problems.append(f"{name}: missing ({a} or {b})")
-        elif a.read_bytes() != b.read_bytes():
+        b = args.reference / name if args.reference else None
+        if not a.is_file() or (b is not None and not b.is_file()):
+            problems.append(f"{name}: missing ({a}" + (f" or {b})" if b else ")"))
+        elif b is not None and a.read_bytes() != b.read_bytes():
             problems.append(f"{name}: the SLURM run's differs from the local run's ({a}, {b})")
 
     n_jobs = len(want)
