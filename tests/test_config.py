@@ -273,3 +273,113 @@ def test_source_listing_sees_photos_added_not_new_mtimes(tmp_path):
     assert cfg.source_listing("mine") not in (first, second)
     (photos / "sub" / "c.jpg").unlink()
     assert cfg.source_listing("mine") == first
+
+
+NAN, INF = yaml.safe_load(".nan"), yaml.safe_load(".inf")  # as a YAML file gives them
+
+
+def _set(cfg: dict, dotted: str, value) -> None:
+    """``cfg[a][b][c] = value`` for ``dotted`` "a.b.c", making the mappings on the way."""
+    *path, last = dotted.split(".")
+    for key in path:
+        cfg = cfg.setdefault(key, {})
+    cfg[last] = value
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("params.localize.pose.min_inlier_ratio", NAN),  # passes minimum/maximum
+        ("datasets.synthetic.overrides.localize.pose.min_coverage", NAN),
+        ("datasets.herzjesu25.overrides.align.scan_min_fitness", NAN),
+        ("params.align.scan_max_ambiguity", NAN),
+        ("params.resources.ingest.mem_mb_per_image", INF),  # no maximum
+        ("datasets.templering.overrides.refine.splat_scale", -INF),
+        ("params.align.max_error", INF),
+        ("datasets.templering.split.fraction", NAN),
+    ],
+)
+def test_a_number_that_is_not_finite_is_refused_naming_its_key(shipped, key, value):
+    """.nan passes every minimum and maximum of the schema and .inf every minimum: each is
+    refused when the configuration is loaded, in params and in every dataset's overrides."""
+    _set(shipped, key, value)
+    with pytest.raises(ConfigError) as err:
+        load_config(shipped, base_dir=REPO)
+    msg = str(err.value)
+    assert f"{key}: {value} is not a finite number" in msg, msg
+    assert "\n" not in msg
+
+
+def test_a_non_finite_number_in_a_list_is_refused_naming_its_index(shipped):
+    start = {"scale": 1.0, "rotation_wxyz": [1.0, 0.0, NAN, 0.0], "translation": [0, 0, 0]}
+    shipped["params"] = {"align": {"scan_initial": start}}
+    with pytest.raises(ConfigError) as err:
+        load_config(shipped, base_dir=REPO)
+    assert "params.align.scan_initial.rotation_wxyz.2: nan is not a finite number" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("where", "scan_initial", "needle"),
+    [
+        (
+            "params",
+            {"scale": 1.0, "rotation_wxyz": [1, 0, 0, 0], "translation": [0, 0, 0], "sclae": 2},
+            "unknown key params.align.scan_initial.sclae (known keys: model_points, "
+            "rotation_wxyz, scale, scan_points, translation)",
+        ),
+        (
+            "datasets.herzjesu25.overrides",
+            {"model_point": [[0, 0, 0]] * 3, "scan_points": [[0, 0, 0]] * 3},
+            "unknown key datasets.herzjesu25.overrides.align.scan_initial.model_point",
+        ),
+        (
+            "params",
+            {"scale": 1.0, "rotation_wxyz": [1, 0, 0, 0]},
+            "params.align.scan_initial: give scale, rotation_wxyz and translation, or "
+            "model_points and scan_points",
+        ),
+        (
+            "params",
+            {"scale": 1.0, "rotation_wxyz": [1, 0, 0], "translation": [0, 0, 0]},
+            "params.align.scan_initial.rotation_wxyz",
+        ),
+        (
+            "params",
+            {"scale": -1.0, "rotation_wxyz": [1, 0, 0, 0], "translation": [0, 0, 0]},
+            "params.align.scan_initial.scale",
+        ),
+        (
+            "params",
+            {"model_points": [[0, 0, 0], [1, 0, 0]], "scan_points": [[0, 0, 0], [1, 0, 0]]},
+            "params.align.scan_initial.model_points",
+        ),
+    ],
+)
+def test_a_bad_scan_initial_is_refused_at_parse_time(shipped, where, scan_initial, needle):
+    """Not after SfM and MVS, when rule align_scan reads it."""
+    _set(shipped, f"{where}.align.scan_initial", scan_initial)
+    with pytest.raises(ConfigError) as err:
+        load_config(shipped, base_dir=REPO)
+    assert needle in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "scan_initial",
+    [
+        None,
+        {"scale": 2.5, "rotation_wxyz": [1, 0, 0, 0], "translation": [0.5, 0, -1]},
+        {"model_points": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "scan_points": [[0, 0, 0], [2, 0, 0],
+                                                                             [0, 2, 0]]},
+    ],
+)  # fmt: skip
+def test_either_form_of_scan_initial_is_accepted(shipped, scan_initial):
+    _set(shipped, "datasets.herzjesu25.overrides.align.scan_initial", scan_initial)
+    cfg = load_config(shipped, base_dir=REPO)
+    assert cfg.params("herzjesu25")["align"]["scan_initial"] == scan_initial
+
+
+def test_a_negative_seed_is_refused_by_the_schema(shipped):
+    shipped["seed"] = -1
+    with pytest.raises(ConfigError) as err:
+        load_config(shipped, base_dir=REPO)
+    assert "seed: -1 is less than the minimum of 0" in str(err.value)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import math
 import os
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -63,6 +64,11 @@ def _describe(err: ValidationError, prefix: str = "") -> str:
         return f"unknown key {where}.{extra[0] if extra else '?'} (known keys: {known})"
     if err.validator == "oneOf" and where.endswith("source"):
         return f"{where}: give path, download (or both), or generate"
+    if err.validator == "oneOf" and where.endswith("scan_initial"):
+        return (
+            f"{where}: give scale, rotation_wxyz and translation, or model_points and "
+            "scan_points (not both forms)"
+        )
     if err.validator == "propertyNames":
         return f"{where}: invalid dataset name {err.instance!r} (use a-z, 0-9, _)"
     return f"{where}: {err.message}"
@@ -71,9 +77,31 @@ def _describe(err: ValidationError, prefix: str = "") -> str:
 def _validate(validator: Any, instance: Any, prefix: str, source: str) -> None:
     errors = sorted(validator.iter_errors(instance), key=lambda e: list(e.absolute_path))
     if errors:
-        # the deepest error is the most specific one
-        err = max(errors, key=lambda e: len(list(e.absolute_path)))
+        # the deepest error is the most specific one; at one depth, an unknown key (a typo)
+        err = max(
+            errors,
+            key=lambda e: (len(list(e.absolute_path)), e.validator == "additionalProperties"),
+        )
         raise ConfigError(f"Invalid configuration ({source}): {_describe(err, prefix)}")
+
+
+def _non_finite(value: Any, path: list[Any]) -> tuple[str, float] | None:
+    """The first float of ``value`` (mappings and lists walked in order) that is NaN or
+    infinite, as its dotted key and the value; None if every one is finite. The schema
+    cannot say it: NaN passes every minimum and maximum, infinity every minimum."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return _key(path), value
+    if isinstance(value, Mapping):
+        items: Iterator[tuple[Any, Any]] = iter(value.items())
+    elif isinstance(value, list | tuple):
+        items = enumerate(value)
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite(v, [*path, k])
+        if found is not None:
+            return found
+    return None
 
 
 def load_schema(path: Path = SCHEMA_PATH) -> dict[str, Any]:
@@ -274,6 +302,14 @@ def load_config(
     """Validate ``config`` (a dict, e.g. Snakemake's) against the schema and fill defaults."""
     schema = load_schema(schema_path)
     raw = copy.deepcopy(dict(config))
+    # every number, in params and in every dataset's overrides alike, must be finite
+    found = _non_finite(raw, [])
+    if found is not None:
+        key, value = found
+        raise ConfigError(
+            f"Invalid configuration ({source}): {key}: {value} is not a finite number "
+            "(.nan and .inf are not allowed; give a number)"
+        )
     _validate(_DefaultFilling(schema), raw, "", source)
     overrides_validator = Draft202012Validator(_strip_defaults(schema["$defs"]["params"]))
     for name, entry in raw["datasets"].items():

@@ -12,6 +12,7 @@ properties:
     description: Folder that local datasets' `source.path` is relative to (relative to the repository root).
   seed:
     type: integer
+    minimum: 0
     default: 0
     description: Seed of every random choice (splits, scene, sampling, forests); same seed, same results.
   targets:
@@ -112,7 +113,28 @@ $defs:
               Method scan, when the automatic search fails: a start for the ICP instead of the
               search, either {scale, rotation_wxyz, translation} of scan_from_model, or
               {model_points, scan_points}: three or more corresponding [x, y, z] points, in the
-              sparse model's frame and in the scan's.
+              sparse model's frame and in the scan's. Checked when the configuration is loaded
+              (unknown keys, a form not whole, wrong lengths).
+            additionalProperties: false
+            properties:
+              scale: {type: number, exclusiveMinimum: 0}
+              rotation_wxyz: {type: array, items: {type: number}, minItems: 4, maxItems: 4}
+              translation: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+              model_points:
+                type: array
+                minItems: 3
+                items: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+              scan_points:
+                type: array
+                minItems: 3
+                items: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+            if: {type: object}
+            then:
+              oneOf:
+                - required: [scale, rotation_wxyz, translation]
+                  not: {anyOf: [{required: [model_points]}, {required: [scan_points]}]}
+                - required: [model_points, scan_points]
+                  not: {anyOf: [{required: [scale]}, {required: [rotation_wxyz]}, {required: [translation]}]}
           max_error: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: RANSAC inlier distance in ground-truth units; null uses max_error_rel.}
           max_error_rel: {type: number, exclusiveMinimum: 0, default: 0.02, description: Inlier distance as a share of the train centres' bounding-box diagonal.}
           min_inliers: {type: integer, minimum: 3, default: 3, description: Fewer inlier centres fail the alignment.}
