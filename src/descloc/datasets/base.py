@@ -368,11 +368,24 @@ def images_in(table: pd.DataFrame, split: Split) -> list[str]:
     return table.loc[table.split == split, "image"].tolist()
 
 
+def _unique_images(path: Path, df: pd.DataFrame) -> None:
+    """Refuse a table that gives an image twice, naming the image and both lines (a dict of
+    its rows would silently keep the last one)."""
+    first: dict[str, int] = {}
+    for i, image in enumerate(df.image):
+        j = first.setdefault(image, i)
+        if j != i:
+            raise InputError(
+                f"{path}: image {image!r} is on lines {j + 2} and {i + 2}; give each image one row"
+            )
+
+
 def read_gt_poses(path: str | os.PathLike[str]) -> dict[str, Pose]:
-    """``gt_poses.csv`` of a normalised dataset as ``{image: Pose}``; non-finite values are
-    refused naming the file, line and image."""
+    """``gt_poses.csv`` of a normalised dataset as ``{image: Pose}``; non-finite values and
+    an image on two rows are refused naming the file, line(s) and image."""
     path = Path(path)
     df = _read_table(path, "ground-truth poses", POSE_COLUMNS, {"image": str})
+    _unique_images(path, df)
     _finite_rows(path, df, POSE_COLUMNS[1:])
     out = {}
     for i, row in enumerate(df.itertuples(index=False)):
@@ -386,11 +399,12 @@ def read_gt_poses(path: str | os.PathLike[str]) -> dict[str, Pose]:
 
 def read_cameras(path: str | os.PathLike[str]) -> dict[str, Camera]:
     """``cameras.csv`` of a normalised dataset as ``{image: Camera}``; bad or non-finite
-    values are refused naming the file, line and image."""
+    values and an image on two rows are refused naming the file, line(s) and image."""
     path = Path(path)
     df = _read_table(
         path, "cameras file", CAMERA_COLUMNS, {"image": str, "model": str, "params": str}
     )
+    _unique_images(path, df)
     out = {}
     for i, row in enumerate(df.itertuples(index=False)):
         try:
