@@ -85,3 +85,65 @@ def test_summary_reads_a_table_without_a_method_column(root: Path, capsys) -> No
     pd.read_csv(d.table).drop(columns="method").to_csv(d.table, index=False)
     assert cli.main(["summary", "--root", str(root), "old"]) == 0
     assert "old:   descriptor_matcher: 8/9 queries registered; median " in capsys.readouterr().out
+
+
+def _truncate(path: Path, keep: float = 0.6) -> None:
+    """``path`` cut part way through (as a killed writer or a full disk leaves it)."""
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+
+
+def _garbage(path: Path) -> None:
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00garbage;;\xff\xfe,,\n\x01")
+
+
+@pytest.mark.parametrize(
+    ("what", "spoil"),
+    [
+        ("meta", lambda p: p.write_text('{"name": "scene", "units": "m", "cou')),
+        ("meta", lambda p: p.write_text('{"name": "scene", "units": "m"}')),
+        ("alignment", _truncate),
+        ("alignment", lambda p: p.write_text('{"registered": 16, "images": 16}')),
+        ("map_report", lambda p: p.write_text('{"points": "many", "median_spacing": "x"}')),
+        ("table_all", _truncate),
+        ("table_all", _garbage),
+        ("table_all", lambda p: p.write_text(p.read_text().splitlines()[0] + "\n")),
+        ("table_all", lambda p: pd.read_csv(p).drop(columns="unit").to_csv(p, index=False)),
+        ("table", lambda p: (p.with_name("table_all.csv").unlink(), _garbage(p))),
+        ("poses", _truncate),
+        ("poses", _garbage),
+        ("poses", lambda p: pd.read_csv(p).drop(columns="seconds").to_csv(p, index=False)),
+        ("poses", lambda p: pd.read_csv(p).assign(seconds="slow").to_csv(p, index=False)),
+    ],
+    ids=["meta-cut", "meta-no-counts", "alignment-cut", "alignment-no-aligned", "map-strings",
+         "table_all-cut", "table_all-garbage", "table_all-header-only", "table_all-no-unit",
+         "table-garbage", "poses-cut", "poses-garbage", "poses-no-seconds", "poses-text"],
+)  # fmt: skip
+def test_summary_names_a_malformed_result_file_in_one_line(root: Path, what: str, spoil,
+                                                           capsys) -> None:  # fmt: skip
+    """A result file that is cut short, garbage or without what it should hold: one line
+    naming it, exit status 2, no traceback; the other datasets are still summarised."""
+    d = _results(root, "scene", "m")
+    _results(root, "other", "m")
+    path = d.poses("descriptor_matcher") if what == "poses" else getattr(d, what)
+    spoil(path)
+    assert cli.main(["summary", "--root", str(root), "scene", "other"]) == 2
+    captured = capsys.readouterr()
+    (line,) = captured.err.splitlines()
+    assert line.startswith(f"descloc summary: scene: {path}:"), line
+    assert "Traceback" not in captured.err
+    assert "other:   descriptor_matcher: 8/9 queries registered" in captured.out
+
+
+def test_summary_refuses_a_misspelt_dataset_and_suggests_close_names(root: Path, capsys) -> None:
+    _results(root, "scene", "m")
+    assert cli.main(["summary", "--root", str(root), "synthtic", "scene", "sceen"]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 2 and captured.out == ""
+    assert lines[0].startswith("descloc summary: no dataset 'synthtic' ")
+    assert "did you mean 'synthetic'" in lines[0], lines[0]
+    assert lines[1].endswith("did you mean 'scene'?")  # a results folder's name counts too
+    assert cli.main(["summary", "--root", str(root), "zzzzzz"]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "no dataset 'zzzzzz'" in line and "configured: " in line and "\n" not in line
