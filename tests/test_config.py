@@ -383,3 +383,19 @@ def test_a_negative_seed_is_refused_by_the_schema(shipped):
     with pytest.raises(ConfigError) as err:
         load_config(shipped, base_dir=REPO)
     assert "seed: -1 is less than the minimum of 0" in str(err.value)
+
+
+@pytest.mark.parametrize("root", ["..", "../x", "a/../../x", "/abs/data", "./../x"])
+@pytest.mark.parametrize("name", ["shopfacade", "templering"])  # a download; a local folder too
+def test_a_source_root_that_leaves_the_dataset_folder_is_refused(shipped, name, root):
+    shipped["datasets"][name]["source"]["root"] = root
+    with pytest.raises(ConfigError) as err:
+        load_config(shipped, base_dir=REPO)
+    assert f"datasets.{name}.source.root: {root!r} leaves" in str(err.value)
+
+
+@pytest.mark.parametrize("root", [".", "sub", "a/b/", "a/../b", "./x"])
+def test_a_source_root_inside_the_dataset_folder_is_accepted(shipped, root):
+    shipped["datasets"]["shopfacade"]["source"]["root"] = root
+    cfg = load_config(shipped, base_dir=REPO)
+    assert cfg.dataset_root("shopfacade") == Path("resources/shopfacade/extracted") / root

@@ -10,6 +10,7 @@ import copy
 import hashlib
 import math
 import os
+import posixpath
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -323,6 +324,14 @@ def load_config(
             raise ConfigError(
                 f"Invalid configuration ({source}): datasets.{name}.source.generate: "
                 f"only format synthetic is generated, not {entry['format']}"
+            )
+        root = entry["source"]["root"]
+        inner = posixpath.normpath(root.replace("\\", "/"))
+        if posixpath.isabs(inner) or inner == ".." or inner.startswith("../"):
+            raise ConfigError(
+                f"Invalid configuration ({source}): datasets.{name}.source.root: {root!r} "
+                "leaves the folder it is in (the extracted archives, or source.path): give a "
+                "relative folder inside it"
             )
     unknown = [t for t in raw["targets"] if t not in raw["datasets"]]
     if unknown:

@@ -221,3 +221,37 @@ def test_nested_unsafe_inner_archive_refused(tmp_path: Path) -> None:
     with pytest.raises(UnsafeArchiveError, match="evil.txt"):
         extract(outer, tmp_path / "work" / "out", nested=True)
     assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize(
+    "names",
+    [["top/a", "top/a/b"], ["top/a/b", "top/a"], ["top/a", "top/a/"], ["top/a/", "top/a"]],
+    ids=["file-then-under-it", "under-it-then-file", "file-then-folder", "folder-then-file"],
+)
+@pytest.mark.parametrize("kind", ["zip", "tar"])
+def test_a_member_that_is_both_file_and_folder_is_an_input_error(
+    tmp_path: Path, kind: str, names: list[str]
+) -> None:
+    """An archive with a file ``a`` and a file ``a/b`` (or a folder ``a/``) cannot be
+    extracted: a DownloadError naming both members, before anything is written (was an
+    OSError traceback from the middle of the extraction)."""
+    (tmp_path / "work").mkdir()
+    if kind == "zip":
+        archive = make_zip(tmp_path / "work" / "clash.zip", {n: b"x" for n in names})
+    else:
+        members: list = []
+        for n in names:
+            if n.endswith("/"):
+                info = tarfile.TarInfo(n.rstrip("/"))
+                info.type = tarfile.DIRTYPE
+                members.append(info)
+            else:
+                members.append((n, b"x"))
+        archive = make_tar(tmp_path / "work" / "clash.tar", members)
+    before = _snapshot(tmp_path)
+    dest = tmp_path / "work" / "out"
+    with pytest.raises(DownloadError) as err:
+        extract(archive, dest)
+    msg = str(err.value)
+    assert str(archive) in msg and "'top/a'" in msg and "is a file" in msg, msg
+    assert _snapshot(tmp_path) == before and not dest.exists()

@@ -552,8 +552,9 @@ $defs:
         default: "."
         description: >
           Folder inside the extracted archives (download) or inside path that holds the
-          dataset. With both path and download it is the archives' (path is then the dataset
-          folder itself, as extracted from them).
+          dataset (relative; one that leaves it, absolute or through `..`, is refused). With
+          both path and download it is the archives' (path is then the dataset folder
+          itself, as extracted from them).
       nested:
         type: boolean
         default: false

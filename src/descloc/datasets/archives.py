@@ -226,6 +226,7 @@ def _extract_checked(
             with zipfile.ZipFile(archive) as zf:
                 infos = zf.infolist()
                 members = [(_check_name(archive, i.filename), i.is_dir()) for i in infos]
+                _check_clashes(archive, [(p, "dir" if d else "file") for p, d in members])
                 zf.extractall(make_out())
             return members
         with tarfile.open(archive, "r:*") as tf:
@@ -276,6 +277,13 @@ def _check_tar_members(archive: Path, infos: list[tarfile.TarInfo]) -> list[tupl
         if info.issym():
             links[key] = info.linkname
         members.append((parts, info.isdir()))
+    _check_clashes(
+        archive,
+        [
+            (parts, "dir" if info.isdir() else "link" if info.issym() else "file")
+            for info, (parts, _) in zip(infos, members, strict=True)
+        ],
+    )
     for key in links:
         if seen[key] > 1:
             raise UnsafeArchiveError(
@@ -302,6 +310,29 @@ def _check_tar_members(archive: Path, infos: list[tarfile.TarInfo]) -> list[tupl
                     f"points outside the destination"
                 )
     return members
+
+
+def _check_clashes(archive: Path, members: list[tuple[list[str], str]]) -> None:
+    """Refuse a member that is a file (or hardlink) where another member is a folder of
+    that name or lies below it: ``a`` and ``a/b``, or ``a`` and ``a/``. Such an archive
+    cannot be extracted (the second one fails on the first, or a folder silently stays a
+    file). A symlink's name may be a path prefix: members are written through it, which
+    :func:`_check_tar_members` checks."""
+    files: dict[tuple[str, ...], str] = {}
+    for parts, kind in members:
+        if kind == "file" and parts:
+            files.setdefault(tuple(parts), "/".join(parts))
+    for parts, kind in members:
+        below = parts if kind == "dir" else parts[:-1]
+        for n in range(1, len(below) + 1):
+            name = files.get(tuple(below[:n]))
+            if name is not None:
+                other = "/".join(parts) + ("/" if kind == "dir" else "")
+                raise DownloadError(
+                    f"archive {archive}: member {name!r} is a file, and member {other!r} "
+                    f"needs a folder of that name; the archive cannot be extracted "
+                    f"(a broken archive: get another copy)"
+                )
 
 
 def _resolve(
