@@ -255,3 +255,18 @@ def test_a_member_that_is_both_file_and_folder_is_an_input_error(
     msg = str(err.value)
     assert str(archive) in msg and "'top/a'" in msg and "is a file" in msg, msg
     assert _snapshot(tmp_path) == before and not dest.exists()
+
+
+def test_a_killed_extraction_s_temporary_folders_are_removed_by_the_next(tmp_path: Path) -> None:
+    """An extraction killed mid-way (SIGKILL: no clean-up) leaves its hidden temporary
+    folder, or the old destination moved aside, beside the destination; the next extraction
+    into it removes them, and leaves another destination's alone."""
+    archive = make_zip(tmp_path / "a.zip", {"top/x.txt": b"x"})
+    work = tmp_path / "work"
+    stale = [work / ".out.k2x_9qab.tmp", work / ".out.old-0a1b2c3d"]
+    others = [work / ".out2.abcdefgh.tmp", work / ".other.old-0a1b2c3d", work / ".out.keep"]
+    for p in stale + others:
+        (p / "top").mkdir(parents=True)
+        (p / "top" / "half.bin").write_bytes(b"half")
+    assert extract(archive, work / "out") == [work / "out" / "top"]
+    assert sorted(p.name for p in work.iterdir()) == sorted(["out", *(p.name for p in others)])

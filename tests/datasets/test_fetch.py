@@ -254,3 +254,29 @@ def test_existing_mismatching_dest_is_replaced(server: tuple[Path, str], tmp_pat
     dest.write_bytes(b"stale")
     download(f"{base}/data.bin", dest, sha256=sha256_of(root / "data.bin"), progress=False)
     assert dest.read_bytes() == b"fresh"
+
+
+@pytest.mark.parametrize("present", [False, True], ids=["fetched", "already-there"])
+def test_a_killed_download_s_temporary_file_is_removed_by_the_next(
+    tmp_path: Path, present: bool
+) -> None:
+    """A download killed mid-way (SIGKILL: no clean-up) leaves its hidden temporary beside
+    the destination, possibly gigabytes; the next download of that file removes it, and
+    leaves the temporaries of other files (a parallel download) alone."""
+    src = make_zip(tmp_path / "src.zip", {"d/a.txt": b"alpha"})
+    dest = tmp_path / "dl" / "data.zip"
+    dest.parent.mkdir()
+    stale = [dest.with_name(".data.zip.k2x_9qab.tmp"), dest.with_name(".data.zip.00000000.tmp")]
+    others = [
+        dest.with_name(".data.zip.x.zip.abcdefgh.tmp"),
+        dest.with_name(".other.zip.abcdefgh.tmp"),
+    ]
+    for p in stale + others:
+        p.write_bytes(b"half a download")
+    if present:
+        dest.write_bytes(src.read_bytes())
+    download(src.as_uri(), dest, sha256=sha256_of(src), progress=False)
+    assert dest.read_bytes() == src.read_bytes()
+    assert sorted(p.name for p in dest.parent.iterdir()) == sorted(
+        ["data.zip", *(p.name for p in others)]
+    )

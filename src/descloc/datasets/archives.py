@@ -3,7 +3,8 @@
 :func:`extract` checks every member before anything is written (no absolute, drive-letter or
 '..' names, no device files or FIFOs, no symlink or hardlink leading outside the destination,
 also through other symlinks of the archive), extracts into a temporary sibling of the
-destination and only then replaces the destination; with ``nested=True`` the archives found
+destination and only then replaces the destination (removing first what an extraction into
+it that was killed left beside it); with ``nested=True`` the archives found
 inside (by their suffix) are extracted next to themselves, recursively. An archive's type is
 sniffed from its content, not from its name. :func:`archive_problem` says what is wrong with a
 file that should be a complete zip or tar (gz/bz2/xz); :func:`descloc.datasets.fetch.download`
@@ -29,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.fetch import DownloadError
+from descloc.datasets.fetch import TEMP_PART, DownloadError, remove_leftovers
 
 logger = logging.getLogger(__name__)
 
@@ -176,6 +177,8 @@ def extract(archive: Path, dest_dir: Path, *, nested: bool = False) -> list[Path
         )
         return made[0]
 
+    # what a killed extraction into dest_dir left: its temporary folder, the old dest_dir
+    remove_leftovers(dest_dir, rf"{TEMP_PART}\.tmp", r"old-[0-9a-f]{8}")
     logger.info("extracting %s -> %s", archive, dest_dir)
     try:
         try:

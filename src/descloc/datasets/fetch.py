@@ -3,7 +3,8 @@
 :func:`download` writes to a temporary sibling and renames it onto the destination only once
 the data matches the given SHA-256 or, without one, is a complete zip or tar archive
 (:func:`descloc.datasets.archives.archive_problem`); a failure raises :class:`DownloadError`
-naming the URL, the destination and how to place the file there by hand.
+naming the URL, the destination and how to place the file there by hand. The temporary of a
+download that was killed is removed by the next download of that file.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import hashlib
 import logging
 import os
 import re
+import shutil
 import urllib.parse
 import urllib.request
 from pathlib import Path
@@ -30,6 +32,33 @@ _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
 
 class DownloadError(InputError, RuntimeError):
     """A download, checksum or extraction step failed."""
+
+
+#: The random part of a name made by tempfile.mkstemp / mkdtemp (its 8 characters).
+TEMP_PART = r"[a-z0-9_]{8}"
+
+
+def remove_leftovers(dest: Path, *patterns: str) -> list[Path]:
+    """Remove what a killed run writing ``dest`` left beside it: the hidden siblings named
+    ``.<dest's name>.`` and then one of the regular expressions ``patterns`` (whole names,
+    so another file's leftovers, ``.data.zip.x.zip.<random>.tmp`` beside ``data.zip``, stay).
+    A run that was not killed removes its own; only one run writes ``dest`` at a time
+    (Snakemake runs each job once and locks the working directory). Returns what it removed."""
+    dest = Path(dest)
+    if not dest.parent.is_dir():
+        return []
+    name = re.compile(rf"\.{re.escape(dest.name)}\.(?:{'|'.join(patterns)})")
+    removed = []
+    for path in sorted(dest.parent.iterdir()):
+        if not name.fullmatch(path.name):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+        logger.info("removed %s, left by an earlier run that was killed", path)
+        removed.append(path)
+    return removed
 
 
 # --------------------------------------------------------------------------- download
@@ -54,6 +83,7 @@ def download(
 
     dest = Path(dest)
     expected = _normalize_digest(sha256) if sha256 is not None else None
+    remove_leftovers(dest, rf"{TEMP_PART}\.tmp")  # a killed download's (utils.io.atomic_path)
     stale_note = ""
     if dest.is_file():
         if expected is None:
