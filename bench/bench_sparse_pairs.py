@@ -17,6 +17,7 @@ import argparse
 import statistics
 import tempfile
 import time
+import zlib  # noqa: F401  (before pycolmap: see descloc/__init__.py)
 from pathlib import Path
 
 import pycolmap

@@ -28,6 +28,7 @@ import statistics
 import sys
 import tempfile
 import time
+import zlib  # noqa: F401  (before pycolmap: see descloc/__init__.py)
 from dataclasses import replace
 from pathlib import Path
 

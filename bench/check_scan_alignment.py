@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import zlib  # noqa: F401  (before pycolmap: see descloc/__init__.py)
 from pathlib import Path
 
 import numpy as np

@@ -10,4 +10,14 @@ import os
 # before the first OpenMP runtime loads, hence here; a value the user set is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+# The system zlib (libz.so.1, which Pillow and OpenCV link) must be in the process before
+# pycolmap: pycolmap's extension carries its own zlib (zlib-ng) and exports its symbols, and a
+# libz.so.1 loaded after it has part of its calls bound to that copy, so the next PNG that
+# Pillow or OpenCV encodes aborts the process (``free(): invalid pointer`` in deflateEnd).
+# Every entry point imports this package before anything of its own, hence here; both are
+# cheap (about 5 ms). tests/test_package.py runs the failing order.
+import zlib  # noqa: E402, F401  (Python's own zlib module: links libz.so.1 where it is shared)
+
+from PIL import _imaging  # noqa: E402, F401  (Pillow's C core: links the libz.so.1 it encodes with)
+
 __version__ = "0.1.0"
