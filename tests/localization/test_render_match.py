@@ -55,6 +55,68 @@ def test_depth_at_is_bilinear_and_refuses_edges_and_holes() -> None:
     assert np.isnan(depth_at(depth, np.array([[0.2, 0.2], [19.9, 5.0]]), 0.05)).all()  # border
 
 
+def _first_round(monkeypatch, inliers: int, matches: int):
+    """One refinement round whose render gives ``matches`` lifted matches, of which the pose
+    fit keeps ``inliers`` (rendering, SIFT and the estimator stubbed: a 160x120 camera)."""
+    import pycolmap
+
+    from descloc.localization import render_match as rm
+    from descloc.localization.robust import PoseResult
+    from descloc.utils.geometry import Pose
+
+    w, h = 160, 120
+    camera = pycolmap.Camera(model="PINHOLE", width=w, height=h, params=[100.0, 100.0, 80, 60])
+    grid = np.stack(np.meshgrid(np.linspace(20, 140, 20), np.linspace(20, 100, 10)), -1)
+    points = grid.reshape(-1, 2)[:matches]
+    feats = Features2D(points.astype(np.float32), np.ones(matches, np.float32),
+                       np.zeros((matches, 128), np.uint8))  # fmt: skip
+    every = np.arange(matches)
+    start = Pose(np.eye(3), np.zeros(3))
+
+    def estimate(uv, X, K, size, *, scores, options):
+        mask = every < inliers
+        return PoseResult(registered=True, cam_from_world_R=start.R, cam_from_world_t=start.t,
+                          inliers=mask, num_inliers=inliers, iterations=1, reason="")  # fmt: skip
+
+    monkeypatch.setattr(rm, "render_splats", lambda *a, **k: (np.zeros((h, w, 3), np.uint8),
+                                                               np.full((h, w), 2.0)))  # fmt: skip
+    monkeypatch.setattr(rm, "guided_matches", lambda *a, **k: (every, every, np.ones(matches)))
+    monkeypatch.setattr(rm, "estimate_pose", estimate)
+    matcher = rm.RenderMatcher(np.zeros((10, 3)), np.zeros((10, 3), np.uint8), 0.01,
+                               rm.RenderMatchOptions(max_rounds=1))  # fmt: skip
+    matcher._sift = lambda grey: feats
+    return matcher.refine(np.zeros((h, w), np.uint8), camera, start)
+
+
+@pytest.mark.parametrize(
+    ("inliers", "matches", "registered"),
+    [
+        (55, 200, False),  # above min_inliers (50), below the ratio: 27.5 % < 30 %
+        (45, 100, False),  # above the ratio (45 %), below min_inliers
+        (49, 150, False),  # one below min_inliers, at 33 %
+        (50, 150, True),  # exactly min_inliers, above the ratio
+        (60, 180, True),
+    ],
+)
+def test_render_check_needs_both_min_inliers_and_the_ratio(
+    monkeypatch, inliers, matches, registered
+) -> None:
+    """The verification of the first round refuses a pose that fails either bound on its
+    own: a nearly right wrong pose with 40-60 inliers but a small share of its render
+    matches, and one with a good share but too few inliers."""
+    got = _first_round(monkeypatch, inliers, matches)
+    assert got.first_inliers == inliers
+    assert got.registered is registered, got.reason
+    if registered:
+        assert got.inliers == inliers and got.cam_from_world is not None
+    else:
+        assert got.cam_from_world is None
+        assert got.reason == (
+            f"render check: {inliers} inliers of {matches} render matches (at least 50 and "
+            "30% needed)"
+        )
+
+
 @pytest.mark.slow
 def test_refinement_on_the_synthetic_scene(scan_scene) -> None:
     """On the synthetic scene's coloured 1M-point scan (spacing h about 1.8 cm): a pose 4 cm
