@@ -201,6 +201,29 @@ def test_fewer_matches_than_min_inliers():
     assert not res.registered and "min_inliers 12" in res.reason
 
 
+@pytest.mark.parametrize("min_inliers", [12, 20])
+def test_exactly_min_inliers_register_and_one_fewer_does_not(min_inliers):
+    """A true pose with exactly ``min_inliers`` correct matches (1 px noise, spread over the
+    image) among outliers registers; the same with one fewer is refused for that alone (its
+    ratio and coverage pass)."""
+    for k, registered in ((min_inliers, True), (min_inliers - 1, False)):
+        rng = np.random.default_rng(22)
+        n = 3 * min_inliers + 4  # at least min_inliers matches: the early exit does not decide
+        uv = rng.uniform([0, 0], [W, H], (n, 2))
+        X = backproject(GT, rng.uniform([0, 0], [W, H], (n, 2)), rng.uniform(5, 20, n))
+        X[:k] = backproject(GT, uv[:k], rng.uniform(5, 20, k))
+        uv[:k] += rng.normal(0, 1.0, (k, 2))
+        options = PoseOptions(min_inliers=min_inliers, seed=0, max_iterations=3000)
+        res = estimate_pose(uv, X, K, (W, H), options=options)
+        assert res.num_inliers == k and res.inliers[:k].all()  # the true pose was found
+        assert res.coverage > options.min_coverage and res.inlier_ratio > options.min_inlier_ratio
+        assert res.registered is registered, res.reason
+        if registered:
+            assert pose_errors(res)[0] < 0.1
+        else:
+            assert res.reason == f"too few inliers: {k} < min_inliers {min_inliers}"
+
+
 @pytest.mark.parametrize("refine", [True, False])
 def test_deterministic_given_the_seed(refine):
     uv, X, _, _ = scene(300, 0.15, np.random.default_rng(17))
