@@ -33,13 +33,13 @@ def _cloud(n=500, seed=0):
 def test_exif_is_inserted_without_touching_the_pixels(tmp_path):
     src = _jpeg(tmp_path / "a.jpg", 0)
     out = tmp_path / "b.jpg"
-    out.write_bytes(insert_exif(src.read_bytes(), focal_exif(525.0)))
+    out.write_bytes(insert_exif(src.read_bytes(), focal_exif(52.5)))
     assert np.array_equal(np.asarray(Image.open(src)), np.asarray(Image.open(out)))
     cam = exif_camera(out).camera
-    assert cam is not None and cam.params == pytest.approx((525.0, 32.0, 24.0), abs=1e-9)
+    assert cam is not None and cam.params == pytest.approx((52.5, 32.0, 24.0), abs=1e-9)
     again = tmp_path / "c.jpg"  # a second insertion replaces the first, does not stack
-    again.write_bytes(insert_exif(out.read_bytes(), focal_exif(300.5)))
-    assert exif_camera(again).camera.params[0] == pytest.approx(300.5, abs=1e-6)
+    again.write_bytes(insert_exif(out.read_bytes(), focal_exif(30.05)))
+    assert exif_camera(again).camera.params[0] == pytest.approx(30.05, abs=1e-6)
     assert again.read_bytes().count(b"Exif\x00\x00") == 1
 
 
@@ -133,3 +133,47 @@ def test_export_writes_a_photos_dataset_the_reader_reads_back(tmp_path):
     full = read_point_cloud(norm / "scanner.ply").points
     assert len(scan) == pytest.approx(len(full) / 2, abs=2)
     assert scan[:, 0].max() < np.median(full[:, 0])
+
+
+def test_cameras_that_cannot_be_are_refused_naming_the_photo(tmp_path):
+    from descloc.localization.intrinsics import FovBounds
+
+    root = tmp_path / "mine"
+    _jpeg(root / "photos" / "a.jpg", 0)  # 64x48
+    rows = [{"image": "a.jpg", "model": "SIMPLE_PINHOLE", "width": 640, "height": 480,
+             "params": "500 320 240"}]  # fmt: skip
+    pd.DataFrame(rows).to_csv(root / "cameras.csv", index=False)
+    with pytest.raises(InputError, match=r"a\.jpg: the camera is 640x480, the photo 64x48"):
+        photos.read(root)
+    rows[0].update(width=64, height=48, params="50 320 240")  # the principal point outside
+    pd.DataFrame(rows).to_csv(root / "cameras.csv", index=False)
+    with pytest.raises(InputError, match=r"a\.jpg: .*principal point \(320, 240\) is outside"):
+        photos.read(root)
+    rows[0].update(params="50 32 24")  # 65 degrees: within the default bounds, not these
+    pd.DataFrame(rows).to_csv(root / "cameras.csv", index=False)
+    assert photos.read(root).images[0].camera.params == (50.0, 32.0, 24.0)
+    with pytest.raises(InputError, match=r"a\.jpg: .*field of view 65.2 deg"):
+        photos.read(root, fov_bounds=FovBounds(10.0, 60.0))
+    (root / "cameras.csv").unlink()
+    b = _jpeg(root / "photos" / "b.jpg", 1)  # an EXIF focal length of 0.9 px: 176 degrees
+    b.write_bytes(insert_exif(b.read_bytes(), focal_exif(0.9)))
+    with pytest.raises(InputError, match=r"b\.jpg: .*focal length 0.9 px gives a field of view"):
+        photos.read(root)
+
+
+def test_the_ingest_step_gives_the_configured_bounds_to_the_reader(tmp_path):
+    from fixtures.dataset_files import normalized_outputs
+    from fixtures.options import split_config
+
+    from descloc.steps import ingest
+
+    root = tmp_path / "mine"
+    for i in range(3):
+        _jpeg(root / "photos" / f"{i}.jpg", i)
+    pd.DataFrame([{"image": f"{i}.jpg", "model": "SIMPLE_PINHOLE", "width": 64, "height": 48,
+                   "params": "50 32 24"} for i in range(3)]).to_csv(root / "cameras.csv",
+                                                                    index=False)  # fmt: skip
+    options = {"dataset": "mine", "format": "photos", "split": split_config("every_nth", step=3),
+               "seed": 0, "scanner": None, "fov_deg": [10, 60]}  # fmt: skip
+    with pytest.raises(InputError, match=r"0\.jpg: .*field of view 65.2 deg .* outside 10-60"):
+        ingest.main(options, source=root, root=root, **normalized_outputs(tmp_path / "out"))

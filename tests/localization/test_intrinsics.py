@@ -110,3 +110,54 @@ def test_default_camera() -> None:
     assert cam.model == "SIMPLE_PINHOLE" and cam.params == (768.0, 320.0, 240.0)
     with pytest.raises(InputError, match="positive"):
         default_camera(640, 480, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("camera", "match"),
+    [
+        # EXIF 35 mm focal 1 on 640x480: f = 18.5 px, a 173-degree field of view
+        (("SIMPLE_PINHOLE", 640, 480, (18.5, 320.0, 240.0)), r"field of view 173 deg"),
+        (("SIMPLE_PINHOLE", 640, 480, (1e6, 320.0, 240.0)), r"field of view 0.0367 deg"),
+        (("SIMPLE_PINHOLE", 640, 480, (-525.0, 320.0, 240.0)), r"focal length -525 px"),
+        (("PINHOLE", 640, 480, (525.0, 0.0, 320.0, 240.0)), r"focal length 0 px"),
+        (("PINHOLE", 640, 480, (525.0, 525.0, 3200.0, 240.0)), r"principal point \(3200, 240\)"),
+        (("SIMPLE_RADIAL", 640, 480, (525.0, 320.0, -1.0, 0.1)), r"principal point \(320, -1\)"),
+        (("SIMPLE_PINHOLE", 64, 48, (50.0, 32.0, 24.0)), r"camera is 64x48, the photo 640x480"),
+    ],
+)
+def test_check_camera_refuses_cameras_that_cannot_be(camera: tuple, match: str) -> None:
+    from descloc.datasets.base import Camera
+    from descloc.localization.intrinsics import check_camera
+
+    model, w, h, params = camera
+    with pytest.raises(InputError, match=r"^photo\.jpg: .*" + match):
+        check_camera(Camera(model=model, width=w, height=h, params=params), 640, 480, "photo.jpg")
+
+
+def test_check_camera_bounds_are_settings() -> None:
+    from descloc.datasets.base import Camera
+    from descloc.localization.intrinsics import FovBounds, check_camera
+
+    cam = Camera(model="SIMPLE_PINHOLE", width=640, height=480, params=(525.0, 320.0, 240.0))
+    assert check_camera(cam, 640, 480, "p.jpg") is cam  # 63.1 degrees across 640 px
+    with pytest.raises(InputError, match=r"outside 70-150 deg \(min_fov_deg"):
+        check_camera(cam, 640, 480, "p.jpg", FovBounds(70.0, 150.0))
+    with pytest.raises(InputError, match="min_fov_deg must be"):
+        FovBounds(0.0, 150.0)
+
+
+def test_exif_focal_that_cannot_be_is_refused_naming_the_photo(tmp_path: Path) -> None:
+    for f35, shown in ((1, "173 deg"), (1e6, "0.00198 deg")):
+        path = _photo(tmp_path / "p.jpg", (640, 480), {FOCAL_LENGTH_35MM: f35})
+        with pytest.raises(InputError, match=rf"p\.jpg: .*field of view {shown}"):
+            exif_camera(path)
+
+
+def test_bad_exif_units_are_refused_naming_the_photo(tmp_path: Path) -> None:
+    tags = {FOCAL_LENGTH: 5.0, FOCAL_PLANE_X_RESOLUTION: 250.0, FOCAL_PLANE_RESOLUTION_UNIT: "abc"}
+    path = _photo(tmp_path / "units.jpg", (64, 48), tags)
+    with pytest.raises(InputError, match=r"units\.jpg: EXIF FocalPlaneResolutionUnit 'abc'"):
+        exif_camera(path)
+    path = _photo(tmp_path / "seven.jpg", (64, 48), {**tags, FOCAL_PLANE_RESOLUTION_UNIT: 7})
+    with pytest.raises(InputError, match=r"seven\.jpg: EXIF FocalPlaneResolutionUnit 7"):
+        exif_camera(path)

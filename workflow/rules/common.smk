@@ -167,12 +167,17 @@ def source_listing(wildcards):
 
 def ingest_options(wildcards):
     d = CFG.dataset(wildcards.dataset)
-    return {
+    ingest = CFG.params(wildcards.dataset)["ingest"]
+    options = {
         "format": d["format"],
         "split": d["split"],
         "scanner": d.get("scanner"),
-        "link_images": CFG.params(wildcards.dataset)["ingest"]["link_images"],
+        "link_images": ingest["link_images"],
     }
+    # format photos: the one reader that checks its cameras' fields of view
+    if d["format"] == "photos":
+        options["fov_deg"] = [ingest["min_fov_deg"], ingest["max_fov_deg"]]
+    return options
 
 
 # what rule sparse reads of the align section (method scan's keys are rule align_scan's)

@@ -62,6 +62,8 @@ $defs:
             type: boolean
             default: true
             description: Put symbolic links (true) or copies (false) of the images in results/{dataset}/dataset/images/.
+          min_fov_deg: {type: number, exclusiveMinimum: 0, maximum: 179, default: 10, description: "A camera (cameras.csv, EXIF of format photos; cli localize's --camera, EXIF, --default-focal-factor) whose field of view across the image's larger side is below this is refused naming the photo - outside [min_fov_deg, max_fov_deg] no real photo camera exists, and P3P on such a camera gives a far-off pose that still registers."}
+          max_fov_deg: {type: number, exclusiveMinimum: 0, maximum: 179, default: 150, description: "... and above this (150 - the widest rectilinear lenses; a fisheye needs its own camera model)."}
       sparse:
         type: object
         default: {}

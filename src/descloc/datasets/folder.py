@@ -4,20 +4,29 @@ Every image file (jpg, jpeg, png, tif, tiff, bmp; case-insensitive) under ``root
 sorted by its relative path; files and folders whose name starts with '.' are skipped. The
 image name is the path relative to ``root`` (subfolders kept, '/' separated).
 
-This module also holds the small helpers the other readers share (image listing, image
-size from the file header, required files and folders, and the check that parsed numbers are
-finite: ``float()`` accepts ``nan`` and ``inf``, so every reader refuses them through
-:func:`require_finite`, naming the file and line).
+Every photo is decoded whole when it is read (:func:`decode_image`), so that a truncated file,
+one cut before its pixel data or a decompression bomb stops the ingestion with one line naming
+it, not a step later (COLMAP, the localization) with a wrong result. A name with a control
+character (a newline shifts every line of COLMAP's text files) and a link to nothing are
+refused, naming them.
+
+This module also holds the small helpers the other readers share (image listing, whole
+decoding, image size from the file header, required files and folders, and the check that
+parsed numbers are finite: ``float()`` accepts ``nan`` and ``inf``, so every reader refuses
+them through :func:`require_finite`, naming the file and line).
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import unicodedata
+import warnings
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from PIL import Image
+from PIL import Image, ImageFile, UnidentifiedImageError
 
 from descloc.datasets.base import DatasetRecords, ImageRecord
 from descloc.errors import InputError, MissingInputError
@@ -25,23 +34,70 @@ from descloc.errors import InputError, MissingInputError
 logger = logging.getLogger(__name__)
 
 IMAGE_EXTENSIONS = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp"})
+# a photo of more pixels is refused as a decompression bomb (PIL's check, made an error):
+# 2.5 times the largest phone sensors' 200 MP
+MAX_PHOTO_PIXELS = 500_000_000
 
 
 def is_image(path: Path) -> bool:
     return path.suffix.lower() in IMAGE_EXTENSIONS
 
 
+def check_name(name: str, where: object) -> str:
+    """``name`` (a photo's name or relative path) where it has no control character (a
+    newline, a tab, ...: they break the line-based files COLMAP and the workflow write);
+    else an InputError showing it escaped."""
+    bad = [c for c in name if unicodedata.category(c) == "Cc"]
+    if bad:
+        raise InputError(
+            f"{where}: the photo name {name!r} has a control character ({bad[0]!r}); rename it"
+        )
+    return name
+
+
 def list_images(folder: Path) -> list[Path]:
     """Image files under ``folder`` (recursive, hidden entries skipped), sorted by their
-    path relative to ``folder``."""
+    path relative to ``folder``. A name with a control character (:func:`check_name`) or a
+    link to nothing is an InputError naming it."""
     found = []
     for p in folder.rglob("*"):
         rel = p.relative_to(folder)
         if any(part.startswith(".") for part in rel.parts):
             continue
+        check_name(rel.as_posix(), folder)
+        if p.is_symlink() and not p.exists():
+            raise MissingInputError(
+                f"{p}: a link to {os.readlink(p)}, which does not exist; remove it or its target"
+            )
         if p.is_file() and is_image(p):
             found.append(p)
     return sorted(found, key=lambda p: p.relative_to(folder).as_posix())
+
+
+def decode_image(path: Path) -> tuple[int, int]:
+    """(width, height) of an image decoded whole: a truncated file, one without pixel data,
+    an unreadable one or one of more than :data:`MAX_PHOTO_PIXELS` pixels is an InputError
+    naming it (PIL's truncated-image tolerance off, its decompression-bomb warning an error)."""
+    truncated, limit = ImageFile.LOAD_TRUNCATED_IMAGES, Image.MAX_IMAGE_PIXELS
+    ImageFile.LOAD_TRUNCATED_IMAGES, Image.MAX_IMAGE_PIXELS = False, MAX_PHOTO_PIXELS
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                im.load()
+                w, h = im.size
+    except FileNotFoundError:
+        raise MissingInputError(f"No image at {path}") from None
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+        raise InputError(
+            f"{path}: not an image that can be read whole ({e}; the limit is "
+            f"{MAX_PHOTO_PIXELS} pixels)"
+        ) from None
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
+        raise InputError(f"{path}: not an image that can be read whole ({e})") from None
+    finally:
+        ImageFile.LOAD_TRUNCATED_IMAGES, Image.MAX_IMAGE_PIXELS = truncated, limit
+    return int(w), int(h)
 
 
 def image_size(path: Path) -> tuple[int, int]:
@@ -88,6 +144,8 @@ def read(root: Path) -> DatasetRecords:
         raise InputError(
             f"No images (.{', .'.join(sorted(e[1:] for e in IMAGE_EXTENSIONS))}) under {root}"
         )
+    for p in paths:
+        decode_image(p)
     images = [ImageRecord(name=p.relative_to(root).as_posix(), source=p) for p in paths]
     logger.info("folder %s: %d images", root, len(images))
     return DatasetRecords(images=images, units="model units")

@@ -16,18 +16,25 @@ Layout of the dataset folder::
 
 Intrinsics are all or nothing: where some photos have neither a cameras.csv row nor an EXIF
 focal length, none are given and COLMAP estimates every camera (with a warning naming one).
+Every photo is decoded whole (:func:`descloc.datasets.folder.decode_image`), and every camera
+of cameras.csv or EXIF is checked against the photo's actual size and the field-of-view bounds
+(:func:`descloc.localization.intrinsics.check_camera`): a camera no photo can have stops the
+ingestion with one line naming the photo and the value.
 """
 
 from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from descloc.datasets.base import DatasetRecords, ImageRecord, read_cameras, read_gt_poses
-from descloc.datasets.folder import list_images, require_dir
+from descloc.datasets.folder import decode_image, list_images, require_dir
 from descloc.errors import InputError, MissingInputError
 from descloc.pointcloud.formats import SUPPORTED_SUFFIXES
+
+if TYPE_CHECKING:
+    from descloc.localization.intrinsics import FovBounds
 
 logger = logging.getLogger(__name__)
 
@@ -54,10 +61,12 @@ def _per_photo(table: dict[str, T], path: Path, names: set[str], photos: Path) -
     return table
 
 
-def read(root: Path) -> DatasetRecords:
-    """The photos, the split where photos/queries/ exists, intrinsics (cameras.csv or EXIF),
-    the scan and, for evaluation only, ground_truth.csv."""
-    from descloc.localization.intrinsics import exif_camera
+def read(root: Path, *, fov_bounds: FovBounds | None = None) -> DatasetRecords:
+    """The photos, the split where photos/queries/ exists, intrinsics (cameras.csv or EXIF,
+    each checked against the photo and ``fov_bounds``, default
+    :class:`~descloc.localization.intrinsics.FovBounds`), the scan and, for evaluation only,
+    ground_truth.csv."""
+    from descloc.localization.intrinsics import check_camera, exif_camera
 
     root = require_dir(Path(root))
     photos = root / "photos"
@@ -75,16 +84,20 @@ def read(root: Path) -> DatasetRecords:
             split = "query" if name.split("/", 1)[0] == QUERY_FOLDER else "train"
         images.append(ImageRecord(name=name, source=p, split=split))  # type: ignore[arg-type]
     names = {r.name for r in images}
+    sizes = {r.name: decode_image(r.source) for r in images}
 
     cameras_path = root / "cameras.csv"
     if cameras_path.is_file():
         known = _per_photo(read_cameras(cameras_path), cameras_path, names, photos)
         for r in images:
             r.camera = known.get(r.name)
+            if r.camera is not None:
+                where = f"{cameras_path}: {r.source}"
+                check_camera(r.camera, *sizes[r.name], where, fov_bounds)
         how = "cameras.csv"
     else:
         for r in images:
-            r.camera = exif_camera(r.source).camera
+            r.camera = exif_camera(r.source, fov_bounds).camera
         how = "EXIF"
     missing = [r.name for r in images if r.camera is None]
     if missing:

@@ -1,7 +1,10 @@
 """A new photo's intrinsics, for localizing photos outside a dataset (``descloc.cli
 localize``): a camera given on the command line (:func:`parse_camera`), or the focal length
 from the photo's EXIF (:func:`exif_camera`), or a guess from the image size
-(:func:`default_camera`, COLMAP's ``1.2 * max(width, height)``).
+(:func:`default_camera`, COLMAP's ``1.2 * max(width, height)``); every camera is checked
+before use (:func:`check_camera`: a focal length giving a field of view a photo camera can
+have, the principal point inside the image, the camera the photo's size). Where a photo has no
+usable focal length, :func:`estimate_focal_pose` finds it together with the pose.
 
 Sizes are the stored pixels, as COLMAP reads them for SIFT: the EXIF orientation is not applied
 (:func:`descloc.localization.render_match.read_grey`), so a camera is always the width and
@@ -27,6 +30,84 @@ PIXEL_X_DIMENSION = 0xA002  # the width the camera wrote (before any resizing)
 UNIT_MM = {1: 25.4, 2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}  # 1 ("no unit") read as inch, as exiftool
 FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)  # a 35 mm film frame's diagonal
 DEFAULT_FOCAL_FACTOR = 1.2  # COLMAP's guess for a camera without EXIF: 1.2 * max(w, h)
+# the COLMAP models' focal lengths and principal point, by parameter index
+FOCAL_IDX = {"SIMPLE_PINHOLE": (0,), "SIMPLE_RADIAL": (0,), "RADIAL": (0,), "PINHOLE": (0, 1),
+             "OPENCV": (0, 1)}  # fmt: skip
+PRINCIPAL_IDX = {m: (len(f), len(f) + 1) for m, f in FOCAL_IDX.items()}
+
+
+@dataclass(frozen=True)
+class FovBounds:
+    """The fields of view (degrees, across the image's larger side) a camera may have
+    (config ``ingest.min_fov_deg`` / ``ingest.max_fov_deg``): outside them no real photo
+    camera exists, and P3P on such a camera gives a far-off pose that still registers."""
+
+    min_deg: float = 10.0
+    max_deg: float = 150.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_deg < self.max_deg < 180:
+            raise InputError(
+                f"min_fov_deg must be > 0 and below max_fov_deg, and max_fov_deg below 180, "
+                f"got {self.min_deg:g} and {self.max_deg:g}"
+            )
+
+    @classmethod
+    def of(cls, params: dict) -> FovBounds:
+        """The bounds of a dataset's validated ``params`` (section ingest)."""
+        return cls(float(params["ingest"]["min_fov_deg"]), float(params["ingest"]["max_fov_deg"]))
+
+    def focal_range(self, width: int, height: int) -> tuple[float, float]:
+        """The focal lengths (pixels) within the bounds for a ``width`` x ``height`` image."""
+        side = max(width, height) / 2.0
+        return (
+            side / math.tan(math.radians(self.max_deg) / 2),
+            side / math.tan(math.radians(self.min_deg) / 2),
+        )
+
+
+class ImpossibleCamera(InputError):
+    """A camera no real photo can have (:func:`check_camera`); the message names the photo
+    and the value."""
+
+
+def field_of_view_deg(focal: float, side: int) -> float:
+    """The field of view (degrees) across ``side`` pixels of a pinhole of focal ``focal``."""
+    return math.degrees(2.0 * math.atan(side / (2.0 * focal)))
+
+
+def check_camera(
+    camera: Camera, width: int, height: int, photo: object, bounds: FovBounds | None = None
+) -> Camera:
+    """``camera`` where the ``width`` x ``height`` photo ``photo`` (its name or path) can
+    have it: the camera's size is the photo's, each focal length is positive and gives a
+    field of view across the image's larger side within ``bounds`` (:class:`FovBounds`), the
+    principal point lies inside the image. Else an :class:`ImpossibleCamera` naming the photo
+    and the value, so that no pose is computed from it."""
+    bounds = bounds or FovBounds()
+    if (camera.width, camera.height) != (width, height):
+        raise ImpossibleCamera(
+            f"{photo}: the camera is {camera.width}x{camera.height}, the photo {width}x{height}"
+        )
+    side = max(width, height)
+    for i in FOCAL_IDX[camera.model]:
+        f = camera.params[i]
+        if not f > 0:
+            raise ImpossibleCamera(f"{photo}: {camera.model} focal length {f:g} px is not positive")
+        fov = field_of_view_deg(f, side)
+        if not bounds.min_deg <= fov <= bounds.max_deg:
+            raise ImpossibleCamera(
+                f"{photo}: {camera.model} focal length {f:g} px gives a field of view {fov:.3g} "
+                f"deg across {side} px, outside {bounds.min_deg:g}-{bounds.max_deg:g} deg "
+                "(min_fov_deg, max_fov_deg of the config section ingest): no photo camera has it"
+            )
+    cx, cy = (camera.params[i] for i in PRINCIPAL_IDX[camera.model])
+    if not (0.0 <= cx <= width and 0.0 <= cy <= height):
+        raise ImpossibleCamera(
+            f"{photo}: {camera.model} principal point ({cx:g}, {cy:g}) is outside the "
+            f"{width}x{height} image"
+        )
+    return camera
 
 
 @dataclass(frozen=True)
@@ -99,8 +180,15 @@ def exif_focal_px(tags: dict[int, object], width: int, height: int) -> tuple[flo
         return f, f"EXIF FocalLengthIn35mmFilm {f35:g} mm"
     f_mm = _positive(tags.get(FOCAL_LENGTH))
     x_res = _positive(tags.get(FOCAL_PLANE_X_RESOLUTION))
-    unit = UNIT_MM.get(int(tags.get(FOCAL_PLANE_RESOLUTION_UNIT, 2)))  # type: ignore[call-overload]
-    if f_mm is not None and x_res is not None and unit is not None:
+    if f_mm is not None and x_res is not None:
+        raw = tags.get(FOCAL_PLANE_RESOLUTION_UNIT, 2)
+        try:
+            unit = UNIT_MM[int(raw)]  # type: ignore[call-overload]
+        except (TypeError, ValueError, KeyError):
+            raise InputError(
+                f"EXIF FocalPlaneResolutionUnit {raw!r} is not a unit (1, 2: inch, 3: cm, "
+                "4: mm, 5: um)"
+            ) from None
         px_per_mm = x_res / unit
         written = _positive(tags.get(PIXEL_X_DIMENSION))
         if written is not None:
@@ -117,10 +205,11 @@ def exif_focal_px(tags: dict[int, object], width: int, height: int) -> tuple[flo
     )
 
 
-def exif_camera(path: str | os.PathLike[str]) -> Intrinsics:
+def exif_camera(path: str | os.PathLike[str], bounds: FovBounds | None = None) -> Intrinsics:
     """The photo's SIMPLE_PINHOLE camera from its EXIF focal length (:func:`exif_focal_px`),
     principal point at the image centre; ``camera`` None, with the reason, where EXIF gives
-    none. An unreadable file is an InputError naming it."""
+    none. An unreadable file or bad EXIF units are an InputError naming the photo, a focal
+    length outside ``bounds`` an :class:`ImpossibleCamera` (:func:`check_camera`)."""
     from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
@@ -128,34 +217,43 @@ def exif_camera(path: str | os.PathLike[str]) -> Intrinsics:
         with Image.open(path) as im:
             width, height = im.size
             tags = dict(im.getexif().get_ifd(EXIF_IFD))
-    except (OSError, UnidentifiedImageError) as err:
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as err:
         raise InputError(f"{path}: not an image that can be read ({err})") from None
-    f, source = exif_focal_px(tags, width, height)
+    try:
+        f, source = exif_focal_px(tags, width, height)
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from None
     if f is None:
         return Intrinsics(None, source)
     camera = Camera(
         model="SIMPLE_PINHOLE", width=width, height=height, params=(f, width / 2.0, height / 2.0)
     )
+    try:
+        check_camera(camera, width, height, path, bounds)
+    except ImpossibleCamera as err:
+        raise ImpossibleCamera(f"{err}; from {source}") from None
     return Intrinsics(camera, f"{source}: f = {f:.1f} px")
 
 
 def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
-    """(width, height) of the stored pixels; an unreadable file is an InputError naming it."""
-    from PIL import Image, UnidentifiedImageError
+    """(width, height) of the stored pixels, the photo decoded whole
+    (:func:`descloc.datasets.folder.decode_image`); an unreadable, truncated or oversized
+    file is an InputError naming it."""
+    from descloc.datasets.folder import decode_image
 
-    try:
-        with Image.open(path) as im:
-            return int(im.size[0]), int(im.size[1])
-    except (OSError, UnidentifiedImageError) as err:
-        raise InputError(f"{path}: not an image that can be read ({err})") from None
+    return decode_image(Path(path))
 
 
 __all__ = [
     "DEFAULT_FOCAL_FACTOR",
+    "FovBounds",
+    "ImpossibleCamera",
     "Intrinsics",
+    "check_camera",
     "default_camera",
     "exif_camera",
     "exif_focal_px",
+    "field_of_view_deg",
     "image_size",
     "parse_camera",
 ]

@@ -65,7 +65,13 @@ def main(
             raise ValueError(f"the dataset folder {root} is not inside the input {source}")
         if not root.is_dir():
             raise MissingInputError(f"Dataset {name!r}: no dataset folder at {root}")
-        records = get_reader(options["format"])(root)
+        reader: Any = get_reader(options["format"])
+        if "fov_deg" in options:  # format photos: its cameras' field-of-view bounds
+            from descloc.localization.intrinsics import FovBounds
+
+            records = reader(root, fov_bounds=FovBounds(*map(float, options["fov_deg"])))
+        else:
+            records = reader(root)
         if options.get("scanner") is not None:
             records.scanner = root / options["scanner"]
         records.images = assign_split(
