@@ -93,3 +93,24 @@ def test_bad_initial_points_are_one_clear_error(clouds) -> None:
     )
     with pytest.raises(RegistrationError, match="at least 3"):
         register_similarity(model, scan, options)
+
+
+def test_a_model_covering_a_sliver_of_the_scan_is_refused_for_overlap(clouds) -> None:
+    """A reconstruction of a 6 m x 6 m patch (ground, a pillar) placed right on the scan: all
+    of it lies on the scan and the residual is small, but it covers 3 % of the scan, too
+    little to trust the frame it gives the rest; refused for that alone."""
+    scan, mvs, _ = clouds
+    keep = (mvs[:, 0] > 3) & (mvs[:, 0] < 9) & (mvs[:, 1] > 2) & (mvs[:, 1] < 8)
+    model = SCALE * mvs[keep] @ ROTATION.T + SHIFT
+    q = Rotation.from_matrix(ROTATION.T).as_quat()  # x, y, z, w of scan_from_model
+    initial = {"scale": 1 / SCALE, "rotation_wxyz": [q[3], *q[:3]],
+               "translation": (-(ROTATION.T @ SHIFT) / SCALE).tolist()}  # fmt: skip
+    options = RegistrationOptions(max_points=20_000, seed=0, initial=initial)
+    with pytest.raises(RegistrationError) as err:
+        register_similarity(model, scan, options)
+    report = err.value.report
+    assert len(report["problems"]) == 1 and str(err.value) == report["problems"][0]
+    assert str(err.value).startswith("the aligned model cloud covers only 3% of the scan")
+    assert 0.01 < report["overlap"] < options.min_overlap
+    assert report["fitness_half_voxel"] > 2 * options.min_fitness  # most of it on the scan
+    assert report["scale"] * SCALE == pytest.approx(1.0, abs=0.01)  # at the right scale
