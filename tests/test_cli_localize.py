@@ -217,9 +217,80 @@ def test_outputs(tmp_path: Path) -> None:
     assert details.intrinsics.tolist() == ["EXIF", "--camera"]
     assert details.seconds_sift[0] == 0.5
     # the pairs the forest scored are a count, not a time
-    assert list(details.columns[-5:]) == [
-        "seconds_sift", "pairs_scored", "reason", "path", "intrinsics"
+    assert list(details.columns[-6:]) == [
+        "seconds_sift", "pairs_scored", "reason", "path", "intrinsics", "focal_px"
     ]  # fmt: skip
+    assert details.focal_px.isna().all()  # neither photo had a camera
     assert details.pairs_scored[0] == 498_000 and "seconds_pairs" not in details.columns
     assert (tmp_path / "out" / "details.csv").read_text().splitlines()[1].count(",498000,") == 1
     assert details.path.tolist() == [str(tmp_path / "a.jpg"), str(tmp_path / "b.jpg")]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--camera", "SIMPLE_PINHOLE,64,48,-525,32,24"], "--camera: SIMPLE_PINHOLE focal length "
+         "-525 px is not positive"),
+        (["--camera", "PINHOLE,64,48,50,50,320,24"], "principal point (320, 24) is outside"),
+        (["--default-focal-factor", "0.01"], "--default-focal-factor 0.01: a field of view of "
+         "178 deg across the larger side, outside 10-150 deg"),
+        (["--default-focal-factor", "1e6"], "outside 10-150 deg"),
+    ],
+)  # fmt: skip
+def test_cameras_that_cannot_be_are_refused_before_anything(
+    argv: list[str], message: str, root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    photo = _photo(tmp_path / "p.jpg")
+    code, out, err = _run(capsys, "--root", root, "--dataset", "synthetic", *argv, photo)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert message in err
+
+
+def test_exif_focal_that_cannot_be(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    d = DatasetPaths("x", base=tmp_path)
+    bad = _photo(tmp_path / "wide.jpg", (640, 480), f35=1)  # f = 18.5 px: 173 degrees
+    photos = [("wide.jpg", bad)]
+    with pytest.raises(InputError, match=r"wide\.jpg: .*field of view 173 deg.*--estimate-focal"):
+        cli_localize.resolve_intrinsics(photos, d)
+    guessed = cli_localize.resolve_intrinsics(photos, d, focal_factor=1.2)[0]
+    assert guessed.intrinsics.camera.params == (768.0, 320.0, 240.0)
+    assert "field of view 173 deg" in caplog.text
+    estimated = cli_localize.resolve_intrinsics(photos, d, estimate_focal=True)[0]
+    assert estimated.estimate_focal and estimated.intrinsics.camera.params[0] == 768.0
+    assert estimated.intrinsics.source.startswith("estimated with the pose from f = 768 px")
+
+
+@pytest.mark.parametrize("kind", ["truncated", "no scan data", "control character"])
+def test_photos_are_read_whole(
+    kind: str, root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = _photo(tmp_path / "src.jpg").read_bytes()
+    bad = tmp_path / ("bad\n.jpg" if kind == "control character" else "bad.jpg")
+    end = {"truncated": len(data) // 2, "no scan data": data.index(b"\xff\xda")}.get(kind)
+    bad.write_bytes(data[:end])
+    code, out, err = _run(capsys, "--root", root, "--dataset", "synthetic", tmp_path / "src.jpg",
+                          bad)  # fmt: skip
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert ("control character" in err) if kind == "control character" else (str(bad) in err)
+
+
+def test_a_dangling_link_in_a_folder_is_named(tmp_path: Path) -> None:
+    folder = tmp_path / "new"
+    _photo(folder / "a.jpg")
+    (folder / "b.jpg").symlink_to(tmp_path / "gone.jpg")
+    with pytest.raises(InputError, match=r"b\.jpg: a link to .*gone\.jpg, which does not exist"):
+        cli_localize.collect_photos([folder], tmp_path / "images")
+
+
+def test_figures_and_out_are_checked_before_anything(
+    root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a, b = _photo(tmp_path / "x.jpg"), _photo(tmp_path / "x.png")
+    code, out, err = _run(capsys, "--root", root, "--dataset", "synthetic", "--figure", a, b)
+    assert code == 2 and out == ""
+    assert "x.jpg and x.png would both write the figure figures/x.png" in err
+    taken = tmp_path / "out.csv"
+    taken.write_text("mine")
+    code, out, err = _run(capsys, "--root", root, "--dataset", "synthetic", "--out", taken, a)
+    assert code == 2 and out == "" and taken.read_text() == "mine"
+    assert err.strip() == f"descloc localize: --out {taken} is a file, not a folder"

@@ -12,14 +12,23 @@ A photo's intrinsics, in this order: ``--camera``; the dataset's camera where th
 one of the dataset's images (the same name below ``dataset/images`` and the same bytes: the
 rule's :func:`~descloc.localization.localizers.query_camera`); its EXIF focal length
 (:mod:`descloc.localization.intrinsics`); ``--default-focal-factor``; else the photo is
-reported unregistered with the reason "no intrinsics".
+reported unregistered with the reason "no intrinsics". With ``--estimate-focal`` a photo
+without a usable focal length has it estimated together with its pose (from
+``--default-focal-factor``'s guess, or COLMAP's 1.2: :func:`~descloc.localization.intrinsics.
+estimate_focal_pose`; the Descriptor-Matcher and its refinement). Every camera is checked
+(:func:`~descloc.localization.intrinsics.check_camera`, the dataset's ``ingest.min_fov_deg``
+and ``max_fov_deg``): ``--camera`` or ``--default-focal-factor`` that no photo can have ends
+the command before anything is loaded; so does an impossible EXIF focal length unless
+``--default-focal-factor`` or ``--estimate-focal`` stands in for it.
 
 Writes ``poses.csv`` (poses.csv's columns plus the camera centre ``cx, cy, cz`` in the map
 frame), ``details.csv`` (also the timing split, the Descriptor-Matcher's count of pairs
 scored, the reason a photo is not registered, the photo's path and where its intrinsics came
-from) and, with ``--figure``, one PNG per photo.
-A missing trained file or an unreadable photo ends the command with one line naming it
-(exit status 2); anything else that goes wrong is a bug and keeps its traceback.
+from) and, with ``--figure``, one PNG per photo (two photos that would write one figure are
+refused). Every photo is decoded whole first. A missing trained file, an unreadable or
+truncated photo, a photo name with a control character, ``--out`` naming a file: each ends
+the command with one line naming it (exit status 2) before any photo is localized; anything
+else that goes wrong is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ from __future__ import annotations
 import argparse
 import filecmp
 import logging
+import math
 import os
 import textwrap
 import time
@@ -41,9 +51,13 @@ import pandas as pd
 from descloc.errors import InputError, MissingInputError
 from descloc.localization.intrinsics import (
     DEFAULT_FOCAL_FACTOR,
+    FovBounds,
+    ImpossibleCamera,
     Intrinsics,
+    check_camera,
     default_camera,
     exif_camera,
+    field_of_view_deg,
     image_size,
     parse_camera,
 )
@@ -63,6 +77,7 @@ class Photo:
     name: str
     path: Path
     intrinsics: Intrinsics
+    estimate_focal: bool = False  # the focal length is estimated with the pose, from the guess
 
 
 def _camera_arg(text: str) -> Any:
@@ -133,6 +148,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         f"{DEFAULT_FOCAL_FACTOR}; poses are only as good as the guess)",
     )
     p.add_argument(
+        "--estimate-focal",
+        action="store_true",
+        help="for a photo without a usable focal length: estimate it together with the pose "
+        "(from --default-focal-factor's guess, else 1.2; descriptor_matcher and its refinement)",
+    )
+    p.add_argument(
         "--figure",
         action="store_true",
         help="write one PNG per photo: the photo beside the map rendered from its pose",
@@ -150,10 +171,18 @@ def collect_photos(args: Sequence[Path], images_dir: Path) -> list[tuple[str, Pa
     dataset names it (its path relative to ``images_dir``); one in a given folder, by its
     path relative to that folder; a given file, by its file name. A missing path or two
     photos of one name are InputErrors."""
+    from descloc.datasets.folder import check_name
+
     out: list[tuple[str, Path]] = []
     images = Path(os.path.abspath(images_dir))
     for arg in args:
         if arg.is_dir():
+            for p in arg.rglob("*"):
+                if p.is_symlink() and not p.exists():
+                    raise MissingInputError(
+                        f"{p}: a link to {os.readlink(p)}, which does not exist; remove it or "
+                        "its target"
+                    )
             files = sorted(
                 p for p in arg.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
             )
@@ -168,7 +197,7 @@ def collect_photos(args: Sequence[Path], images_dir: Path) -> list[tuple[str, Pa
             absolute = Path(os.path.abspath(path))
             if absolute.is_relative_to(images):
                 name = absolute.relative_to(images).as_posix()
-            out.append((name, path))
+            out.append((check_name(name, path.parent), path))
     seen: dict[str, Path] = {}
     for name, path in out:
         if name in seen:
@@ -212,9 +241,16 @@ def resolve_intrinsics(
     *,
     camera: Any = None,
     focal_factor: float | None = None,
+    estimate_focal: bool = False,
+    bounds: FovBounds | None = None,
+    sizes: dict[Path, tuple[int, int]] | None = None,
 ) -> list[Photo]:
-    """Each photo's intrinsics in the order of the module docstring; a photo without any
-    gets ``Intrinsics(None, reason)``. An unreadable photo is an InputError naming it."""
+    """Each photo's intrinsics in the order of the module docstring, each checked
+    (:func:`~descloc.localization.intrinsics.check_camera` with ``bounds``); a photo without
+    any gets ``Intrinsics(None, reason)``, or with ``estimate_focal`` the guess its focal
+    length is estimated from. An unreadable photo, or an impossible camera without
+    ``focal_factor`` or ``estimate_focal`` to stand in, is an InputError naming it.
+    ``sizes``: the photos' sizes where already read."""
     from descloc.datasets.base import has_file, read_cameras, read_meta
 
     known: Any = None
@@ -231,32 +267,95 @@ def resolve_intrinsics(
 
     out = []
     for name, path in photos:
-        width, height = image_size(path)
+        width, height = (sizes or {}).get(path) or image_size(path)
         if camera is not None:
             if (camera.width, camera.height) == (width, height):
-                found = Intrinsics(camera, "--camera")
+                found = Intrinsics(
+                    check_camera(camera, width, height, "--camera", bounds), "--camera"
+                )
             else:
                 found = Intrinsics(
                     None,
                     f"no intrinsics: the photo is {width}x{height}, "
                     f"--camera {camera.width}x{camera.height}",
                 )
+            out.append(Photo(name, path, found))
+            continue
+        found = _dataset_camera(name, path, d, known, model)
+        if found is not None and found.camera is not None:
+            check_camera(found.camera, width, height, f"{path} ({found.source})", bounds)
         else:
-            found = _dataset_camera(name, path, d, known, model) or exif_camera(path)
-            if found.camera is None and focal_factor is not None:
-                logger.warning(
-                    "%s: %s; guessing f = %g * max(width, height)", name, found.source, focal_factor
-                )
-                found = Intrinsics(
-                    default_camera(width, height, focal_factor),
-                    f"--default-focal-factor {focal_factor:g} ({found.source})",
-                )
-            elif found.camera is None:
-                found = Intrinsics(
-                    None, f"no intrinsics: {found.source}; give --camera or --default-focal-factor"
-                )
+            try:
+                found = exif_camera(path, bounds)
+            except ImpossibleCamera as err:
+                if focal_factor is None and not estimate_focal:
+                    raise ImpossibleCamera(
+                        f"{err}; give --camera, --default-focal-factor or --estimate-focal"
+                    ) from None
+                logger.warning("%s; not used", err)
+                found = Intrinsics(None, str(err).removeprefix(f"{path}: "))
+        if found.camera is None and estimate_focal:
+            guess = default_camera(width, height, focal_factor or DEFAULT_FOCAL_FACTOR)
+            f0 = guess.params[0]
+            found = Intrinsics(
+                guess, f"estimated with the pose from f = {f0:g} px ({found.source})"
+            )
+            out.append(Photo(name, path, found, estimate_focal=True))
+            continue
+        if found.camera is None and focal_factor is not None:
+            logger.warning(
+                "%s: %s; guessing f = %g * max(width, height)", name, found.source, focal_factor
+            )
+            found = Intrinsics(
+                default_camera(width, height, focal_factor),
+                f"--default-focal-factor {focal_factor:g} ({found.source})",
+            )
+        elif found.camera is None:
+            found = Intrinsics(
+                None,
+                f"no intrinsics: {found.source}; give --camera, --default-focal-factor or "
+                "--estimate-focal",
+            )
         out.append(Photo(name, path, found))
     return out
+
+
+def figure_files(names: Sequence[str]) -> list[str]:
+    """The figure file (below ``figures/``) of each photo name: its path with '/' as '__'
+    and the suffix .png; two photos that would write one file are an InputError."""
+    files = [name.replace("/", "__").rsplit(".", 1)[0] + ".png" for name in names]
+    seen: dict[str, str] = {}
+    for name, file in zip(names, files, strict=True):
+        if file in seen:
+            raise InputError(
+                f"{seen[file]} and {name} would both write the figure figures/{file}; "
+                "localize them in separate runs or rename one"
+            )
+        seen[file] = name
+    return files
+
+
+def check_arguments(args: argparse.Namespace, bounds: FovBounds, out: Path) -> None:
+    """What the command line alone can be refused for, before anything is read: ``--out`` a
+    file, ``--camera`` or ``--default-focal-factor`` no photo camera has, ``--estimate-focal``
+    with the SfM baseline."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file, not a folder")
+    if args.camera is not None:
+        check_camera(args.camera, args.camera.width, args.camera.height, "--camera", bounds)
+    factor = args.default_focal_factor
+    if factor is not None:
+        if not (math.isfinite(factor) and factor > 0):
+            raise InputError(f"--default-focal-factor {factor:g}: must be a positive number")
+        fov = field_of_view_deg(factor, 1)
+        if not bounds.min_deg <= fov <= bounds.max_deg:
+            raise InputError(
+                f"--default-focal-factor {factor:g}: a field of view of {fov:.3g} deg across the "
+                f"larger side, outside {bounds.min_deg:g}-{bounds.max_deg:g} deg (the dataset's "
+                "ingest.min_fov_deg, max_fov_deg): no photo camera has it"
+            )
+    if args.estimate_focal and args.method == "sfm_baseline":
+        raise InputError("--estimate-focal works with descriptor_matcher and its refinement only")
 
 
 def required_files(d: DatasetPaths, params: dict[str, Any], method: str, figure: bool) -> dict:
@@ -317,8 +416,9 @@ def centres(results: list[QueryResult]) -> np.ndarray:
 
 def write_outputs(out: Path, results: list[QueryResult], photos: list[Photo]) -> pd.DataFrame:
     """``out/poses.csv`` (poses.csv's columns, then cx, cy, cz) and ``out/details.csv`` (also
-    :meth:`~descloc.localization.results.QueryResult.diagnostics`, the photo's path and its
-    intrinsics' source)."""
+    :meth:`~descloc.localization.results.QueryResult.diagnostics`, the photo's path, its
+    intrinsics' source and the (first) focal length used, NaN where none was, or where the
+    estimate from ``--estimate-focal`` found none)."""
     from descloc.utils.io import write_csv
 
     rows = []
@@ -326,10 +426,13 @@ def write_outputs(out: Path, results: list[QueryResult], photos: list[Photo]) ->
         row = r.row()
         row.update(dict(zip(CENTRE_COLUMNS, c, strict=True)))
         row.update(r.diagnostics())
-        row.update({"path": str(p.path), "intrinsics": p.intrinsics.source})
+        cam = p.intrinsics.camera
+        focal = float(cam.params[0]) if cam is not None and not p.estimate_focal else np.nan
+        row.update({"path": str(p.path), "intrinsics": p.intrinsics.source, "focal_px": focal})
         rows.append(row)
     cols = [*POSE_COLUMNS, *CENTRE_COLUMNS]
-    frame = pd.DataFrame(rows, columns=None if rows else [*cols, "reason", "path", "intrinsics"])
+    empty = [*cols, "reason", "path", "intrinsics", "focal_px"]
+    frame = pd.DataFrame(rows, columns=None if rows else empty)
     write_csv(out / "details.csv", frame)
     write_csv(out / "poses.csv", frame[cols])
     return frame
@@ -349,7 +452,8 @@ def write_figures(
     cloud = read_point_cloud(map_path)
     colors = cloud.colors if cloud.colors is not None else np.full((len(cloud), 3), 90, np.uint8)
     written = []
-    for r, p in zip(results, photos, strict=True):
+    files = figure_files([r.image for r in results])
+    for r, p, file in zip(results, photos, files, strict=True):
         with Image.open(p.path) as im:
             img = np.asarray(im.convert("RGB"))
         empty = np.zeros((0, 2))
@@ -372,8 +476,7 @@ def write_figures(
         else:
             item["render"] = np.full_like(img, 255)
             item["caption"] = textwrap.fill(f"not registered: {r.reason}", 60)
-        stem = r.image.replace("/", "__").rsplit(".", 1)[0]
-        written.append(localization_figure([item], out / "figures" / f"{stem}.png", title=title))
+        written.append(localization_figure([item], out / "figures" / file, title=title))
     return written
 
 
@@ -393,9 +496,14 @@ def run(args: argparse.Namespace) -> int:
             f"dataset {name!r} has the refinement switched off (refine.enabled); "
             "use --method descriptor_matcher"
         )
+    bounds = FovBounds.of(params)
+    out = args.out if args.out is not None else d.results / "cli_localize" / method
+    check_arguments(args, bounds, out)
     listed = collect_photos(args.photos, d.images)
-    for _, path in listed:
-        image_size(path)  # an unreadable photo stops the command before anything is loaded
+    if args.figure:
+        figure_files([name for name, _ in listed])
+    # every photo decoded whole: a bad one stops the command before anything is loaded
+    sizes = {path: image_size(path) for _, path in listed}
     hint = f"snakemake --cores N -- {DatasetPaths(name).poses(method)}"
     for what, path in required_files(d, params, method, args.figure).items():
         if not path.exists():
@@ -403,9 +511,14 @@ def run(args: argparse.Namespace) -> int:
                 f"no {what} of dataset {name!r} at {path}: train the map first ({hint})"
             )
     photos = resolve_intrinsics(
-        listed, d, camera=args.camera, focal_factor=args.default_focal_factor
+        listed,
+        d,
+        camera=args.camera,
+        focal_factor=args.default_focal_factor,
+        estimate_focal=args.estimate_focal,
+        bounds=bounds,
+        sizes=sizes,
     )
-    out = args.out if args.out is not None else d.results / "cli_localize" / method
     threads = max(int(args.threads), 1)
 
     t0 = time.perf_counter()
@@ -417,6 +530,7 @@ def run(args: argparse.Namespace) -> int:
         **localize_params(params, located),
     }
     localizer, opts = _localizer(located, options, d, params, threads)
+    opts.fov_bounds = bounds
     print(
         f"descloc localize: {name}, {method}: loaded in {time.perf_counter() - t0:.2f} s; "
         f"{len(photos)} photos",
@@ -424,14 +538,35 @@ def run(args: argparse.Namespace) -> int:
     )
     usable = [p for p in photos if p.intrinsics.camera is not None]
     cameras = {p.name: p.intrinsics.camera.to_pycolmap() for p in usable}  # type: ignore[union-attr]
-    report = None if method == REFINED else (lambda r: print(_line(r), flush=True))
+    estimated = {p.name for p in usable if p.estimate_focal}
+    found = getattr(localizer, "estimated_cameras", {})
+
+    def line(r: QueryResult) -> str:
+        if r.image in estimated and r.image in found:
+            return f"{_line(r)}; focal length estimated: f = {found[r.image].params[0]:.1f} px"
+        return _line(r)
+
+    report = None if method == REFINED else (lambda r: print(line(r), flush=True))
     done = loc.localize_files(
         localizer,
         [(p.name, p.path) for p in usable],
         camera_of=cameras.__getitem__,
         options=opts,
         report=report,
+        estimate_focal=estimated,
     )
+    for p in usable:  # the estimated focal lengths: the figure's, the refinement's, the output's
+        if p.estimate_focal and p.name in found:
+            cam = found[p.name]
+            cameras[p.name] = cam.to_pycolmap()
+            p.intrinsics = Intrinsics(
+                cam, p.intrinsics.source.replace("from f", f"f = {cam.params[0]:.1f} px, from f")
+            )
+            p.estimate_focal = False
+        elif p.estimate_focal:
+            p.intrinsics = Intrinsics(
+                None, p.intrinsics.source.replace("estimated", "not estimated")
+            )
     if method == REFINED:
         done = _refine(done, usable, cameras, params, cfg.seed, d, out, threads)
     by_name = {r.image: r for r in done}
@@ -489,4 +624,12 @@ def _refine(
     return results
 
 
-__all__ = ["add_parser", "collect_photos", "resolve_intrinsics", "run", "write_outputs"]
+__all__ = [
+    "add_parser",
+    "check_arguments",
+    "collect_photos",
+    "figure_files",
+    "resolve_intrinsics",
+    "run",
+    "write_outputs",
+]

@@ -17,6 +17,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from descloc.datasets.base import CAMERA_MODELS, Camera
 from descloc.errors import InputError
@@ -235,6 +236,100 @@ def exif_camera(path: str | os.PathLike[str], bounds: FovBounds | None = None) -
     return Intrinsics(camera, f"{source}: f = {f:.1f} px")
 
 
+# score-ordered prefixes of the matches the focal length is sought in (then all of them):
+# P4Pf draws 4 matches, so a 5 % inlier share takes 160,000 samples on all matches and far
+# fewer on the best-scored ones, where the right matches gather
+FOCAL_PREFIXES = (100, 300)
+FOCAL_TRIALS = 20_000  # P4Pf samples at most, per prefix
+
+
+def estimate_focal_pose(
+    points2D: Any,
+    points3D: Any,
+    guess: Camera,
+    *,
+    scores: Any | None,
+    options: Any,
+    bounds: FovBounds | None = None,
+) -> tuple[Any, Camera | None]:
+    """The pose and the focal length of a SIMPLE_PINHOLE camera together, from 2D-3D matches
+    (``points2D`` (N, 2) pixels, ``points3D`` (N, 3)) and a camera ``guess`` (its size and
+    principal point are kept, its focal length only starts the search).
+
+    COLMAP's P4Pf in LO-RANSAC with the focal length refined
+    (``pycolmap.estimate_and_refine_absolute_pose``) on the best-scored ``FOCAL_PREFIXES`` of
+    the matches and on all of them; the candidate with the most inliers among all the
+    matches has its focal length refined once more on those inliers, is checked against
+    ``bounds`` (:func:`check_camera`), and the pose is then estimated with that camera by the
+    project's P3P + MLESAC with its verification (:func:`~descloc.localization.robust.
+    estimate_pose`, ``options`` a PoseOptions). Returns that PoseResult and the camera, or an
+    unregistered PoseResult with the reason and None."""
+    import numpy as np
+    import pycolmap
+
+    from descloc.localization.robust import _failure, estimate_pose
+
+    if guess.model != "SIMPLE_PINHOLE":
+        raise ValueError(f"the focal length is estimated for SIMPLE_PINHOLE, not {guess.model}")
+    uv = np.asarray(points2D, dtype=np.float64).reshape(-1, 2)
+    X = np.asarray(points3D, dtype=np.float64).reshape(-1, 3)
+    n = len(uv)
+    if n < 4:
+        return _failure(n, 0, f"too few matches to estimate the focal length: {n} (P4Pf: 4)"), None
+    order = np.argsort(-np.asarray(scores), kind="stable") if scores is not None else np.arange(n)
+    w, h = guess.width, guess.height
+    cx, cy = guess.params[1], guess.params[2]
+    threshold = float(options.inlier_threshold_px)
+    estimation = pycolmap.AbsolutePoseEstimationOptions()
+    estimation.estimate_focal_length = True
+    estimation.ransac.max_error = threshold
+    estimation.ransac.min_inlier_ratio = 0.01
+    estimation.ransac.max_num_trials = FOCAL_TRIALS
+    estimation.ransac.random_seed = int(options.seed)
+    refinement = pycolmap.AbsolutePoseRefinementOptions()
+    refinement.refine_focal_length = True
+
+    def within(f: float, rigid: Any) -> np.ndarray:
+        Xc = X @ rigid.rotation.matrix().T + rigid.translation
+        z = Xc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            proj = f * Xc[:, :2] / z[:, None] + (cx, cy)
+        return (z > 0) & (np.linalg.norm(proj - uv, axis=1) <= threshold)
+
+    best: tuple[int, float, Any] | None = None
+    for m in sorted({min(k, n) for k in FOCAL_PREFIXES} | {n}):
+        camera = guess.to_pycolmap()
+        idx = order[:m]
+        found = pycolmap.estimate_and_refine_absolute_pose(
+            uv[idx], X[idx], camera, estimation, refinement
+        )
+        if found is None or not camera.params[0] > 0:
+            continue
+        f = float(camera.params[0])
+        inliers = within(f, found["cam_from_world"])
+        if best is None or inliers.sum() > best[0]:
+            best = (int(inliers.sum()), f, found["cam_from_world"])
+    if best is None or best[0] < 4:
+        return _failure(n, 0, "no pose and focal length found (P4Pf)"), None
+    _, f, rigid = best
+    inliers = within(f, rigid)
+    camera = guess.to_pycolmap()
+    camera.params = [f, cx, cy]
+    refined = pycolmap.refine_absolute_pose(
+        rigid, uv[inliers], X[inliers], np.ones(int(inliers.sum()), bool), camera, refinement
+    )
+    if refined is not None and np.isfinite(camera.params[0]) and camera.params[0] > 0:
+        f = float(camera.params[0])
+    found_camera = Camera(model="SIMPLE_PINHOLE", width=w, height=h, params=(f, cx, cy))
+    try:
+        check_camera(found_camera, w, h, "the estimated camera", bounds)
+    except ImpossibleCamera as err:
+        return _failure(n, 0, str(err)), None
+    K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    res = estimate_pose(uv, X, K, (w, h), scores=scores, options=options)
+    return res, found_camera if res.registered else None
+
+
 def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
     """(width, height) of the stored pixels, the photo decoded whole
     (:func:`descloc.datasets.folder.decode_image`); an unreadable, truncated or oversized
@@ -251,6 +346,7 @@ __all__ = [
     "Intrinsics",
     "check_camera",
     "default_camera",
+    "estimate_focal_pose",
     "exif_camera",
     "exif_focal_px",
     "field_of_view_deg",

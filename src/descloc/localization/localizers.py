@@ -8,7 +8,7 @@ from __future__ import annotations
 import logging
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -24,6 +24,7 @@ from descloc.sfm.incremental import SparseOptions
 from descloc.sfm.sift import Features2D, SiftExtractor
 
 if TYPE_CHECKING:
+    from descloc.localization.intrinsics import FovBounds
     from descloc.localization.sfm_baseline import BaselineIndex, BaselineOptions
     from descloc.matching.matcher import Matcher
 
@@ -51,6 +52,7 @@ class LocalizeOptions:
     inlier_threshold_min_px: float = 4.0  # ... but at least this many pixels
     pose: PoseOptions = field(default_factory=PoseOptions)  # DM: MLESAC and verification
     num_threads: int = 2  # DM: threads of the forest scoring
+    fov_bounds: FovBounds | None = None  # DM, a focal length estimated with the pose: its bounds
 
     def threshold_px(self, width: int, height: int) -> float:
         return max(self.inlier_threshold_min_px, self.inlier_threshold_rel * max(width, height))
@@ -99,6 +101,8 @@ class DescriptorMatcherLocalizer:
         self.points3D = np.asarray(points3D, dtype=np.float64)[keep]
         self.desc3d = np.asarray(desc3d, dtype=np.float32)[keep]
         self.options = options
+        # the cameras found by localize(..., estimate_focal=True), by query name
+        self.estimated_cameras: dict[str, Camera] = {}
 
     def warm_up(self) -> None:
         """Compile the forest kernel before the first timed query."""
@@ -135,7 +139,18 @@ class DescriptorMatcherLocalizer:
         full = (head * first + rest.astype(np.float64) * (total - first)) / total
         return full.astype(np.float32), kept
 
-    def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult:
+    def localize(
+        self,
+        name: str,
+        features: Features2D,
+        camera: pycolmap.Camera,
+        *,
+        estimate_focal: bool = False,
+    ) -> QueryResult:
+        """The query's pose; with ``estimate_focal`` the pose and the focal length together,
+        ``camera`` (SIMPLE_PINHOLE) only the start of the focal search
+        (:func:`~descloc.localization.intrinsics.estimate_focal_pose`), the camera found kept
+        in :attr:`estimated_cameras`."""
         o = self.options
         timing: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -172,10 +187,26 @@ class DescriptorMatcherLocalizer:
         keep = keep[rank < o.max_per_keypoint][: o.max_matches]
         pts2d, K = pinhole_view(camera, features.points2D[idx[keep]])
         pose_opts = replace(o.pose, inlier_threshold_px=o.threshold_px(camera.width, camera.height))
-        res = estimate_pose(
-            pts2d, self.points3D[kp[keep]], K, (camera.width, camera.height),
-            scores=s[keep], options=pose_opts,
-        )  # fmt: skip
+        if estimate_focal:
+            from descloc.localization.intrinsics import estimate_focal_pose
+
+            guess = Camera(
+                model=camera.model.name,
+                width=int(camera.width),
+                height=int(camera.height),
+                params=tuple(map(float, camera.params)),
+            )
+            res, found = estimate_focal_pose(
+                pts2d, self.points3D[kp[keep]], guess, scores=s[keep], options=pose_opts,
+                bounds=o.fov_bounds,
+            )  # fmt: skip
+            if found is not None:
+                self.estimated_cameras[name] = found
+        else:
+            res = estimate_pose(
+                pts2d, self.points3D[kp[keep]], K, (camera.width, camera.height),
+                scores=s[keep], options=pose_opts,
+            )  # fmt: skip
         timing["pose"] = time.perf_counter() - t2
         mask = np.asarray(res.inliers, dtype=bool) if res.registered else np.zeros(0, bool)
         return QueryResult.of_pose(
@@ -232,11 +263,15 @@ def localize_files(
     camera_of: Callable[[str], pycolmap.Camera],
     options: LocalizeOptions,
     report: Callable[[QueryResult], None] | None = None,
+    estimate_focal: Collection[str] = (),
 ) -> list[QueryResult]:
     """Localize each query ``(name, path)`` with the intrinsics ``camera_of(name)``; an
     exception is recorded in that query's result, the rest go on. A query's ``seconds`` is
     everything after its image is read (SIFT and the localizer); ``report`` is called with
-    each result as it is done."""
+    each result as it is done. The queries named in ``estimate_focal`` have their focal
+    length estimated with the pose, from ``camera_of(name)`` (the Descriptor-Matcher only)."""
+    if estimate_focal and not isinstance(localizer, DescriptorMatcherLocalizer):
+        raise InputError("the focal length is estimated with the pose by descriptor_matcher only")
     out = []
     sift = SiftExtractor(options.sift)
     localizer.warm_up()  # one-time set-up (kernel compilation), not a query's time
@@ -248,7 +283,10 @@ def localize_files(
             t0 = time.perf_counter()  # a query's time: everything after its image is read
             feats = sift.extract(bitmap)
             t1 = time.perf_counter()
-            r = localizer.localize(name, feats, camera)
+            if name in estimate_focal:
+                r = localizer.localize(name, feats, camera, estimate_focal=True)  # type: ignore[call-arg]
+            else:
+                r = localizer.localize(name, feats, camera)
             r.timing = {"read": t0 - t_read, "sift": t1 - t0, **r.timing}
         except Exception as err:  # noqa: BLE001  (recorded in the row; the others go on)
             logger.error("%s: %s\n%s", name, err, traceback.format_exc())
