@@ -32,6 +32,7 @@ from descloc.localization.render_match import (
 )
 from descloc.paths import DatasetPaths
 from descloc.pointcloud.formats import read_point_cloud
+from descloc.utils.frame import offset_of
 from descloc.utils.geometry import Pose, rotation_error_deg
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,7 +68,7 @@ def main() -> None:
     import pycolmap
 
     model = pycolmap.Reconstruction(str(d.model))
-    dm = registered_poses(d.poses("descriptor_matcher"))
+    dm = registered_poses(d.poses("descriptor_matcher"), offset_of(dataset.read_meta(d.meta)))
     extra = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     options = RenderMatchOptions(
         max_rounds=args.rounds,

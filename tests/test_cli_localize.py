@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from descloc import cli, cli_localize
 from descloc.errors import InputError
 from descloc.localization.intrinsics import EXIF_IFD, FOCAL_LENGTH_35MM
-from descloc.localization.results import POSE_COLUMNS, QueryResult
+from descloc.localization.results import OUTPUT_COLUMNS, QueryResult
 from descloc.paths import DatasetPaths
 
 REPO = Path(__file__).resolve().parents[1]
@@ -206,11 +206,14 @@ def test_outputs(tmp_path: Path) -> None:
     ]  # fmt: skip
     photos = [cli_localize.Photo(n, tmp_path / n, cli_localize.Intrinsics(None, s))
               for n, s in (("a.jpg", "EXIF"), ("b.jpg", "--camera"))]  # fmt: skip
-    cli_localize.write_outputs(tmp_path / "out", results, photos)
+    offset = np.array([512_000.0, 5_401_000.0, 0.0])  # the user's frame: survey coordinates
+    cli_localize.write_outputs(tmp_path / "out", results, photos, offset)
     poses = pd.read_csv(tmp_path / "out" / "poses.csv")
-    assert list(poses.columns) == [*POSE_COLUMNS, "cx", "cy", "cz"]
-    np.testing.assert_allclose(poses.loc[0, ["cx", "cy", "cz"]].to_numpy(float), -R.T @ t,
-                               atol=1e-8)  # fmt: skip
+    assert list(poses.columns) == OUTPUT_COLUMNS
+    np.testing.assert_allclose(poses.loc[0, ["cx", "cy", "cz"]].to_numpy(float),
+                               -R.T @ t + offset, rtol=0, atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(poses.loc[0, ["tx", "ty", "tz"]].to_numpy(float),
+                               t - R @ offset, rtol=0, atol=1e-6)  # fmt: skip
     assert poses.loc[1, ["cx", "cy", "cz"]].isna().all() and not poses.registered[1]
     details = pd.read_csv(tmp_path / "out" / "details.csv")
     assert details.reason.fillna("").tolist() == ["", "too few inliers"]

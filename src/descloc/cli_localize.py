@@ -21,13 +21,14 @@ and ``max_fov_deg``): ``--camera`` or ``--default-focal-factor`` that no photo c
 the command before anything is loaded; so does an impossible EXIF focal length unless
 ``--default-focal-factor`` or ``--estimate-focal`` stands in for it.
 
-Writes ``poses.csv`` (poses.csv's columns plus the camera centre ``cx, cy, cz`` in the map
-frame), ``details.csv`` (also the timing split, the Descriptor-Matcher's count of pairs
-scored, the reason a photo is not registered, the photo's path and where its intrinsics came
-from) and, with ``--figure``, one PNG per photo (two photos that would write one figure are
-refused). Every photo is decoded whole first. A missing trained file, an unreadable or
-truncated photo, a photo name with a control character, ``--out`` naming a file: each ends
-the command with one line naming it (exit status 2) before any photo is localized; anything
+Writes ``poses.csv`` (the workflow's poses.csv columns, with the camera centre ``cx, cy,
+cz``, in the user's frame: the map's plus the dataset's ``frame_offset``), ``details.csv``
+(also the timing split, the Descriptor-Matcher's count of pairs scored, the reason a photo
+is not registered, the photo's path and where its intrinsics came from) and, with
+``--figure``, one PNG per photo (two photos that would write one figure are refused). Every
+photo is decoded whole first. A missing trained file, an unreadable or truncated photo, a
+photo name with a control character, ``--out`` naming a file: each ends the command with
+one line naming it (exit status 2) before any photo is localized; anything
 else that goes wrong is a bug and keeps its traceback.
 """
 
@@ -67,7 +68,6 @@ from descloc.rule_params import localize_params
 
 logger = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".ppm", ".pgm", ".webp")
-CENTRE_COLUMNS = ["cx", "cy", "cz"]
 
 
 @dataclass
@@ -405,36 +405,31 @@ def _line(r: QueryResult) -> str:
     return text + (f" ({r.reason})" if r.reason and not r.registered else "")
 
 
-def centres(results: list[QueryResult]) -> np.ndarray:
-    """(N, 3) camera centres ``-R^T t`` in the map frame (NaN where not registered)."""
-    out = np.full((len(results), 3), np.nan)
-    for k, r in enumerate(results):
-        if r.registered and r.R is not None and r.t is not None:
-            out[k] = -np.asarray(r.R).T @ np.asarray(r.t)
-    return out
-
-
-def write_outputs(out: Path, results: list[QueryResult], photos: list[Photo]) -> pd.DataFrame:
-    """``out/poses.csv`` (poses.csv's columns, then cx, cy, cz) and ``out/details.csv`` (also
+def write_outputs(
+    out: Path, results: list[QueryResult], photos: list[Photo], frame_offset: Any
+) -> pd.DataFrame:
+    """``out/poses.csv`` (the workflow's poses.csv columns, with the camera centre ``cx, cy,
+    cz``) and ``out/details.csv`` (also
     :meth:`~descloc.localization.results.QueryResult.diagnostics`, the photo's path, its
     intrinsics' source and the (first) focal length used, NaN where none was, or where the
-    estimate from ``--estimate-focal`` found none)."""
+    estimate from ``--estimate-focal`` found none), in the user's frame: the map's local
+    frame plus the dataset's ``frame_offset``
+    (:func:`~descloc.localization.results.to_user_frame`)."""
+    from descloc.localization.results import OUTPUT_COLUMNS, USER_FLOAT_FORMAT, to_user_frame
     from descloc.utils.io import write_csv
 
     rows = []
-    for r, p, c in zip(results, photos, centres(results), strict=True):
+    for r, p in zip(results, photos, strict=True):
         row = r.row()
-        row.update(dict(zip(CENTRE_COLUMNS, c, strict=True)))
         row.update(r.diagnostics())
         cam = p.intrinsics.camera
         focal = float(cam.params[0]) if cam is not None and not p.estimate_focal else np.nan
         row.update({"path": str(p.path), "intrinsics": p.intrinsics.source, "focal_px": focal})
         rows.append(row)
-    cols = [*POSE_COLUMNS, *CENTRE_COLUMNS]
-    empty = [*cols, "reason", "path", "intrinsics", "focal_px"]
-    frame = pd.DataFrame(rows, columns=None if rows else empty)
-    write_csv(out / "details.csv", frame)
-    write_csv(out / "poses.csv", frame[cols])
+    empty = [*POSE_COLUMNS, "reason", "path", "intrinsics", "focal_px"]
+    frame = to_user_frame(pd.DataFrame(rows, columns=None if rows else empty), frame_offset)
+    write_csv(out / "details.csv", frame, float_format=USER_FLOAT_FORMAT)
+    write_csv(out / "poses.csv", frame[OUTPUT_COLUMNS], float_format=USER_FLOAT_FORMAT)
     return frame
 
 
@@ -578,7 +573,10 @@ def run(args: argparse.Namespace) -> int:
             r = QueryResult(p.name, False, reason=p.intrinsics.source)
             print(_line(r), flush=True)
             results.append(r)
-    write_outputs(out, results, photos)
+    from descloc.datasets.base import read_meta
+    from descloc.utils.frame import offset_of
+
+    write_outputs(out, results, photos, offset_of(read_meta(d.meta)))
     if args.figure:
         write_figures(out, results, photos, d.map, title=f"{name}: {method}")
     n = sum(r.registered for r in results)

@@ -177,3 +177,48 @@ def test_the_ingest_step_gives_the_configured_bounds_to_the_reader(tmp_path):
                "seed": 0, "scanner": None, "fov_deg": [10, 60]}  # fmt: skip
     with pytest.raises(InputError, match=r"0\.jpg: .*field of view 65.2 deg .* outside 10-60"):
         ingest.main(options, source=root, root=root, **normalized_outputs(tmp_path / "out"))
+
+
+@pytest.mark.parametrize("suffix", [".las", ".e57", ".ply", ".pcd"])
+def test_a_scan_in_survey_coordinates_is_kept_to_the_millimetre(tmp_path, suffix):
+    """A scan at easting 512,000 m / northing 5,401,000 m (1 mm grid) and its ground truth:
+    ingested in a local frame whose offset, recorded in dataset.json, gives every scan point
+    back to 1 mm and the ground-truth centres exactly (before: scanner.ply in float32, which
+    resolves 0.5 m there, and no offset)."""
+    import json
+
+    import open3d as o3d
+
+    root = tmp_path / "site"
+    for i in range(3):
+        _jpeg(root / "photos" / f"{i}.jpg", i)
+    _jpeg(root / "photos" / "queries" / "q.jpg", 7)
+    east = np.array([512_345.0, 5_401_234.0, 312.0])
+    rng = np.random.default_rng(1)
+    pts = np.round(rng.uniform(-20, 20, (3000, 3)) + east, 3)
+    if suffix == ".pcd":  # as a PCD of doubles comes: open3d's writer, float64 tensors
+        t = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts, dtype=o3d.core.float64))
+        o3d.t.io.write_point_cloud(str(root / "scan.pcd"), t)
+    elif suffix == ".ply":
+        t = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts, dtype=o3d.core.float64))
+        o3d.t.io.write_point_cloud(str(root / "scan.ply"), t)
+    else:
+        write_point_cloud(root / f"scan{suffix}", PointCloud(pts))
+    centre = east + [3.0, -4.0, 1.5]
+    pose = Pose.from_center(Pose.from_quat_t([0.9, 0.1, -0.2, 0.3], [0, 0, 0]).R, centre)
+    pd.DataFrame([{"image": "queries/q.jpg", **pose.as_row()}]).to_csv(
+        root / "ground_truth.csv", index=False, float_format="%.17g"
+    )
+    out = write_normalized(tmp_path / "norm", name="site", fmt="photos",
+                           records=photos.read(root), link=True)  # fmt: skip
+    offset = np.array(json.loads((out / "dataset.json").read_text())["frame_offset"])
+    assert offset.tolist() == [512_300.0, 5_401_200.0, 0.0]
+    back = read_point_cloud(out / "scanner.ply").points
+    assert np.abs(back[:, :2]).max() < 100  # local: a float32 resolves 4 um there
+    order = np.lexsort(pts.T)
+    got = back[np.lexsort((back + offset).T)] + offset
+    np.testing.assert_allclose(got, pts[order], rtol=0, atol=1e-3)
+    from descloc.datasets.base import read_gt_poses
+
+    gt = read_gt_poses(out / "gt_poses.csv")["queries/q.jpg"]
+    np.testing.assert_allclose(gt.center + offset, centre, rtol=0, atol=1e-6)

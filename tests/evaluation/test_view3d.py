@@ -110,11 +110,30 @@ def test_figure_has_one_frustum_trace_per_group_with_its_cameras() -> None:
         assert np.isnan(np.asarray(t.x, float)[FRUSTUM_STRIDE - 1 :: FRUSTUM_STRIDE]).all()
     # hover: the image, the method, the error where the ground truth is known
     dm = fig.data[3]
-    assert dm.text[0] == "query/00.png<br>descriptor_matcher<br>error 0.1 m, 0.00 deg"
-    assert fig.data[1].text[0] == "train/00.png<br>train"
+    at = " ".join(f"{v:.3f}" for v in scene.estimates["descriptor_matcher"]["query/00.png"].center)
+    assert dm.text[0] == f"query/00.png<br>descriptor_matcher<br>error 0.1 m, 0.00 deg<br>at {at}"
+    assert fig.data[1].text[0].startswith("train/00.png<br>train<br>at ")
     scene_layout = fig.layout.scene
     assert scene_layout.aspectmode == "data"
     assert [scene_layout[f"{a}axis"].title.text for a in "xyz"] == ["x (m)", "y (m)", "z (m)"]
+
+
+def test_survey_coordinates_are_drawn_local_and_labelled_in_full() -> None:
+    """With a frame offset (survey coordinates): the traces stay in the local frame (WebGL's
+    float32), the axes name the offset and the hover gives each centre in the user's frame
+    (before: no offset anywhere, a user could not read their coordinates off the view)."""
+    scene = view_scene()
+    offset = np.array([512_000.0, 5_401_000.0, 0.0])
+    kw = dict(points=scene.points, colors=None, train=scene.train, gt=scene.gt,
+              estimates=scene.estimates, cameras=scene.cameras, unit="m")  # fmt: skip
+    local, survey = view_figure(**kw), view_figure(**kw, frame_offset=offset)
+    for a, b in zip(local.data, survey.data, strict=True):
+        np.testing.assert_array_equal(np.asarray(a.x, float), np.asarray(b.x, float))
+    titles = [survey.layout.scene[f"{a}axis"].title.text for a in "xyz"]
+    assert titles == ["x - 512000 (m)", "y - 5401000 (m)", "z (m)"]
+    c = scene.estimates["descriptor_matcher"]["query/00.png"].center + offset
+    assert survey.data[3].text[0].endswith("<br>at " + " ".join(f"{v:.3f}" for v in c))
+    assert c[1] > 5e6
 
 
 def test_written_page_is_self_contained_and_summarises_what_was_drawn(tmp_path: Path) -> None:

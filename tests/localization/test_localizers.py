@@ -20,7 +20,12 @@ from descloc.localization.localizers import (
     pinhole_view,
     query_camera,
 )
-from descloc.localization.results import POSE_COLUMNS, QueryResult, merge_chunks, write_results
+from descloc.localization.results import (
+    OUTPUT_COLUMNS,
+    QueryResult,
+    merge_chunks,
+    write_results,
+)
 from descloc.sfm.sift import Features2D
 from descloc.utils.geometry import rotation_error_deg
 
@@ -50,9 +55,10 @@ def test_failures_are_rows_and_poses_csv_has_the_issue_columns(tmp_path: Path) -
         [tmp_path / "chunks" / "0.csv", tmp_path / "chunks" / "1.csv"],
         tmp_path / "poses.csv",
         tmp_path / "details.csv",
+        frame_offset=np.zeros(3),
     )
     poses = pd.read_csv(tmp_path / "poses.csv")
-    assert list(poses.columns) == POSE_COLUMNS
+    assert list(poses.columns) == OUTPUT_COLUMNS
     assert poses.image.tolist() == ["query/a.jpg", "query/b.jpg", "query/c.jpg"]
     assert poses.registered.tolist() == [False, False, True]
     assert poses.loc[2, ["qw", "tx", "ty", "tz"]].tolist() == [1.0, 1.0, 2.0, 3.0]

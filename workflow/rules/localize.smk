@@ -67,6 +67,7 @@ rule refine_chunk:
 rule localize:
     input:
         chunks=localize_chunks,
+        meta="results/{dataset}/dataset/dataset.json",
     output:
         poses="results/{dataset}/localize/{method}/poses.csv",
         details="results/{dataset}/localize/{method}/details.csv",

@@ -11,9 +11,15 @@
   (world-to-camera, unit quaternion w first, translation in the dataset's units);
 - ``depth/``: per-image depth maps where the format has them (16-bit PNG, see dataset.json);
 - ``scanner.ply``: a point cloud in the ground-truth frame (no points where the dataset gives
-  none);
-- ``dataset.json``: name, format, units, counts, and ``files``: whether the dataset has
-  intrinsics (``cameras``), ground truth (``gt_poses``) and a scanner cloud (``scanner``).
+  none), read and checked at ingestion (:mod:`descloc.datasets.scan`);
+- ``dataset.json``: name, format, units, counts, ``files``: whether the dataset has
+  intrinsics (``cameras``), ground truth (``gt_poses``) and a scanner cloud (``scanner``), and
+  ``frame_offset``.
+
+Poses and the scan are in the **local frame**: the user's coordinates less ``frame_offset``
+(:mod:`descloc.utils.frame`; 0 unless the scan, or without one the ground-truth cameras, lie
+more than 1 km from the origin, as survey coordinates do). What leaves the project adds it
+back.
 
 Every file is always written (tables with their header only where empty), so that each is a
 declared output of ingestion and a declared input of the stages that read it; those stages
@@ -36,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from descloc.errors import InputError, MissingInputError
+from descloc.utils.frame import choose_offset, points_to_local, pose_to_local
 from descloc.utils.geometry import Pose
 from descloc.utils.io import read_json, write_csv, write_json
 
@@ -188,12 +195,12 @@ def _check_records(name: str, images: Sequence[ImageRecord], scanner: Path | Non
 
 def _replace_dir(staging: Path, out: Path) -> None:
     """Put the finished ``staging`` folder at ``out``, replacing whatever was there."""
+    old = out.with_name(f".{out.name}.old")
+    if old.exists():  # a run killed while replacing: the folder it replaced
+        shutil.rmtree(old)
     if not out.exists() and not out.is_symlink():
         staging.rename(out)
         return
-    old = out.with_name(f".{out.name}.old")
-    if old.exists():
-        shutil.rmtree(old)
     out.rename(old)
     staging.rename(out)
     shutil.rmtree(old)
@@ -250,17 +257,29 @@ def write_normalized(
     ]
     write_csv(staging / LAYOUT["cameras"], pd.DataFrame(rows, columns=CAMERA_COLUMNS))
     posed = [r for r in images if r.cam_from_world is not None]
-    rows = [{"image": r.name, **r.cam_from_world.as_row()} for r in posed if r.cam_from_world]
+
+    from descloc.datasets.scan import read_scan
+    from descloc.pointcloud.formats import PointCloud, write_ply
+
+    # the local frame (descloc.utils.frame): the scan's rounded centre where its coordinates
+    # are too large for float32, else the ground truth's camera centres'; 0 where small
+    scan = read_scan(records.scanner) if records.scanner is not None else None
+    anchor = scan.cloud.points if scan else [r.cam_from_world.center for r in posed]
+    offset = choose_offset(anchor)
+    if offset.any():
+        logger.info("dataset %s: local frame offset %s (frame_offset in dataset.json)", name,
+                    " ".join(f"{v:.10g}" for v in offset))  # fmt: skip
+    rows = [
+        {"image": r.name, **pose_to_local(r.cam_from_world, offset).as_row()}
+        for r in posed
+        if r.cam_from_world
+    ]
     write_csv(staging / LAYOUT["gt_poses"], pd.DataFrame(rows, columns=POSE_COLUMNS))
-
-    from descloc.pointcloud.formats import read_point_cloud, write_ply
-
-    if records.scanner is None:  # a valid PLY without points: dataset.json says "no scanner"
+    if scan is None:  # a valid PLY without points: dataset.json says "no scanner"
         (staging / LAYOUT["scanner"]).write_text(EMPTY_PLY)
-    elif records.scanner.suffix.lower() == ".ply":
-        _place(records.scanner, staging / LAYOUT["scanner"], link=False)
-    else:  # PCD / LAS / LAZ / E57 -> PLY
-        write_ply(staging / LAYOUT["scanner"], read_point_cloud(records.scanner))
+    else:  # any format -> PLY, in the local frame (float32 is exact enough there)
+        local = PointCloud(points_to_local(scan.cloud.points, offset), scan.cloud.colors)
+        write_ply(staging / LAYOUT["scanner"], local)
 
     n_train = len(records_in(images, "train"))
     meta: dict[str, Any] = {
@@ -280,7 +299,11 @@ def write_normalized(
             "gt_poses": bool(posed),
             "scanner": records.scanner is not None,
         },
+        "frame_offset": [float(v) for v in offset],
     }
+    if scan is not None:
+        meta["scan"] = {"file": records.scanner.name, "points": len(scan.cloud),
+                        "dropped_not_finite": scan.dropped}  # fmt: skip
     if records.depth_scale is not None:
         meta["depth_scale_m"] = records.depth_scale
     meta.update(records.extra)

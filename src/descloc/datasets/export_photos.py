@@ -6,6 +6,13 @@ scanner has, so that the path from photos and a scan to poses in the scan's fram
 and checked against a ground truth the pipeline never sees.
 
     python -m descloc.datasets.export_photos results/synthetic/dataset DIR --scan e57
+    python -m descloc.datasets.export_photos results/synthetic/dataset DIR --scan las \
+        --crop 0.7 --move 30 512300 5401200 200
+
+``--move`` puts the scene in survey coordinates (a rotation about z in degrees, then a
+translation: easting, northing, height), as a surveyed scan is delivered; the ground truth
+moves with it (written in full, float64). ``--crop F`` keeps the scan's points whose x lies
+below its F-quantile (F = 0.5: about half the scene).
 
 JPEG photos keep their pixels byte for byte: the EXIF block (FocalLength with the sensor's
 FocalPlaneXResolution, exact rationals) is inserted as an APP1 segment, not re-encoded. A
@@ -44,6 +51,8 @@ from descloc.localization.intrinsics import (
     FOCAL_PLANE_RESOLUTION_UNIT,
     FOCAL_PLANE_X_RESOLUTION,
 )
+from descloc.utils.frame import offset_of
+from descloc.utils.geometry import Pose
 from descloc.utils.io import write_csv
 
 logger = logging.getLogger(__name__)
@@ -102,12 +111,15 @@ def export_photos(
     *,
     scan_suffix: str = ".ply",
     crop_half: bool = False,
+    crop: float | None = None,
+    move: tuple[float, float, float, float] | None = None,
     ground_truth: bool = True,
 ) -> Path:
     """Write the ``photos`` dataset of the normalised ``dataset_dir`` to ``out`` (replaced
-    whole, atomically). ``crop_half`` keeps the scan's points below its median x (about half
-    the scene)."""
-    from descloc.pointcloud.formats import read_point_cloud, write_point_cloud
+    whole, atomically). ``crop`` keeps the scan's points below its ``crop``-quantile of x
+    (``crop_half``: 0.5). ``move`` (degrees about z, then x, y, z) moves the scan and the
+    ground truth, in the user's frame, out of the dataset's local one."""
+    from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_point_cloud
 
     dataset_dir, out = Path(dataset_dir), Path(out)
     meta = read_meta(dataset_dir / LAYOUT["meta"])
@@ -117,6 +129,14 @@ def export_photos(
     cams = read_cameras(dataset_dir / LAYOUT["cameras"]) if meta["files"]["cameras"] else {}
     gt = read_gt_poses(dataset_dir / LAYOUT["gt_poses"]) if meta["files"]["gt_poses"] else {}
     queries = set(images_in(table, "query"))
+    offset = offset_of(meta)  # the dataset's own user frame, then the move
+    rot, shift = np.eye(3), offset
+    if move is not None:
+        from scipy.spatial.transform import Rotation
+
+        rot = Rotation.from_euler("z", move[0], degrees=True).as_matrix()
+        shift = rot @ offset + np.asarray(move[1:], dtype=np.float64)
+    gt = {n: Pose(p.R @ rot.T, p.t - p.R @ rot.T @ shift) for n, p in gt.items()}
     staging = out.with_name(f".{out.name}.partial")
     if staging.exists():
         shutil.rmtree(staging)
@@ -142,10 +162,13 @@ def export_photos(
     if camera_rows and in_exif < len(camera_rows):  # EXIF cannot hold them all
         write_csv(staging / "cameras.csv", pd.DataFrame(camera_rows, columns=CAMERA_COLUMNS))
     if ground_truth and pose_rows:
-        write_csv(staging / "ground_truth.csv", pd.DataFrame(pose_rows, columns=POSE_COLUMNS))
+        write_csv(staging / "ground_truth.csv", pd.DataFrame(pose_rows, columns=POSE_COLUMNS),
+                  float_format="%.17g")  # fmt: skip
     cloud = read_point_cloud(dataset_dir / LAYOUT["scanner"])
-    if crop_half:
-        cloud = cloud.subset(cloud.points[:, 0] < np.median(cloud.points[:, 0]))
+    crop = 0.5 if crop_half else crop
+    if crop is not None:
+        cloud = cloud.subset(cloud.points[:, 0] < np.quantile(cloud.points[:, 0], crop))
+    cloud = PointCloud(cloud.points @ rot.T + shift, cloud.colors)
     write_point_cloud(staging / f"scan{scan_suffix}", cloud)
     if out.exists():
         shutil.rmtree(out)
@@ -163,11 +186,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("out", type=Path, help="the photos dataset folder to write")
     ap.add_argument("--scan", default="ply", choices=["ply", "las", "laz", "e57"])
     ap.add_argument("--crop-half", action="store_true", help="keep the scan below median x")
+    ap.add_argument("--crop", type=float, metavar="F", help="keep the scan below x's F-quantile")
+    ap.add_argument(
+        "--move",
+        type=float,
+        nargs=4,
+        metavar=("DEG", "X", "Y", "Z"),
+        help="into survey coordinates: rotate DEG about z, then translate",
+    )
     ap.add_argument("--no-ground-truth", action="store_true", help="leave ground_truth.csv out")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     export_photos(
         args.dataset_dir, args.out, scan_suffix=f".{args.scan}", crop_half=args.crop_half,
+        crop=args.crop, move=tuple(args.move) if args.move else None,
         ground_truth=not args.no_ground_truth,
     )  # fmt: skip
     return 0

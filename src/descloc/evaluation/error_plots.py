@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from descloc.evaluation.metrics import position_error_column
-from descloc.localization.results import is_registered
+from descloc.localization.results import is_registered, read_local_poses
 from descloc.paths import METHOD_LABELS
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
@@ -303,9 +303,10 @@ def top_view_figure(
     return fig
 
 
-def registered_poses(poses_csv: Path) -> dict[str, Pose]:
-    """The registered rows of a poses.csv as Poses."""
-    df = pd.read_csv(poses_csv)
+def registered_poses(poses_csv: Path, frame_offset: Any) -> dict[str, Pose]:
+    """The registered rows of a poses.csv (the user's frame) as Poses of the local frame
+    (the dataset's ``frame_offset`` taken off: the map's and the ground truth's frame)."""
+    df = read_local_poses(Path(poses_csv), frame_offset)
     out = {}
     for r in df.itertuples(index=False):
         if is_registered(r.registered):

@@ -233,14 +233,19 @@ def view_figure(
     max_points: int = MAX_POINTS,
     seed: int = 0,
     scale: float | None = None,
+    frame_offset: Any = (0.0, 0.0, 0.0),
 ) -> go.Figure:
     """The plotly figure of :func:`write_view`: the map (at most ``max_points``, see
     :func:`subsample`; grey without ``colors``), then one frustum trace per group: train
     cameras, ground truth (none without ``gt``), each method of ``estimates`` (its
     hover text with the position and rotation error where ``gt`` has the image). ``cameras``
     holds every drawn image's intrinsics; ``scale`` is the frustum depth (default
-    :func:`frustum_scale` of the train centres)."""
+    :func:`frustum_scale` of the train centres). Everything is drawn in the local frame
+    (WebGL holds float32); with a non-zero ``frame_offset`` the axes say so ("x - 512000")
+    and each camera's hover text gives its centre in the user's frame, in full."""
     import plotly.graph_objects as go
+
+    offset = np.asarray(frame_offset, dtype=np.float64).reshape(3)
 
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if scale is None:
@@ -248,24 +253,30 @@ def view_figure(
         scale = frustum_scale(centres, points)
     fig = go.Figure(_map_trace(points, colors, subsample(len(points), max_points, seed)))
 
-    def label(name: str, what: str) -> str:
-        return f"{html.escape(name)}<br>{html.escape(what)}"
+    def label(name: str, what: str, pose: Pose) -> str:
+        return f"{html.escape(name)}<br>{html.escape(what)}{at(pose)}"
 
-    fig.add_trace(
-        _frusta_trace(TRAIN, train, cameras, scale, {n: label(n, "train") for n in train}, 2)
-    )
+    def at(pose: Pose) -> str:  # the camera centre in the user's frame
+        return "<br>at " + " ".join(f"{v:.3f}" for v in pose.center + offset)
+
+    hover = {n: label(n, "train", pose) for n, pose in train.items()}
+    fig.add_trace(_frusta_trace(TRAIN, train, cameras, scale, hover, 2))
     if gt:
-        hover = {n: label(n, "ground truth") for n in gt}
+        hover = {n: label(n, "ground truth", pose) for n, pose in gt.items()}
         fig.add_trace(_frusta_trace(GROUND_TRUTH, gt, cameras, scale, hover, 4))
     for method, est in estimates.items():
         hover = {}
         for name, pose in est.items():
-            hover[name] = label(name, method)
+            hover[name] = f"{html.escape(name)}<br>{html.escape(method)}"
             if name in gt:
                 position, rotation = pose_errors(gt[name], pose)
                 hover[name] += f"<br>error {position:.3g} {html.escape(unit)}, {rotation:.2f} deg"
+            hover[name] += at(pose)
         fig.add_trace(_frusta_trace(method, est, cameras, scale, hover, 3))
-    axes = {f"{a}axis": {"title": {"text": f"{a} ({unit})"}} for a in "xyz"}
+    axes = {
+        f"{a}axis": {"title": {"text": f"{a}{f' - {o:.10g}' if o else ''} ({unit})"}}
+        for a, o in zip("xyz", offset, strict=True)
+    }
     fig.update_layout(
         title={"text": title},
         template="plotly_white",
@@ -325,6 +336,7 @@ def write_view(
     title: str = "",
     max_points: int = MAX_POINTS,
     seed: int = 0,
+    frame_offset: Any = (0.0, 0.0, 0.0),
 ) -> Path:
     """The view (:func:`view_figure`, :func:`view_html`) written atomically to ``path``."""
     fig = view_figure(
@@ -338,6 +350,7 @@ def write_view(
         title=title,
         max_points=max_points,
         seed=seed,
+        frame_offset=frame_offset,
     )
     with atomic_path(path) as tmp:
         tmp.write_bytes(view_html(fig, title=title).encode("utf-8"))  # as its <meta> says

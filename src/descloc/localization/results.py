@@ -1,8 +1,11 @@
 """The localization results files: ``poses.csv`` (one row per query, failures recorded, never
 dropped), its chunks with timings and reasons, and the inlier matches of each registered query.
 
-Poses are world-to-camera (``x_cam = R x_world + t``, docs/conventions.md), quaternion w first,
-in the frame of the sparse model (the ground-truth frame where the dataset has one).
+Poses are world-to-camera (``x_cam = R x_world + t``, docs/conventions.md), quaternion w first.
+The chunks are in the local frame of the map (:mod:`descloc.utils.frame`); ``poses.csv`` and
+``details.csv``, which leave the project, are in the user's frame (the local frame plus the
+dataset's ``frame_offset``, in float64, 15 significant digits) and add the camera centre
+``cx, cy, cz``: a step that reads them back for the map's frame uses :func:`read_local_poses`.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy.spatial.transform import Rotation
 
 from descloc.datasets.base import images_in, read_split
 from descloc.errors import InputError, MissingInputError
@@ -21,6 +25,10 @@ from descloc.utils.io import write_csv, write_npz
 
 POSE_COLUMNS = ["image", "registered", "qw", "qx", "qy", "qz", "tx", "ty", "tz", "inliers",
                 "matches", "seconds"]  # fmt: skip
+CENTRE_COLUMNS = ["cx", "cy", "cz"]  # the camera centre, in poses.csv (the user's frame)
+# poses.csv's columns: a chunk's, with the camera centre after the translation
+OUTPUT_COLUMNS = [*POSE_COLUMNS[:9], *CENTRE_COLUMNS, *POSE_COLUMNS[9:]]
+USER_FLOAT_FORMAT = "%.15g"  # coordinates of the user's frame (10^7 m to 1e-8 m)
 
 
 def is_registered(value: Any) -> bool:
@@ -147,12 +155,61 @@ def chunk_queries(split: Path, chunk: int, chunks: int) -> list[str]:
     return images_in(read_split(Path(split)), "query")[chunk::chunks]
 
 
-def merge_chunks(chunk_files: list[Path], out: Path, details_out: Path) -> pd.DataFrame:
-    """``poses.csv`` (the issue's columns) and ``details.csv`` (with timings and reasons);
+def _rotations(df: pd.DataFrame) -> np.ndarray:
+    """(N, 3, 3) world-to-camera rotations of a poses table's rows (all registered)."""
+    q = df[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64)
+    return Rotation.from_quat(q, scalar_first=True).as_matrix()
+
+
+def _registered(df: pd.DataFrame) -> np.ndarray:
+    return df["registered"].map(is_registered).to_numpy(dtype=bool)
+
+
+def to_user_frame(df: pd.DataFrame, frame_offset: Any) -> pd.DataFrame:
+    """A poses table of the local frame in the user's frame: ``t - R o`` and the camera
+    centre ``c + o`` (columns cx, cy, cz after tz; NaN where unregistered), in float64."""
+    o = np.broadcast_to(np.asarray(frame_offset, dtype=np.float64), (3,))
+    out = df.copy()
+    for c in ("tx", "ty", "tz", *CENTRE_COLUMNS):
+        out[c] = np.nan
+    reg = _registered(df)
+    if reg.any():
+        rows = df[reg]
+        R = _rotations(rows)
+        t = rows[["tx", "ty", "tz"]].to_numpy(dtype=np.float64)
+        centre = -np.einsum("nji,nj->ni", R, t) + o  # -R^T t, then the offset (exact enough)
+        out.loc[reg, ["tx", "ty", "tz"]] = t - R @ o
+        out.loc[reg, CENTRE_COLUMNS] = centre
+    at = out.columns.get_loc("tz") + 1
+    rest = [c for c in out.columns if c not in CENTRE_COLUMNS]
+    return out[rest[:at] + CENTRE_COLUMNS + rest[at:]]
+
+
+def read_local_poses(
+    path: Path, frame_offset: Any, *, columns: list[str] = POSE_COLUMNS[:9]
+) -> pd.DataFrame:
+    """A ``poses.csv`` (the user's frame) with its translations in the local frame (``t + R
+    o``), for steps that set its poses against the map or the dataset's ground truth."""
+    df = read_poses(Path(path), columns=columns)
+    o = np.broadcast_to(np.asarray(frame_offset, dtype=np.float64), (3,))
+    reg = _registered(df)
+    if reg.any() and o.any():
+        rows = df[reg]
+        t = rows[["tx", "ty", "tz"]].to_numpy(dtype=np.float64)
+        df.loc[reg, ["tx", "ty", "tz"]] = t + _rotations(rows) @ o
+    return df
+
+
+def merge_chunks(
+    chunk_files: list[Path], out: Path, details_out: Path, *, frame_offset: Any
+) -> pd.DataFrame:
+    """``poses.csv`` (:data:`OUTPUT_COLUMNS`) and ``details.csv`` (with timings and
+    reasons), in the user's frame (:func:`to_user_frame` with the dataset's ``frame_offset``);
     chunks without queries add no rows."""
     frames = [read_poses(Path(p), columns=POSE_COLUMNS) for p in chunk_files]
     frames = [f for f in frames if len(f)] or frames[:1]
     df = pd.concat(frames, ignore_index=True).sort_values("image", kind="stable")
-    write_csv(Path(details_out), df)
-    write_csv(Path(out), df[POSE_COLUMNS])
+    df = to_user_frame(df, frame_offset)
+    write_csv(Path(details_out), df, float_format=USER_FLOAT_FORMAT)
+    write_csv(Path(out), df[OUTPUT_COLUMNS], float_format=USER_FLOAT_FORMAT)
     return df

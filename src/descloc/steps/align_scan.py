@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from descloc.pointcloud.registration import (
     RegistrationOptions,
     register_similarity,
 )
+from descloc.utils.frame import offset_of, points_to_local, points_to_user
 from descloc.utils.io import write_json, write_model
 from descloc.utils.logs import job_logging
 
@@ -48,6 +50,17 @@ def _registration_options(align: Mapping[str, Any], *, seed: int) -> Registratio
         initial=align.get("scan_initial"),
         seed=seed,
     )
+
+
+def initial_to_local(initial: Mapping[str, Any], offset: np.ndarray) -> dict[str, Any]:
+    """``align.scan_initial`` (in the scan's frame, the user's) in the local frame of the
+    ingested scan: its ``translation`` or ``scan_points`` less the frame offset."""
+    out = dict(initial)
+    if "translation" in out:
+        out["translation"] = points_to_local(out["translation"], offset).tolist()
+    if "scan_points" in out:
+        out["scan_points"] = points_to_local(out["scan_points"], offset).tolist()
+    return out
 
 
 def main(
@@ -74,6 +87,9 @@ def main(
                 "dataset has none (a scan.* file in the dataset folder, or its `scanner:` key)"
             )
         settings = _registration_options(options["align"], seed=int(options["seed"]))
+        offset = offset_of(read_meta(meta))
+        if settings.initial is not None:  # given in the scan's own frame: into the local one
+            settings = replace(settings, initial=initial_to_local(settings.initial, offset))
         cloud = read_point_cloud(Path(fused))
         scan = read_point_cloud(Path(scanner))
         logger.info(
@@ -102,7 +118,10 @@ def main(
             "method": "scan",
             "scale": reg.scale,
             "rotation_wxyz": [float(quat[3]), *(float(v) for v in quat[:3])],
-            "translation": [float(v) for v in reg.translation],
+            # x_scan = scale R x_model + translation, in the scan's own (the user's) frame;
+            # the aligned files are in the local frame, less frame_offset (utils/frame.py)
+            "translation": [float(v) for v in points_to_user(reg.translation, offset)],
+            "frame_offset": [float(v) for v in offset],
             "fitness": reg.fitness,
             "inlier_rmse": reg.inlier_rmse,
             "overlap": reg.overlap,

@@ -20,7 +20,8 @@ from descloc.datasets.base import (
 )
 from descloc.errors import InputError
 from descloc.evaluation.metrics import localization_errors, percentile_table, rounded_table
-from descloc.localization.results import read_poses
+from descloc.localization.results import read_local_poses
+from descloc.utils.frame import offset_of
 from descloc.utils.io import write_csv
 from descloc.utils.logs import job_logging
 
@@ -63,7 +64,7 @@ def main(
         frames, tables = [], []
         for method, path in zip(methods, poses, strict=True):
             err = localization_errors(
-                read_poses(Path(path)),
+                read_local_poses(Path(path), offset_of(info)),
                 gt,
                 method=method,
                 queries=queries,

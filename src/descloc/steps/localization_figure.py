@@ -24,6 +24,7 @@ from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
 from descloc.paths import REFINED
 from descloc.pointcloud.formats import read_point_cloud
+from descloc.utils.frame import offset_of
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -64,7 +65,7 @@ def main(
         colors = cloud.colors
         if colors is None:
             colors = np.full((len(cloud), 3), 90, np.uint8)
-        estimated = registered_poses(Path(poses))
+        estimated = registered_poses(Path(poses), offset_of(info))
         matches = read_inliers([Path(p) for p in inliers])
         unit = units_of(info)
         errs: dict[tuple[str, str], tuple[float, float]] = {}  # no ground truth: no errors
@@ -79,7 +80,7 @@ def main(
             errs = {(m, n): (pe, re) for m, n, pe, re in e[columns].itertuples(index=False)}
         cams = read_cameras(cameras) if has_file(info, "cameras") else None
         sfm = None if cams is not None else pycolmap.Reconstruction(str(model))
-        better = registered_poses(Path(refined)) if refined is not None else None
+        better = registered_poses(Path(refined), offset_of(info)) if refined is not None else None
         items = []
         chosen = sorted(set(estimated) & set(matches))[: int(options["max_queries"])]
         for name in chosen:

@@ -23,6 +23,7 @@ from descloc.datasets.base import (
 from descloc.errors import InputError
 from descloc.evaluation.error_plots import plot_top_view, registered_poses, sfm_poses
 from descloc.pointcloud.formats import read_point_cloud
+from descloc.utils.frame import offset_of
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -48,7 +49,10 @@ def main(
     with job_logging(log, step="top_view", dataset=options["dataset"]):
         info = read_meta(meta)
         table = read_split(split)
-        est = {m: registered_poses(Path(p)) for m, p in zip(options["methods"], poses, strict=True)}
+        est = {
+            m: registered_poses(Path(p), offset_of(info))
+            for m, p in zip(options["methods"], poses, strict=True)
+        }
         if has_file(info, "gt_poses"):
             if gt_poses is None:
                 raise InputError(

@@ -23,6 +23,7 @@ from descloc.evaluation.error_plots import registered_poses
 from descloc.evaluation.scene_view import model_cameras, write_view
 from descloc.localization.localizers import query_camera
 from descloc.pointcloud.formats import read_point_cloud
+from descloc.utils.frame import offset_of
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -57,7 +58,11 @@ def main(
         if has_file(info, "gt_poses"):
             truth = read_gt_poses(gt_poses)
             gt = {n: truth[n] for n in queries if n in truth}
-        est = {m: registered_poses(Path(p)) for m, p in zip(options["methods"], poses, strict=True)}
+        offset = offset_of(info)
+        est = {
+            m: registered_poses(Path(p), offset)
+            for m, p in zip(options["methods"], poses, strict=True)
+        }
         known = read_cameras(cameras) if has_file(info, "cameras") else None
         for name in sorted(set(gt).union(*est.values())):
             intrinsics[name] = query_camera(name, known, rec)
@@ -69,6 +74,7 @@ def main(
             train=train,
             gt=gt,
             estimates=est,
+            frame_offset=offset,
             cameras=intrinsics,
             unit=units_of(info),
             title=f"{info['name']}: map, train cameras, ground truth and estimates",

@@ -74,9 +74,14 @@ def write_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
     return Path(path)
 
 
-def write_csv(path: str | os.PathLike[str], frame: pd.DataFrame) -> Path:
+def write_csv(
+    path: str | os.PathLike[str], frame: pd.DataFrame, *, float_format: str = "%.10g"
+) -> Path:
+    """``frame`` as a CSV file, atomically; floats to 10 significant digits unless
+    ``float_format`` says otherwise (coordinates of the user's frame: 15, which at 10^7 m
+    still resolves 1e-8 m)."""
     with atomic_path(path) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.10g")
+        frame.to_csv(tmp, index=False, float_format=float_format)
     return Path(path)
 
 
