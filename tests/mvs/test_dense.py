@@ -163,3 +163,31 @@ def test_changed_stereo_options_recompute_every_map(
     assert all(after[k] != before[k] for k in before)
     stamp = json.loads((out / "workspace" / "stereo" / STEREO_STAMP).read_text())
     assert stamp["stereo"]["ncc_threshold"] == 0.6 and stamp["complete"] is True
+
+
+def test_a_killed_rebuilds_partial_workspace_is_removed_when_the_old_one_is_reused(
+    tmp_path: Path,
+) -> None:
+    """The workspace's stamp matches (reused), and a killed rebuild left workspace.partial
+    beside it: it goes (before: only a rebuild removed it, so a reused workspace kept the
+    killed run's undistorted images forever)."""
+    from descloc.mvs.dense import (
+        WORKSPACE_STAMP,
+        DenseOptions,
+        prepare_workspace,
+        workspace_fingerprint,
+    )
+    from descloc.utils.io import write_model
+
+    model, images, workspace = tmp_path / "model", tmp_path / "images", tmp_path / "ws"
+    write_model(pycolmap.Reconstruction(), model)
+    images.mkdir()
+    options = DenseOptions()
+    (workspace / "sparse").mkdir(parents=True)
+    stamp = workspace_fingerprint(model, images, options)
+    (workspace / WORKSPACE_STAMP).write_text(json.dumps(stamp))
+    stale = tmp_path / "ws.partial"
+    (stale / "images").mkdir(parents=True)
+    (stale / "images" / "a.png").write_bytes(b"x" * 100)
+    assert prepare_workspace(model, images, workspace, options)[1] is True  # reused
+    assert not stale.exists()

@@ -131,14 +131,14 @@ def prepare_workspace(
     from the same inputs, else rebuilt (undistortion into a temporary folder, stamped, renamed
     into place). Returns the fingerprint and whether the workspace was reused."""
     fingerprint = workspace_fingerprint(source_model, image_dir, options)
+    tmp = workspace.with_name(workspace.name + ".partial")
+    if tmp.exists():  # a killed rebuild's undistorted images, whether or not we rebuild
+        shutil.rmtree(tmp)
     if _read_stamp(workspace / WORKSPACE_STAMP) == fingerprint and (workspace / "sparse").is_dir():
         logger.info("dense: reusing the workspace %s (same model, images and settings)", workspace)
         return fingerprint, True
     if workspace.exists():
         logger.info("dense: the workspace %s was made from other inputs; rebuilding it", workspace)
-    tmp = workspace.with_name(workspace.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
     tmp.parent.mkdir(parents=True, exist_ok=True)
     undistort = pycolmap.UndistortCameraOptions()
     undistort.max_image_size = options.max_image_size
