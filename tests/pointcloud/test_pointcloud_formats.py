@@ -11,7 +11,8 @@ import open3d as o3d
 import pytest
 from fixtures.point_clouds import random_cloud
 
-from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply
+from descloc.errors import InputError
+from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply, write_point_cloud
 
 # --------------------------------------------------------------------------- PointCloud
 
@@ -323,3 +324,157 @@ def test_empty_las_names_file(tmp_path: Path) -> None:
     las.write(str(path))
     with pytest.raises(ValueError, match=r"empty\.las"):
         read_point_cloud(path)
+
+
+# --------------------------------------------------------------------------- unreadable files
+# Every unreadable file is one InputError line naming it: no library's multi-line text, no
+# struct.error, no 16 GB allocation from a corrupted LAS header, no garbage points.
+
+
+def _one_line(err: pytest.ExceptionInfo[BaseException], path: Path, *needles: str) -> None:
+    text = str(err.value)
+    assert isinstance(err.value, InputError), repr(err.value)
+    assert "\n" not in text and text.startswith(f"{path}: "), text
+    for needle in needles:
+        assert needle in text, text
+
+
+def _las_bytes(n: int = 2000) -> bytes:
+    import io
+
+    laspy = pytest.importorskip("laspy")
+    las = laspy.LasData(laspy.LasHeader(point_format=2, version="1.2"))
+    las.x, las.y, las.z = np.random.default_rng(0).uniform(0, 10, (3, n))
+    buf = io.BytesIO()
+    las.write(buf)
+    return buf.getvalue()
+
+
+def _patch(data: bytes, at: int, fmt: str, value: int) -> bytes:
+    import struct
+
+    out = bytearray(data)
+    struct.pack_into(fmt, out, at, value)
+    return bytes(out)
+
+
+def _ff(data: bytes) -> bytes:
+    return data[:100] + b"\xff" * 20 + data[120:]
+
+
+LAS_CASES = {
+    # bytes 100-120 of the header 0xff (VLR count, point format, record length, point count):
+    # laspy looped over 4 billion VLRs, allocating 16+ GB for minutes
+    "header_ff": (_ff, "4294967295 VLRs"),
+    "vlr_count": (lambda d: _patch(d, 100, "<I", 70_000_000), "70000000 VLRs"),
+    "point_count": (lambda d: _patch(d, 107, "<I", 1_000_000_000), "1000000000 points"),
+    "point_offset": (lambda d: _patch(d, 96, "<I", 10**7), "offset to point data 10000000"),
+    "header_size": (lambda d: _patch(d, 94, "<H", 100), "header size 100"),
+    "record_length": (lambda d: _patch(d, 105, "<H", 3), "record length 3"),
+    "truncated": (lambda d: d[: len(d) // 2], "2000 points"),
+    "too_short": (lambda d: d[:50], "too short"),
+    "signature": (lambda d: b"XXXX" + d[4:], "signature"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(LAS_CASES))
+def test_a_bad_las_header_is_one_line_naming_the_file(tmp_path: Path, case: str) -> None:
+    corrupt, needle = LAS_CASES[case]
+    path = tmp_path / "scan.las"
+    path.write_bytes(corrupt(_las_bytes()))
+    with pytest.raises(InputError) as err:
+        read_point_cloud(path)
+    _one_line(err, path, needle)
+
+
+def test_a_laz_claiming_more_points_than_it_holds_is_refused(tmp_path: Path) -> None:
+    pytest.importorskip("lazrs")
+    laspy = pytest.importorskip("laspy")
+    (tmp_path / "ok.las").write_bytes(_las_bytes())
+    las = laspy.read(tmp_path / "ok.las")
+    las.write(str(tmp_path / "ok.laz"))
+    data = (tmp_path / "ok.laz").read_bytes()
+    path = tmp_path / "scan.laz"
+    path.write_bytes(_patch(data, 107, "<I", 4_000_000_000))  # 104 GB of records if believed
+    with pytest.raises(InputError) as err:
+        read_point_cloud(path)
+    _one_line(err, path, "cannot read")
+
+
+PLY_HEAD = b"ply\nformat binary_little_endian 1.0\nelement vertex 100\n"
+PLY_XYZ = b"property float x\nproperty float y\nproperty float z\n"
+PCD_HEAD = (
+    b"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+    b"WIDTH 100\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 100\n"
+)
+BAD_FILES = {
+    "garbage.ply": (np.random.default_rng(0).bytes(5000), "not a PLY file"),
+    # open3d gave 100 points of uninitialised memory for this one
+    "header_only.ply": (PLY_HEAD + PLY_XYZ + b"end_header\n", "100 vertices"),
+    "truncated.ply": (PLY_HEAD + PLY_XYZ + b"end_header\n" + bytes(600), "100 vertices"),
+    "no_end.ply": (PLY_HEAD + PLY_XYZ, "end_header"),
+    "no_xyz.ply": (PLY_HEAD + b"property float a\nend_header\n" + bytes(400), "x, y, z"),
+    "short_ascii.ply": (
+        PLY_HEAD.replace(b"binary_little_endian", b"ascii") + PLY_XYZ + b"end_header\n1 2 3\n",
+        "100 vertices",
+    ),
+    "garbage.pcd": (np.random.default_rng(1).bytes(5000), "not a PCD file"),
+    "header_only.pcd": (PCD_HEAD + b"DATA binary\n", "100 points"),
+    "truncated.pcd": (PCD_HEAD + b"DATA binary\n" + bytes(600), "100 points"),
+    "short_ascii.pcd": (PCD_HEAD + b"DATA ascii\n1 2 3\n", "100 points"),
+    "no_xyz.pcd": (PCD_HEAD.replace(b"x y z", b"a b c") + b"DATA binary\n" + bytes(1200), "x"),
+    "garbage.e57": (np.random.default_rng(2).bytes(5000), "checksum"),
+    "empty.ply": (b"", "empty"),
+    "empty.pcd": (b"", "empty"),
+    "empty.las": (b"", "empty"),
+    "empty.laz": (b"", "empty"),
+    "empty.e57": (b"", "empty"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_an_unreadable_file_is_one_line_naming_the_file(tmp_path: Path, name: str) -> None:
+    data, needle = BAD_FILES[name]
+    path = tmp_path / name
+    path.write_bytes(data)
+    with pytest.raises(InputError) as err:
+        read_point_cloud(path)
+    _one_line(err, path, needle)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".pcd", ".las", ".e57"])
+def test_a_file_without_points_is_an_input_error(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"none{suffix}"
+    if suffix == ".ply":
+        path.write_bytes(PLY_HEAD.replace(b"100", b"0") + PLY_XYZ + b"end_header\n")
+    elif suffix == ".pcd":
+        path.write_bytes(PCD_HEAD.replace(b"100", b"0") + b"DATA ascii\n")
+    elif suffix == ".las":
+        path.write_bytes(_las_bytes(0))
+    else:
+        pye57 = pytest.importorskip("pye57")
+        pye57.E57(str(path), mode="w").close()  # an E57 with no scan
+    with pytest.raises(InputError) as err:
+        read_point_cloud(path)
+    _one_line(err, path, "no points")
+
+
+# --------------------------------------------------------------------------- precision
+
+
+@pytest.mark.parametrize("suffix", [".e57", ".las", ".ply", ".pcd"])
+def test_survey_coordinates_round_trip_to_the_millimetre(tmp_path: Path, suffix: str) -> None:
+    """Easting 512,000 m / northing 5,401,000 m on a 1 mm grid: write_point_cloud's E57
+    (before: single-precision coordinates, 0.25 m off) and LAS (0.1 mm scale), and PLY / PCD
+    of doubles as open3d writes them, come back within 1 mm."""
+    rng = np.random.default_rng(3)
+    pts = np.round(rng.uniform(-30, 30, (2000, 3)) + [512_000.0, 5_401_000.0, 250.0], 3)
+    path = tmp_path / f"survey{suffix}"
+    if suffix in (".ply", ".pcd"):
+        t = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts, dtype=o3d.core.float64))
+        assert o3d.t.io.write_point_cloud(str(path), t)
+    else:
+        write_point_cloud(path, PointCloud(pts))
+    back = read_point_cloud(path).points
+    assert back.shape == pts.shape
+    np.testing.assert_allclose(back, pts, rtol=0, atol=1e-3)
