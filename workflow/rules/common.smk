@@ -172,6 +172,7 @@ def ingest_options(wildcards):
         "format": d["format"],
         "split": d["split"],
         "scanner": d.get("scanner"),
+        "scan_units": d.get("scan_units"),
         "link_images": ingest["link_images"],
     }
     # format photos: the one reader that checks its cameras' fields of view

@@ -501,6 +501,13 @@ $defs:
           A point cloud of the scene in the ground-truth frame (PLY, PCD, LAS/LAZ or E57),
           relative to the dataset root; becomes results/{dataset}/dataset/scanner.ply and, with
           dense.map_source scanner, the map instead of MVS.
+      scan_units:
+        enum: [m, cm, mm, ft, us_ft]
+        description: >
+          What the scan's coordinates (scanner, or format photos' scan.*) are in: ingestion
+          scales them to metres. Not given, metres, and a scan whose 1-99 % extent exceeds
+          5,000 units (millimetres, probably) or whose LAS header declares feet is refused;
+          given, it is trusted over what the file declares.
       images:
         type: integer
         minimum: 1

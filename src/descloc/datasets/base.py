@@ -133,6 +133,7 @@ class DatasetRecords:
     images: list[ImageRecord]
     units: str  # "m" or "model units"
     scanner: Path | None = None  # a point cloud in the ground-truth frame, if any
+    scan_units: str | None = None  # what the scanner cloud is in (None: metres), scan_units
     depth_scale: float | None = None  # metres per depth-map unit
     extra: dict[str, Any] = field(default_factory=dict)  # anything else for dataset.json
 
@@ -263,7 +264,7 @@ def write_normalized(
 
     # the local frame (descloc.utils.frame): the scan's rounded centre where its coordinates
     # are too large for float32, else the ground truth's camera centres'; 0 where small
-    scan = read_scan(records.scanner) if records.scanner is not None else None
+    scan = read_scan(records.scanner, units=records.scan_units) if records.scanner else None
     anchor = scan.cloud.points if scan else [r.cam_from_world.center for r in posed]
     offset = choose_offset(anchor)
     if offset.any():

@@ -42,8 +42,12 @@ QUERY_FOLDER = "queries"
 T = TypeVar("T")
 
 
-def find_scan(root: Path) -> Path | None:
-    """The one ``scan.*`` file of a supported point-cloud format in ``root``, or None."""
+def find_scan(root: Path, scanner: str | Path | None = None) -> Path | None:
+    """The dataset's scan: ``root / scanner`` where the dataset's ``scanner:`` key names one
+    (whatever ``scan.*`` files there are), else the one ``scan.*`` file of a supported
+    point-cloud format in ``root``, or None."""
+    if scanner is not None:
+        return root / scanner
     found = sorted(p for p in root.glob("scan.*") if p.suffix.lower() in SUPPORTED_SUFFIXES)
     if len(found) > 1:
         raise InputError(
@@ -61,11 +65,14 @@ def _per_photo(table: dict[str, T], path: Path, names: set[str], photos: Path) -
     return table
 
 
-def read(root: Path, *, fov_bounds: FovBounds | None = None) -> DatasetRecords:
+def read(
+    root: Path, *, fov_bounds: FovBounds | None = None, scanner: str | Path | None = None
+) -> DatasetRecords:
     """The photos, the split where photos/queries/ exists, intrinsics (cameras.csv or EXIF,
     each checked against the photo and ``fov_bounds``, default
-    :class:`~descloc.localization.intrinsics.FovBounds`), the scan and, for evaluation only,
-    ground_truth.csv."""
+    :class:`~descloc.localization.intrinsics.FovBounds`), the scan (the dataset's
+    ``scanner:`` key, relative to ``root``, else :func:`find_scan`'s one ``scan.*``) and, for
+    evaluation only, ground_truth.csv."""
     from descloc.localization.intrinsics import check_camera, exif_camera
 
     root = require_dir(Path(root))
@@ -113,7 +120,7 @@ def read(root: Path, *, fov_bounds: FovBounds | None = None) -> DatasetRecords:
         gt = _per_photo(read_gt_poses(truth), truth, names, photos)
         for r in images:
             r.cam_from_world = gt.get(r.name)
-    scan = find_scan(root)
+    scan = find_scan(root, scanner)
     logger.info(
         "photos %s: %d photos (%s), scan %s, ground truth for evaluation: %s", root,
         len(images), f"{sum(r.split == 'query' for r in images)} in queries/" if has_queries

@@ -45,7 +45,7 @@ def main(
     """Read the dataset at ``root``, a folder inside the rule's input ``source``, split it and
     write the six outputs (one folder); returns ``meta``. Options: ``dataset``, ``format``,
     ``split`` (the config block), ``seed``, ``link_images``, ``scanner`` (a cloud relative to
-    ``root``, or None)."""
+    ``root``, or None), ``scan_units`` (what the scan is in, or None: metres)."""
     name = options["dataset"]
     with job_logging(log, step="ingest", dataset=name):
         outputs = {
@@ -66,14 +66,17 @@ def main(
         if not root.is_dir():
             raise MissingInputError(f"Dataset {name!r}: no dataset folder at {root}")
         reader: Any = get_reader(options["format"])
-        if "fov_deg" in options:  # format photos: its cameras' field-of-view bounds
+        if "fov_deg" in options:  # format photos: its cameras' field-of-view bounds, and
+            # `scanner:` choosing among its scan.* files
             from descloc.localization.intrinsics import FovBounds
 
-            records = reader(root, fov_bounds=FovBounds(*map(float, options["fov_deg"])))
+            fov = FovBounds(*map(float, options["fov_deg"]))
+            records = reader(root, fov_bounds=fov, scanner=options.get("scanner"))
         else:
             records = reader(root)
         if options.get("scanner") is not None:
             records.scanner = root / options["scanner"]
+        records.scan_units = options.get("scan_units")
         records.images = assign_split(
             records.images,
             _split_options(options["split"], root=root),
