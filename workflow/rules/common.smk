@@ -172,9 +172,10 @@ def ingest_options(wildcards):
         "format": d["format"],
         "split": d["split"],
         "scanner": d.get("scanner"),
-        "scan_units": d.get("scan_units"),
         "link_images": ingest["link_images"],
     }
+    if d.get("scan_units") is not None:  # only where given: other datasets keep their params
+        options["scan_units"] = d["scan_units"]
     # format photos: the one reader that checks its cameras' fields of view
     if d["format"] == "photos":
         options["fov_deg"] = [ingest["min_fov_deg"], ingest["max_fov_deg"]]
