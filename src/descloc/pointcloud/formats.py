@@ -255,7 +255,12 @@ def check_pcd(path: Path) -> int:
             continue
         key = words[0].upper()
         if key not in PCD_KEYS:
-            raise _unreadable(path, f"not a PCD file (header line {words[0][:20]!r})")
+            key = words[0][:20] if words[0].isascii() and words[0].isprintable() else None
+            raise _unreadable(
+                path,
+                f"not a PCD file ({f'header key {key!r}' if key else 'binary'} "
+                "where its header should be)",
+            )
         fields[key] = words[1:]
         if key == "DATA":
             data_start = pos
@@ -516,7 +521,8 @@ def _read_las(path: Path) -> PointCloud:
                         )
                     )
     except (laspy.errors.LaspyException, RuntimeError, ValueError, OSError) as err:
-        raise _unreadable(path, str(err).splitlines()[0] if str(err) else repr(err)) from None
+        reason = str(err).splitlines()[0] if str(err) else repr(err)
+        raise _unreadable(path, f"{reason} (its header gives {layout.points} points)") from None
     points = np.concatenate(xyz) if xyz else np.empty((0, 3))
     if len(points) != layout.points:
         raise _unreadable(path, f"its header gives {layout.points} points, {len(points)} read")
