@@ -304,7 +304,8 @@ def write_normalized(
     }
     if scan is not None:
         meta["scan"] = {"file": records.scanner.name, "points": len(scan.cloud),
-                        "dropped_not_finite": scan.dropped}  # fmt: skip
+                        "dropped_not_finite": scan.dropped, "units": scan.units,
+                        "metres_per_unit": scan.scale}  # fmt: skip
     if records.depth_scale is not None:
         meta["depth_scale_m"] = records.depth_scale
     meta.update(records.extra)
