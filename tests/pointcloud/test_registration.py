@@ -114,3 +114,69 @@ def test_a_model_covering_a_sliver_of_the_scan_is_refused_for_overlap(clouds) ->
     assert 0.01 < report["overlap"] < options.min_overlap
     assert report["fitness_half_voxel"] > 2 * options.min_fitness  # most of it on the scan
     assert report["scale"] * SCALE == pytest.approx(1.0, abs=0.01)  # at the right scale
+
+
+# the cheap set below: small clouds, one scale, a coarser voxel (about a second a registration),
+# on one thread (repeatable: the tests compare registrations)
+SMALL = RegistrationOptions(
+    voxel_rel=0.04, scale_steps=1, ransac_iterations=5_000, max_points=20_000, seed=0, threads=1
+)
+
+
+@pytest.fixture(scope="module")
+def small() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(scan in metres, its surfaces sampled again with 1 cm noise, that in model units)."""
+    scan = corner_cloud(10_000, seed=0)
+    mvs = corner_cloud(5_000, seed=1)
+    mvs = mvs + np.random.default_rng(2).normal(0.0, 0.01, mvs.shape)
+    return scan, mvs, SCALE * mvs @ ROTATION.T + SHIFT
+
+
+def _as_array(result) -> np.ndarray:
+    return np.r_[result.scale, result.rotation.ravel(), result.translation]
+
+
+def test_open3d_runs_on_the_threads_given(small, monkeypatch) -> None:
+    """``threads`` bounds open3d's CPU threads (TBB, open3d.utility.set_max_threads) during
+    the feature, RANSAC and ICP calls, and the limit before the call is restored after it."""
+    import open3d as o3d
+
+    from descloc.pointcloud import registration
+
+    scan, _, model = small
+    seen: list[int] = []
+    ransac = o3d.pipelines.registration.registration_ransac_based_on_feature_matching
+    icp = o3d.pipelines.registration.registration_icp
+
+    def spy(f):
+        def wrapped(*args, **kwargs):
+            seen.append(o3d.utility.get_max_threads())
+            return f(*args, **kwargs)
+
+        return wrapped
+
+    monkeypatch.setattr(registration, "_features", spy(registration._features))
+    reg = o3d.pipelines.registration
+    monkeypatch.setattr(reg, "registration_ransac_based_on_feature_matching", spy(ransac))
+    monkeypatch.setattr(reg, "registration_icp", spy(icp))
+    before = o3d.utility.get_max_threads()
+    for threads in (1, 2):
+        seen.clear()
+        result = register_similarity(
+            model, scan, RegistrationOptions(**{**SMALL.__dict__, "threads": threads})
+        )
+        assert len(seen) >= 4 and set(seen) == {threads}
+        assert result.report["threads"] == threads
+        assert o3d.utility.get_max_threads() == before
+
+
+def test_one_thread_gives_the_same_bits_every_time(small) -> None:
+    """open3d's RANSAC draws its samples from one shared generator in whichever thread asks
+    first, so on several threads a seed does not fix the result (the last digits differ);
+    on one thread (``threads=1``, what ``deterministic: true`` gives) three runs agree bit
+    for bit."""
+    scan, _, model = small
+    assert SMALL.threads == 1
+    runs = [_as_array(register_similarity(model, scan, SMALL)) for _ in range(3)]
+    for run in runs[1:]:
+        np.testing.assert_array_equal(run, runs[0])

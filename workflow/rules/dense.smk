@@ -60,6 +60,6 @@ rule align_scan:
     resources:
         **resources_of("align_scan"),
     params:
-        options=step_options("align", seed=True),
+        options=step_options("align", "deterministic", seed=True),
     script:
         "../scripts/align_scan.py"

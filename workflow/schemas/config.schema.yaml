@@ -51,8 +51,9 @@ $defs:
           errors.csv and tables): COLMAP's feature extraction, matching, incremental mapping
           and stereo fusion run on one thread (on several, COLMAP numbers the images in the
           order their extraction finishes, and its RANSAC and bundle adjustment are not
-          repeatable); every other step is repeatable on any number of threads with the
-          seed. Costs time in the sparse and dense stages.
+          repeatable), and so does align_scan's registration (open3d's RANSAC is not
+          repeatable on several); every other step is repeatable on any number of threads
+          with the seed. Costs time in the sparse and dense stages.
       ingest:
         type: object
         default: {}

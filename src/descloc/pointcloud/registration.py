@@ -14,11 +14,17 @@ little of the source lies on the scan (``min_fitness``), the residual is too lar
 voxel (``max_rmse_voxels``), or a second, different hypothesis covers nearly as much
 (``max_ambiguity``). Where the automatic search fails, an initial guess or a few
 corresponding points (``initial``) replace it and only the ICP runs.
+
+open3d runs on ``threads`` CPU threads (TBB, ``open3d.utility.set_max_threads``);
+on several its RANSAC is not repeatable even with the seed (every thread draws from one
+shared generator), on one the result is the same bit for bit.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,6 +62,9 @@ class RegistrationOptions:
     final_voxel_rel: float = 0.125  # final ICP voxel, share of the search voxel
     max_points: int = 200_000  # each cloud is randomly thinned to this before anything else
     seed: int = 0
+    # open3d's CPU threads during the call (0: leave open3d's setting, by default every core);
+    # 1 gives the same result bit for bit every time (on several RANSAC is not repeatable)
+    threads: int = 0
     # a user's start, replacing the search: {"scale", "rotation_wxyz", "translation"} of
     # scan_from_model, or {"model_points": [[x, y, z], ...], "scan_points": [...]} (>= 3)
     initial: dict[str, Any] | None = field(default=None)
@@ -180,15 +189,37 @@ def _initial_transform(initial: dict[str, Any]) -> Array:
     return _matrix(scale, Rotation.from_quat(q / np.linalg.norm(q)).as_matrix(), t)
 
 
+@contextmanager
+def _open3d_threads(threads: int) -> Iterator[None]:
+    """open3d on at most ``threads`` CPU threads inside (0: as it is), its limit restored
+    after (the limit is process-wide)."""
+    import open3d as o3d
+
+    if threads <= 0:
+        yield
+        return
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(int(threads))
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(before)
+
+
 def register_similarity(
     source: NDArray[np.floating], target: NDArray[np.floating], options: RegistrationOptions
 ) -> Registration:
     """The similarity taking ``source`` (N, 3) onto ``target`` (M, 3); raises
     :class:`RegistrationError` when the result fails a check (the message names it)."""
+    with _open3d_threads(options.threads):
+        return _register(source, target, options)
+
+
+def _register(
+    source: NDArray[np.floating], target: NDArray[np.floating], options: RegistrationOptions
+) -> Registration:
     import open3d as o3d
 
-    reg = o3d.pipelines.registration
-    rng = np.random.default_rng(options.seed)
     src_all = np.asarray(source, dtype=np.float64)
     tgt_all = np.asarray(target, dtype=np.float64)
     for what, pts in (("model cloud", src_all), ("scan", tgt_all)):
@@ -196,6 +227,8 @@ def register_similarity(
             raise RegistrationError(f"the {what} has {len(pts)} points; at least 100 needed")
         if not np.isfinite(pts).all():
             raise RegistrationError(f"the {what} has non-finite coordinates")
+    reg = o3d.pipelines.registration
+    rng = np.random.default_rng(options.seed)
     src = _thin(src_all, options.max_points, rng)
     tgt = _thin(tgt_all, options.max_points, rng)
     extent = _robust_extent(tgt)
@@ -291,6 +324,7 @@ def register_similarity(
         "source_points": len(src_all),
         "scan_points": len(tgt_all),
         "start": best["start"],
+        "threads": o3d.utility.get_max_threads(),
         "hypotheses": [
             {
                 "scale_tried": float(h["scale_tried"]),

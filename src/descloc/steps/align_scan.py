@@ -34,8 +34,14 @@ PathLike = str | os.PathLike[str]
 logger = logging.getLogger(__name__)
 
 
-def _registration_options(align: Mapping[str, Any], *, seed: int) -> RegistrationOptions:
-    """RegistrationOptions from the config section ``align`` (its ``scan_*`` keys)."""
+def _registration_options(
+    align: Mapping[str, Any], *, seed: int, threads: int, deterministic: bool
+) -> RegistrationOptions:
+    """RegistrationOptions from the config section ``align`` (its ``scan_*`` keys), open3d on
+    ``threads`` CPU threads, on one where ``deterministic`` (on several its RANSAC is not
+    repeatable with the seed)."""
+    if threads < 1:
+        raise ValueError(f"align_scan: threads must be at least 1 (got {threads})")
     return RegistrationOptions(
         voxel_rel=float(align["scan_voxel_rel"]),
         scale_range=float(align["scan_scale_range"]),
@@ -49,6 +55,7 @@ def _registration_options(align: Mapping[str, Any], *, seed: int) -> Registratio
         max_points=int(align["scan_max_points"]),
         initial=align.get("scan_initial"),
         seed=seed,
+        threads=1 if deterministic else int(threads),
     )
 
 
@@ -86,7 +93,12 @@ def main(
                 f"Dataset {dataset!r}: align.method scan needs a scan, and {meta} says the "
                 "dataset has none (a scan.* file in the dataset folder, or its `scanner:` key)"
             )
-        settings = _registration_options(options["align"], seed=int(options["seed"]))
+        settings = _registration_options(
+            options["align"],
+            seed=int(options["seed"]),
+            threads=threads,
+            deterministic=bool(options["deterministic"]),
+        )
         offset = offset_of(read_meta(meta))
         if settings.initial is not None:  # given in the scan's own frame: into the local one
             settings = replace(settings, initial=initial_to_local(settings.initial, offset))
