@@ -59,7 +59,7 @@ def _registration_options(
     )
 
 
-def initial_to_local(initial: Mapping[str, Any], offset: np.ndarray) -> dict[str, Any]:
+def _initial_to_local(initial: Mapping[str, Any], offset: np.ndarray) -> dict[str, Any]:
     """``align.scan_initial`` (in the scan's frame, the user's) in the local frame of the
     ingested scan: its ``translation`` or ``scan_points`` less the frame offset."""
     out = dict(initial)
@@ -101,7 +101,7 @@ def main(
         )
         offset = offset_of(read_meta(meta))
         if settings.initial is not None:  # given in the scan's own frame: into the local one
-            settings = replace(settings, initial=initial_to_local(settings.initial, offset))
+            settings = replace(settings, initial=_initial_to_local(settings.initial, offset))
         cloud = read_point_cloud(Path(fused))
         scan = read_point_cloud(Path(scanner))
         logger.info(
