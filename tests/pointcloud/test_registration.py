@@ -23,13 +23,17 @@ SHIFT = np.array([3.0, -7.0, 2.0])
 OPTIONS = RegistrationOptions(max_points=60_000, scale_steps=7, seed=0)
 
 
-@pytest.fixture(scope="module")
-def clouds() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _corner_pair(n_scan: int, n_mvs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(scan in metres, the same surfaces sampled again with 1 cm noise, that in model units)."""
-    scan = corner_cloud(60_000, seed=0)
-    mvs = corner_cloud(40_000, seed=1)
+    scan = corner_cloud(n_scan, seed=0)
+    mvs = corner_cloud(n_mvs, seed=1)
     mvs = mvs + np.random.default_rng(2).normal(0.0, 0.01, mvs.shape)
     return scan, mvs, SCALE * mvs @ ROTATION.T + SHIFT
+
+
+@pytest.fixture(scope="module")
+def clouds() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return _corner_pair(60_000, 40_000)
 
 
 def _errors(result, model: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -125,11 +129,7 @@ SMALL = RegistrationOptions(
 
 @pytest.fixture(scope="module")
 def small() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(scan in metres, its surfaces sampled again with 1 cm noise, that in model units)."""
-    scan = corner_cloud(10_000, seed=0)
-    mvs = corner_cloud(5_000, seed=1)
-    mvs = mvs + np.random.default_rng(2).normal(0.0, 0.01, mvs.shape)
-    return scan, mvs, SCALE * mvs @ ROTATION.T + SHIFT
+    return _corner_pair(10_000, 5_000)
 
 
 def _as_array(result) -> np.ndarray:
