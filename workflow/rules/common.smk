@@ -174,7 +174,8 @@ def ingest_options(wildcards):
         "scanner": d.get("scanner"),
         "link_images": ingest["link_images"],
     }
-    if d.get("scan_units") is not None:  # only where given: other datasets keep their params
+    # only where given: other datasets keep their params
+    if d.get("scan_units") is not None:
         options["scan_units"] = d["scan_units"]
     # format photos: the one reader that checks its cameras' fields of view
     if d["format"] == "photos":
