@@ -47,8 +47,8 @@ def test_nan_rows_of_an_organised_pcd_are_dropped_and_counted(tmp_path: Path) ->
     )
     scan = read_scan(path)
     assert (scan.read, scan.dropped, len(scan.cloud)) == (2000, 500, 1500)
-    assert np.isfinite(scan.cloud.points).all()
-    np.testing.assert_allclose(scan.cloud.points, pts[np.isfinite(pts).all(axis=1)], atol=1e-5)
+    assert np.isfinite(scan.points()).all()
+    np.testing.assert_allclose(scan.points(), pts[np.isfinite(pts).all(axis=1)], atol=1e-5)
 
 
 def test_invalid_points_of_an_e57_are_dropped_and_counted(tmp_path: Path) -> None:
@@ -74,7 +74,7 @@ def test_invalid_points_of_an_e57_are_dropped_and_counted(tmp_path: Path) -> Non
     e57.close()
     scan = read_scan(path)
     assert (scan.read, scan.dropped, len(scan.cloud)) == (2000, 500, 1500)
-    np.testing.assert_allclose(scan.cloud.points, pts[500:], atol=1e-5)
+    np.testing.assert_allclose(scan.points(), pts[500:], atol=1e-5)
 
 
 def test_too_few_points_are_refused_naming_the_file_and_the_count(tmp_path: Path) -> None:
@@ -119,7 +119,7 @@ def test_scan_units_scale_the_scan_to_metres(tmp_path: Path, units: str, scale: 
     write_point_cloud(path, PointCloud(pts))
     scan = read_scan(path, units=units)
     assert (scan.units, scan.scale) == (units, pytest.approx(scale, rel=1e-12))
-    np.testing.assert_allclose(scan.cloud.points, pts * scale, rtol=0, atol=1e-4 * scale)
+    np.testing.assert_allclose(scan.points(), pts * scale, rtol=0, atol=1e-4 * scale)
 
 
 def test_unknown_scan_units_are_refused(tmp_path: Path) -> None:
@@ -173,7 +173,7 @@ def test_a_las_declaring_feet_is_refused_without_scan_units(tmp_path: Path, case
         read_scan(path)
     _one_line(err, path, needle, "feet", "scan_units")
     scan = read_scan(path, units="us_ft")  # given, scan_units are trusted
-    assert scan.units == "us_ft" and scan.cloud.points.max() < 10 * 0.305
+    assert scan.units == "us_ft" and scan.points().max() < 10 * 0.305
 
 
 def test_a_las_declaring_metres_is_read(tmp_path: Path) -> None:
@@ -249,3 +249,22 @@ def test_scan_units_reach_the_ingested_scan(tmp_path: Path) -> None:
     _ingest(root, tmp_path / "out", scan_units="mm")
     back = read_point_cloud(tmp_path / "out" / "scanner.ply").points
     np.testing.assert_allclose(np.sort(back, axis=0), np.sort(pts / 1000, axis=0), atol=1e-6)
+
+
+def test_a_las_scan_in_survey_coordinates_comes_to_the_local_frame_exactly(tmp_path: Path) -> None:
+    """The same scene as a LAS file near the origin and at easting/northing 5e5/5.4e6 (the
+    same integers, the header's offset moved by whole metres): moved to the local frame the
+    points are bit for bit the same, since the large offset is never added to them as one
+    float (before: x = X s + offset formed first, then less the frame offset: up to 5e-10 m
+    apart, enough to flip float32 roundings and the registration's voxels downstream)."""
+    from descloc.pointcloud.formats import PointCloud, write_point_cloud
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-40, 40, (5000, 3)) + [0.0, 0.0, 200.0]
+    far = np.array([512_300.0, 5_401_200.0, 0.0])
+    write_point_cloud(tmp_path / "near.las", PointCloud(pts))
+    write_point_cloud(tmp_path / "far.las", PointCloud(pts), origin=far)
+    near, survey = read_scan(tmp_path / "near.las"), read_scan(tmp_path / "far.las")
+    np.testing.assert_allclose(survey.points() - far, pts, rtol=0, atol=1e-4)
+    assert np.array_equal(survey.local(far), near.local(np.zeros(3)))
+    assert not np.array_equal(survey.points() - far, near.points())  # the naive way is not

@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 from descloc.errors import InputError, MissingInputError
-from descloc.utils.frame import choose_offset, points_to_local, pose_to_local
+from descloc.utils.frame import choose_offset, pose_to_local
 from descloc.utils.geometry import Pose
 from descloc.utils.io import read_json, write_csv, write_json
 
@@ -265,7 +265,7 @@ def write_normalized(
     # the local frame (descloc.utils.frame): the scan's rounded centre where its coordinates
     # are too large for float32, else the ground truth's camera centres'; 0 where small
     scan = read_scan(records.scanner, units=records.scan_units) if records.scanner else None
-    anchor = scan.cloud.points if scan else [r.cam_from_world.center for r in posed]
+    anchor = scan.points() if scan else [r.cam_from_world.center for r in posed]
     offset = choose_offset(anchor)
     if offset.any():
         logger.info("dataset %s: local frame offset %s (frame_offset in dataset.json)", name,
@@ -279,7 +279,7 @@ def write_normalized(
     if scan is None:  # a valid PLY without points: dataset.json says "no scanner"
         (staging / LAYOUT["scanner"]).write_text(EMPTY_PLY)
     else:  # any format -> PLY, in the local frame (float32 is exact enough there)
-        local = PointCloud(points_to_local(scan.cloud.points, offset), scan.cloud.colors)
+        local = PointCloud(scan.local(offset), scan.cloud.colors)  # a LAS offset: exact
         write_ply(staging / LAYOUT["scanner"], local)
 
     n_train = len(records_in(images, "train"))

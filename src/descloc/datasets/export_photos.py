@@ -51,7 +51,7 @@ from descloc.localization.intrinsics import (
     FOCAL_PLANE_RESOLUTION_UNIT,
     FOCAL_PLANE_X_RESOLUTION,
 )
-from descloc.utils.frame import offset_of
+from descloc.utils.frame import choose_offset, offset_of
 from descloc.utils.geometry import Pose
 from descloc.utils.io import write_csv
 
@@ -168,8 +168,12 @@ def export_photos(
     crop = 0.5 if crop_half else crop
     if crop is not None:
         cloud = cloud.subset(cloud.points[:, 0] < np.quantile(cloud.points[:, 0], crop))
-    cloud = PointCloud(cloud.points @ rot.T + shift, cloud.colors)
-    write_point_cloud(staging / f"scan{scan_suffix}", cloud)
+    # the shift's round part (what a survey's offset would be) goes to the file as an origin
+    # (a LAS header's offset, exactly), the rest into the points: the same scene with and
+    # without survey coordinates then holds the same LAS integers
+    far = choose_offset(cloud.points @ rot.T + shift)
+    cloud = PointCloud(cloud.points @ rot.T + (shift - far), cloud.colors)
+    write_point_cloud(staging / f"scan{scan_suffix}", cloud, origin=far)
     if out.exists():
         shutil.rmtree(out)
     staging.rename(out)

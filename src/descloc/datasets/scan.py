@@ -14,13 +14,13 @@ or whose extent only millimetres explain (over :data:`MAX_EXTENT_M`) is refused,
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from descloc.errors import InputError
-from descloc.pointcloud.formats import PointCloud, declared_units, read_point_cloud
+from descloc.pointcloud.formats import PointCloud, declared_units, read_point_cloud_from
 
 logger = logging.getLogger(__name__)
 
@@ -48,14 +48,25 @@ EXTENT_SAMPLE = 200_000  # points the percentiles are taken over (evenly strided
 
 @dataclass(frozen=True)
 class Scan:
-    """A scan as ingested: its cloud (float64, in metres, the file's frame) and what reading
-    it found."""
+    """A scan as ingested: its cloud (float64, in metres, the file's frame: ``cloud.points +
+    origin``, with the origin kept apart where the file keeps it apart, as a LAS offset) and
+    what reading it found."""
 
     cloud: PointCloud
     read: int  # points in the file
     dropped: int  # of those, not finite or flagged invalid (dropped)
     units: str = "m"  # what the file's coordinates are in (a SCAN_UNITS key)
     scale: float = 1.0  # metres per unit of the file: cloud = file's points x scale
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # metres
+
+    def points(self) -> np.ndarray:
+        """The points in the file's frame, in metres (float64)."""
+        return self.cloud.points + self.origin
+
+    def local(self, offset: np.ndarray) -> np.ndarray:
+        """The points less the frame ``offset``: ``cloud.points + (origin - offset)``, whose
+        bracket is exact for a LAS offset and a frame offset in whole metres."""
+        return self.cloud.points + (self.origin - np.asarray(offset, dtype=np.float64))
 
 
 def robust_extent(points: np.ndarray) -> float:
@@ -110,7 +121,7 @@ def read_scan(path: Path, units: str | None = None) -> Scan:
             f"(one of {', '.join(SCAN_UNITS)})"
         )
     try:
-        cloud = read_point_cloud(path, keep_invalid=True)
+        cloud, origin = read_point_cloud_from(path, keep_invalid=True)
     except InputError:
         raise
     except (ValueError, OSError) as err:
@@ -130,7 +141,7 @@ def read_scan(path: Path, units: str | None = None) -> Scan:
             + (f" ({dropped} not finite)" if dropped else "")
         )
     if robust_extent(cloud.points) == 0.0:
-        where = ", ".join(f"{v:.10g}" for v in np.median(cloud.points, axis=0))
+        where = ", ".join(f"{v:.10g}" for v in np.median(cloud.points, axis=0) + origin)
         share = "all" if np.ptp(cloud.points, axis=0).max() == 0.0 else "most of"
         raise InputError(
             f"{path}: the scan has no extent: {share} its {len(cloud)} points are at one place "
@@ -138,9 +149,10 @@ def read_scan(path: Path, units: str | None = None) -> Scan:
         )
     units_used, scale = _check_units(path, cloud.points, units)
     if scale != 1.0:
-        cloud = PointCloud(cloud.points * scale, cloud.colors)
+        cloud, origin = PointCloud(cloud.points * scale, cloud.colors), origin * scale
         logger.info("%s: scan in %s, scaled to metres", path, UNIT_NAMES[units_used])
-    return Scan(cloud=cloud, read=read, dropped=dropped, units=units_used, scale=scale)
+    return Scan(cloud=cloud, read=read, dropped=dropped, units=units_used, scale=scale,
+                origin=origin)  # fmt: skip
 
 
 __all__ = ["MAX_EXTENT_M", "MIN_SCAN_POINTS", "SCAN_UNITS", "Scan", "read_scan", "robust_extent"]

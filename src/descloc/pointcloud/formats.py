@@ -75,7 +75,21 @@ class PointCloud:
 
 
 def read_point_cloud(path: Path, *, keep_invalid: bool = False) -> PointCloud:
-    """Read a .ply/.pcd (open3d), .las/.laz (laspy) or .e57 (pye57) file into a PointCloud.
+    """Read a .ply/.pcd (open3d), .las/.laz (laspy) or .e57 (pye57) file into a PointCloud
+    of the file's coordinates (float64; :func:`read_point_cloud_from` for the details)."""
+    cloud, origin = read_point_cloud_from(path, keep_invalid=keep_invalid)
+    return PointCloud(cloud.points + origin, cloud.colors) if origin.any() else cloud
+
+
+def read_point_cloud_from(
+    path: Path, *, keep_invalid: bool = False
+) -> tuple[PointCloud, np.ndarray]:
+    """The cloud of a .ply/.pcd (open3d), .las/.laz (laspy) or .e57 (pye57) file as points
+    relative to an origin, and that origin (float64 (3,)): the file's coordinates are
+    ``points + origin``. A LAS file's origin is its header's offset and its points are its
+    integers times its scale, exactly: survey coordinates are never formed as one large
+    float, so a caller that moves them to a local frame (``points + (origin - offset)``)
+    loses nothing. Other formats: origin 0.
 
     The file's header is checked before a library reads it (:func:`check_ply`,
     :func:`check_pcd`, :func:`las_layout`): a file that is empty, not of its suffix's format,
@@ -95,10 +109,11 @@ def read_point_cloud(path: Path, *, keep_invalid: bool = False) -> PointCloud:
         raise MissingInputError(f"point-cloud file not found: {path}")
     if path.stat().st_size == 0:
         raise _unreadable(path, "the file is empty (0 bytes)")
+    origin = np.zeros(3)
     if suffix in OPEN3D_SUFFIXES:
         cloud = _read_open3d(path)
     elif suffix in LAS_SUFFIXES:
-        cloud = _read_las(path)
+        cloud, origin = _read_las(path)
     else:
         cloud = _read_e57(path, keep_invalid)
     if len(cloud) == 0:
@@ -109,7 +124,7 @@ def read_point_cloud(path: Path, *, keep_invalid: bool = False) -> PointCloud:
         " with colours" if cloud.colors is not None else "",
         path,
     )
-    return cloud
+    return cloud, origin
 
 
 def _unreadable(path: Path, reason: str) -> InputError:
@@ -493,11 +508,11 @@ def las_layout(path: Path) -> LasLayout:
     return LasLayout((major, minor), count, record_length, compressed, tuple(projection))
 
 
-def _read_las(path: Path) -> PointCloud:
+def _read_las(path: Path) -> tuple[PointCloud, np.ndarray]:
     """Read LAS/LAZ with laspy, a million points at a time (a LAZ that claims more points
     than it holds fails in its first chunks, not in one allocation of all of them): scaled x,
-    y, z and RGB (16-bit scaled to 8-bit) if present. The header is checked first
-    (:func:`las_layout`)."""
+    y, z (relative to the header's offset, which is returned with them) and RGB (16-bit
+    scaled to 8-bit) if present. The header is checked first (:func:`las_layout`)."""
     laspy = _import_optional("laspy", "laspy", "LAS/LAZ")
     layout = las_layout(path)
     if layout.compressed and not laspy.LazBackend.detect_available():
@@ -510,10 +525,13 @@ def _read_las(path: Path) -> PointCloud:
         with laspy.open(str(path)) as reader:
             names = set(reader.header.point_format.dimension_names)
             colours = {"red", "green", "blue"} <= names
+            scale = np.asarray(reader.header.scales, dtype=np.float64)
+            origin = np.asarray(reader.header.offsets, dtype=np.float64)
             for chunk in reader.chunk_iterator(LAS_CHUNK):
-                xyz.append(
-                    np.column_stack([np.asarray(chunk.x), np.asarray(chunk.y), np.asarray(chunk.z)])
+                ints = np.column_stack(
+                    [np.asarray(chunk.X), np.asarray(chunk.Y), np.asarray(chunk.Z)]
                 )
+                xyz.append(ints * scale)
                 if colours:
                     rgb.append(
                         np.column_stack(
@@ -527,7 +545,7 @@ def _read_las(path: Path) -> PointCloud:
     if len(points) != layout.points:
         raise _unreadable(path, f"its header gives {layout.points} points, {len(points)} read")
     colors = _colors_to_uint8(np.concatenate(rgb)) if rgb else None
-    return PointCloud(points, colors)
+    return PointCloud(points, colors), origin
 
 
 # EPSG units of length a GeoKeyDirectory gives, by code
@@ -685,9 +703,12 @@ def write_ply(path: Path, cloud: PointCloud) -> Path:
     return path
 
 
-def write_point_cloud(path: Path, cloud: PointCloud) -> Path:
+def write_point_cloud(path: Path, cloud: PointCloud, *, origin: Any = None) -> Path:
     """Write ``cloud`` atomically in the format of ``path``'s suffix: PLY (:func:`write_ply`),
-    LAS/LAZ (laspy: point format 2 with 16-bit RGB, or 0 without colours, 0.1 mm scale) or E57
+    LAS/LAZ (laspy: point format 2 with 16-bit RGB, or 0 without colours, 0.1 mm scale; with
+    ``origin``, the file's coordinates are ``cloud.points + origin``, its integers made from
+    the points alone and ``origin`` added to its header's offset, exactly: the survey
+    coordinates a LAS file holds without forming them as one large float) or E57
     (pye57: one scan with Cartesian coordinates and 8-bit colours; its coordinates, single
     precision, relative to the scan's pose: a translation to the rounded centre of
     :func:`~descloc.utils.frame.choose_offset`)."""
@@ -695,15 +716,19 @@ def write_point_cloud(path: Path, cloud: PointCloud) -> Path:
     suffix = path.suffix.lower()
     if len(cloud) == 0:
         raise ValueError(f"refusing to write an empty point cloud to {path}")
+    if origin is not None and suffix not in LAS_SUFFIXES:
+        cloud = PointCloud(cloud.points + np.asarray(origin, dtype=np.float64), cloud.colors)
     if suffix == ".ply":
         return write_ply(path, cloud)
     if suffix in LAS_SUFFIXES:
         laspy = _import_optional("laspy", "laspy", "LAS/LAZ")
         header = laspy.LasHeader(point_format=2 if cloud.colors is not None else 0, version="1.2")
-        header.offsets = np.floor(cloud.points.min(axis=0))
+        low = np.floor(cloud.points.min(axis=0))
+        header.offsets = low + (0.0 if origin is None else np.asarray(origin, dtype=np.float64))
         header.scales = np.full(3, 1e-4)
         las = laspy.LasData(header)
-        las.x, las.y, las.z = cloud.points.T
+        ints = np.rint((cloud.points - low) / header.scales).astype(np.int32)
+        las.X, las.Y, las.Z = ints.T
         if cloud.colors is not None:
             rgb16 = cloud.colors.astype(np.uint16) * 257  # 0..255 -> 0..65535
             las.red, las.green, las.blue = rgb16.T
