@@ -50,6 +50,9 @@ def user_frame_problems(d: DatasetPaths, truth: Path, rec: pycolmap.Reconstructi
             from_t = Pose.from_quat_t([r.qw, r.qx, r.qy, r.qz], [r.tx, r.ty, r.tz]).center
             error = float(np.linalg.norm(centre - user[r.image].center))
             worst = max(worst, abs(error - mine[r.image]), float(np.linalg.norm(from_t - centre)))
+        if not len(rows):
+            print(f"  {method}: no registered query in poses.csv")
+            continue
         print(
             f"  {method}: {len(rows)} poses.csv rows in the user's frame (|c| up to "
             f"{np.abs(rows[['cx', 'cy', 'cz']].to_numpy()).max():.6g}), their errors against "

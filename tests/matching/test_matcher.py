@@ -175,3 +175,34 @@ def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
         matcher, points, d3, LocalizeOptions(prefilter_trees=3, prefilter_keep=30)
     )
     np.testing.assert_array_equal(wide.score(d2, cand)[0], full)
+
+
+@pytest.mark.slow
+def test_the_forest_is_chosen_by_what_it_visits_not_by_the_clock(monkeypatch) -> None:
+    """Among forests of equal shortlist top-1 the cheapest wins, cheapest by nodes visited
+    per pair, a count: a clock that makes the deepest forest look the fastest changes
+    nothing (before: measured microseconds chose, so a loaded machine picked max_depth 12
+    where a quiet one picked 24, and the same config gave another table)."""
+    import time
+
+    import descloc.matching.matcher as m
+
+    d3, pairs, _ = toy_pairs()
+    grid = {"n_estimators": [8], "max_depth": [2, 4, 8], "min_samples_leaf": [2]}
+    options = MatcherOptions(grid=grid, shortlist_fit_pairs=2000, seed=1)
+    monkeypatch.setattr(m, "TOP1_TOLERANCE", 1.0)  # every forest ties: the cost decides
+    _, quiet = train_matcher(desc3d=d3, pairs=pairs, options=options)
+    calls = iter(range(1, 10**6))
+    clock = [0.0]
+    real = time.perf_counter
+
+    def deep_is_fast() -> float:  # every interval shorter than the one before: the later
+        clock[0] += 1.0 / next(calls)  # (deeper) forests of the grid look the fastest
+        return clock[0]
+
+    monkeypatch.setattr(m.time, "perf_counter", deep_is_fast)
+    _, loaded = train_matcher(desc3d=d3, pairs=pairs, options=options)
+    monkeypatch.setattr(m.time, "perf_counter", real)
+    assert quiet["chosen"] == loaded["chosen"] == quiet["grid"][0]["settings"]
+    costs = [t["nodes_per_pair"] for t in quiet["grid"]]
+    assert costs == sorted(costs) and costs[0] < costs[-1]

@@ -27,6 +27,7 @@ MATCHER_VERSION = 3  # 2: the shortlist's CCA space as arrays, not a CCA object;
 # indices of the 3D keypoints a query is matched against (``searched``)
 RECALL_LENGTHS = (5, 10, 25, 50, 100, 200, 400, 800)
 TOP1_TOLERANCE = 0.01
+COST_PAIRS = 2000  # validation pairs whose decision paths measure a forest's cost
 
 
 def _default_grid() -> dict[str, list[Any]]:
@@ -331,6 +332,11 @@ def train_matcher(
         t1 = time.perf_counter()
         p = forest.predict_proba(x_val)[:, 1]
         t2 = time.perf_counter()
+        # the cost that chooses: nodes visited per pair (what query-time scoring walks),
+        # counted, not timed, so that the choice, and the table, do not depend on the load
+        nodes = float(forest.decision_path(x_val[:COST_PAIRS])[0].sum()) / min(
+            len(x_val), COST_PAIRS
+        )
         m = _metrics(vy, p)
         top1, n_top1 = _top1_in_shortlist(
             forest, sl, desc3d, d2[top1_rows], kp[top1_rows], points3D, 2 * alpha
@@ -342,6 +348,7 @@ def train_matcher(
                 "shortlist_top1": top1,
                 "shortlist_top1_queries": n_top1,
                 "fit_seconds": t1 - t0,
+                "nodes_per_pair": nodes,
                 "us_per_pair": 1e6 * (t2 - t1) / max(len(vy), 1),
             }
         )
@@ -355,10 +362,11 @@ def train_matcher(
         )
     # what the forest decides at query time is the best of a feature's candidates: the best
     # shortlist top-1 wins; within TOP1_TOLERANCE of it, the cheapest forest to evaluate
+    # (fewest nodes visited per pair; the grid's order breaks a tie)
     top = max(t["shortlist_top1"] for t in trials)
     best = min(
         (t for t in trials if t["shortlist_top1"] >= top - TOP1_TOLERANCE),
-        key=lambda t: t["us_per_pair"],
+        key=lambda t: t["nodes_per_pair"],
     )
     report["grid"] = trials
     report["chosen"] = best["settings"]
