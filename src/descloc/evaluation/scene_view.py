@@ -32,6 +32,7 @@ from descloc.evaluation.error_plots import COLOURS
 from descloc.evaluation.metrics import pose_errors
 from descloc.paths import METHOD_LABELS
 from descloc.pointcloud.filters import median_spacing
+from descloc.utils.frame import as_float32_local
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
 
@@ -203,7 +204,7 @@ def _method_colour(method: str) -> str:
 def _map_trace(points: np.ndarray, colors: np.ndarray | None, index: np.ndarray) -> go.Scatter3d:
     import plotly.graph_objects as go
 
-    p = np.asarray(points, dtype=np.float32)[index]
+    p = as_float32_local(points, "the 3D view's map")[index]  # WebGL: the local frame
     if colors is None:
         colour: Any = "#a0a0a0"
     else:

@@ -21,6 +21,7 @@ from descloc.keypoints3d.rift import rift_descriptors
 from descloc.keypoints3d.sift3d import Sift3DOptions, sift3d_keypoints
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud
+from descloc.utils.frame import as_float32_local
 from descloc.utils.io import write_npz
 
 logger = logging.getLogger(__name__)
@@ -64,7 +65,8 @@ class Features3DOptions:
 
 @dataclass
 class Features3D:
-    """3D keypoints of a map: (K, 3) float32 positions, (K,) float32 scales (detector units:
+    """3D keypoints of a map: (K, 3) float32 positions (the map's local frame, where float32
+    is exact enough: utils/frame.py), (K,) float32 scales (detector units:
     SIFT sigma, Harris radius), (K, D) float32 unit-norm descriptors, and how they were made."""
 
     points3D: np.ndarray
@@ -167,7 +169,8 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
         t2 - t1,
         t3 - t2,
     )
-    return Features3D(pos.astype(np.float32), scales.astype(np.float32), desc, meta)
+    points = as_float32_local(pos, "the map's 3D keypoints")
+    return Features3D(points, scales.astype(np.float32), desc, meta)
 
 
 def write_features3d(path: Path, features: Features3D) -> Path:

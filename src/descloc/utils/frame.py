@@ -13,7 +13,8 @@ per axis, and 0 on any axis whose coordinates are small enough), records it in
 
 Every step between ingestion and the outputs works in the local frame. Wherever a coordinate
 leaves the project (``poses.csv``, ``alignment.json``, ``descloc localize``, the 3D view), the
-offset is added back in float64 (:func:`pose_to_user`, :func:`points_to_user`), which at
+offset is added back in float64 (:func:`points_to_user`; poses:
+:func:`descloc.localization.results.to_user_frame`), which at
 10^7 m resolves 2 nm. docs/conventions.md#the-local-frame has the rules.
 """
 
@@ -36,6 +37,8 @@ Array = NDArray[np.float64]
 # extent plus OFFSET_STEP / 2.
 LOCAL_LIMIT = 1000.0
 OFFSET_STEP = 100.0
+# a float32 resolves 4 mm at 10^5 m: the most any local coordinate may reach in float32
+FLOAT32_LIMIT = 1e5
 ZERO = (0.0, 0.0, 0.0)
 
 
@@ -72,10 +75,17 @@ def pose_to_local(pose: Pose, offset: ArrayLike) -> Pose:
     return Pose(pose.R, pose.t + pose.R @ o)
 
 
-def pose_to_user(pose: Pose, offset: ArrayLike) -> Pose:
-    """A world-to-camera pose of the local frame in the user's frame (``t - R o``)."""
-    o = np.asarray(offset, dtype=np.float64)
-    return Pose(pose.R, pose.t - pose.R @ o)
+def as_float32_local(points: ArrayLike, what: str) -> NDArray[np.float32]:
+    """``points`` as float32, for what stores or draws the local frame in float32 (3D
+    keypoints, WebGL); a ValueError where a coordinate exceeds :data:`FLOAT32_LIMIT`, which
+    only coordinates that skipped the frame offset can (a bug, not an input problem)."""
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.size and np.nanmax(np.abs(arr)) > FLOAT32_LIMIT:
+        raise ValueError(
+            f"{what}: coordinates up to {np.nanmax(np.abs(arr)):.6g}, beyond float32's "
+            f"{FLOAT32_LIMIT:g} (4 mm resolution): not in the local frame"
+        )
+    return arr.astype(np.float32)
 
 
 def points_to_user(points: ArrayLike, offset: ArrayLike) -> Array:
@@ -89,12 +99,13 @@ def points_to_local(points: ArrayLike, offset: ArrayLike) -> Array:
 
 
 __all__ = [
+    "FLOAT32_LIMIT",
     "LOCAL_LIMIT",
     "OFFSET_STEP",
+    "as_float32_local",
     "choose_offset",
     "offset_of",
     "points_to_local",
     "points_to_user",
     "pose_to_local",
-    "pose_to_user",
 ]
