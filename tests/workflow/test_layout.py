@@ -85,6 +85,16 @@ def test_rules_without_a_script_only_gather_targets() -> None:
             assert "output" not in rule.sections, f"rule {name} writes files without a step"
 
 
+@pytest.mark.parametrize("name", SCRIPTED)
+def test_every_step_writes_its_benchmark_under_its_own_name(name: str) -> None:
+    """Snakemake's benchmark file of each job (wall and CPU time, peak memory) is what
+    bench/bench_scale.py fits its cost model to: every step has one, in a folder named for
+    its rule, so that the folders do not mix two rules' jobs."""
+    found = re.findall(r'"([^"]+)"', " ".join(RULES[name].sections.get("benchmark", [])))
+    assert len(found) == 1, f"rule {name} has no benchmark file"
+    assert found[0].startswith(f"benchmarks/{name}/"), found
+
+
 def test_every_step_module_is_a_rule_and_every_rule_has_its_step() -> None:
     modules = {m.name for m in pkgutil.iter_modules(descloc.steps.__path__)}
     assert modules == set(SCRIPTED)

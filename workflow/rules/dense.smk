@@ -32,6 +32,8 @@ rule dense_map:
         report="results/{dataset}/dense/map.json",
     log:
         "logs/dense_map/{dataset}.log",
+    benchmark:
+        "benchmarks/dense_map/{dataset}.tsv"
     threads: threads_of("dense_map")
     resources:
         **resources_of("dense_map"),

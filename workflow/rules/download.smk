@@ -3,6 +3,8 @@ rule download:
         archive="resources/{dataset}/downloads/{filename}",
     log:
         "logs/download/{dataset}/{filename}.log",
+    benchmark:
+        "benchmarks/download/{dataset}/{filename}.tsv"
     retries: 1
     params:
         options=lambda wc: {
@@ -21,6 +23,8 @@ rule extract:
         extracted=directory("resources/{dataset}/extracted"),
     log:
         "logs/extract/{dataset}.log",
+    benchmark:
+        "benchmarks/extract/{dataset}.tsv"
     params:
         options=lambda wc: {
             "dataset": wc.dataset,

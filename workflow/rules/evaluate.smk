@@ -18,6 +18,8 @@ rule evaluate:
         ),
     log:
         "logs/evaluate/{dataset}.log",
+    benchmark:
+        "benchmarks/evaluate/{dataset}.tsv"
     params:
         options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
     script:
@@ -36,6 +38,8 @@ rule cumulative_errors:
         ),
     log:
         "logs/cumulative_errors/{dataset}.log",
+    benchmark:
+        "benchmarks/cumulative_errors/{dataset}.tsv"
     params:
         options=lambda wc: {"dataset": wc.dataset},
     script:
@@ -58,6 +62,8 @@ rule top_view:
         ),
     log:
         "logs/top_view/{dataset}.log",
+    benchmark:
+        "benchmarks/top_view/{dataset}.tsv"
     params:
         options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
     script:
@@ -71,6 +77,8 @@ rule paper_table:
         out=multiext("results/paper/table{n}", ".csv", ".md", ".tex"),
     log:
         "logs/paper_table/table{n}.log",
+    benchmark:
+        "benchmarks/paper_table/table{n}.tsv"
     params:
         options=lambda wc: {"dataset": paper_dataset(wc.n)},
     script:
@@ -84,6 +92,8 @@ rule paper_table8:
         out=multiext("results/paper/table8", ".csv", ".md", ".tex"),
     log:
         "logs/paper_table/table8.log",
+    benchmark:
+        "benchmarks/paper_table8/table8.tsv"
     params:
         options={"datasets": TABLE8_DATASETS},
     script:
@@ -97,6 +107,8 @@ rule offline_tables:
         out=expand("results/paper/offline.{ext}", ext=["csv", "md", "tex"]),
     log:
         "logs/paper_tables/offline.log",
+    benchmark:
+        "benchmarks/offline_tables/offline.tsv"
     params:
         options={"datasets": OFFLINE_DATASETS},
     script:
@@ -121,6 +133,8 @@ rule localization_figure:
         ),
     log:
         "logs/localization_figure/{dataset}.log",
+    benchmark:
+        "benchmarks/localization_figure/{dataset}.tsv"
     params:
         options=lambda wc: {"dataset": wc.dataset, "max_queries": 3},
     script:
@@ -144,6 +158,8 @@ rule view3d:
         ),
     log:
         "logs/view3d/{dataset}.log",
+    benchmark:
+        "benchmarks/view3d/{dataset}.tsv"
     params:
         options=lambda wc: {"dataset": wc.dataset, "methods": dataset_methods(wc)},
     script:

@@ -31,6 +31,8 @@ rule train_pairs:
         report="results/{dataset}/train/pairs.json",
     log:
         "logs/train_pairs/{dataset}.log",
+    benchmark:
+        "benchmarks/train_pairs/{dataset}.tsv"
     threads: threads_of("train_pairs")
     resources:
         **resources_of("train_pairs"),

@@ -29,6 +29,8 @@ rule ingest:
         meta="results/{dataset}/dataset/dataset.json",
     log:
         "logs/ingest/{dataset}.log",
+    benchmark:
+        "benchmarks/ingest/{dataset}.tsv"
     threads: threads_of("ingest")
     resources:
         **resources_of("ingest"),

@@ -7,6 +7,8 @@ rule baseline_index:
         index="results/{dataset}/model/baseline_index.npz",
     log:
         "logs/baseline_index/{dataset}.log",
+    benchmark:
+        "benchmarks/baseline_index/{dataset}.tsv"
     threads: threads_of("baseline_index")
     resources:
         **resources_of("baseline_index"),
@@ -25,7 +27,7 @@ rule localize_chunk:
     log:
         "logs/localize/{dataset}_{method}_{chunk}.log",
     benchmark:
-        "benchmarks/localize/{dataset}_{method}_{chunk}.tsv"
+        "benchmarks/localize_chunk/{dataset}_{method}_{chunk}.tsv"
     wildcard_constraints:
         method="|".join(LOCALIZERS),
     threads: threads_of("localize_chunk")
@@ -52,7 +54,7 @@ rule refine_chunk:
     log:
         "logs/refine/{dataset}_{chunk}.log",
     benchmark:
-        "benchmarks/refine/{dataset}_{chunk}.tsv"
+        "benchmarks/refine_chunk/{dataset}_{chunk}.tsv"
     threads: threads_of("refine_chunk")
     resources:
         **resources_of("refine_chunk"),
@@ -73,6 +75,8 @@ rule localize:
         details="results/{dataset}/localize/{method}/details.csv",
     log:
         "logs/localize/{dataset}_{method}.log",
+    benchmark:
+        "benchmarks/localize/{dataset}_{method}.tsv"
     params:
         options=lambda wc: {"dataset": wc.dataset, "method": wc.method},
     script:

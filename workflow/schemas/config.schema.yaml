@@ -482,8 +482,17 @@ $defs:
           focal: {type: number, exclusiveMinimum: 0, default: 525.0, description: Focal length in pixels.}
           noise_sigma: {type: number, minimum: 0, default: 2.0, description: Gaussian sensor noise in grey levels (0-255).}
           jpeg_quality: {type: integer, minimum: 1, maximum: 100, default: 90, description: JPEG quality of the rendered images.}
-          scanner_points: {type: integer, minimum: 1000, default: 1000000, description: Points sampled on the mesh for scanner.ply.}
+          scanner_points: {type: integer, minimum: 1000, default: 1000000, description: Points sampled on the mesh for scanner.ply per block of street.}
           texels_per_m: {type: number, exclusiveMinimum: 0, default: 100.0, description: Texture resolution in texels per metre.}
+          blocks:
+            type: integer
+            minimum: 1
+            default: 1
+            description: >
+              Blocks of street: 1 is the street corner; each further block continues the street
+              32 m beyond facade A with a facade and furniture of its own, and the train and
+              query paths spread over the whole street (n_train, n_query photos in all). Scale
+              n_train and n_query with it to keep the photos' density (72 + 18 per block).
 
   dataset:
     type: object

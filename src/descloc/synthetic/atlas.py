@@ -91,10 +91,11 @@ def _mesh_arrays(
     return v, tris.astype(np.int32), tri_uv, tri_n
 
 
-def assemble(seed: int, texels_per_m: float) -> Scene:
-    """Build the mesh, generate and light the textures, pack them into a mip-mapped atlas."""
+def assemble(seed: int, texels_per_m: float, blocks: int = 1) -> Scene:
+    """Build the mesh (the street corner and ``blocks`` - 1 further blocks), generate and light
+    the textures, pack them into a mip-mapped atlas."""
     tpm = float(texels_per_m)
-    b, facades = build_scene(tpm)
+    b, facades = build_scene(tpm, blocks)
     aw, ah = _pack(b.charts)
     v, tris, tri_uv, tri_n = _mesh_arrays(b)
     rc = o3d.t.geometry.RaycastingScene()

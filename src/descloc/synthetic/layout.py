@@ -7,6 +7,12 @@ recessed windows, shop windows and doorways, a cornice, pilasters, a canopy on p
 balcony; boxes (a kiosk, a dumpster, crates, a cabinet, a bench, a planter, a lamp post, bollards)
 stand on the ground (x in [0, 32], y in [0, 22]). The layout is fixed, without randomness.
 
+A larger scene (``blocks`` > 1) continues the street beyond facade A's far end: block k
+(k = 1, 2, ...) is a further facade in the plane y = 0 for x in [32 k, 32 (k + 1)], with its own
+height, masonry, window grid, shop fronts, doorways and street furniture (drawn from a generator
+seeded by k alone, so a block looks the same in every scene that has it), and its own ground.
+The first block is the street corner itself, unchanged, so ``blocks`` = 1 is the default scene.
+
 Every planar surface is a :class:`Chart` with its own texture; the mesh is made of rectangles
 (quads) cut from the charts. Each box is also kept as a :class:`Solid`, so that points sampled
 on surfaces hidden inside it can be dropped.
@@ -25,6 +31,7 @@ Array = NDArray[np.float64]
 
 UP = np.array([0.0, 0.0, 1.0])
 GROUND_X, GROUND_Y = 32.0, 22.0
+BLOCK_LENGTH = GROUND_X  # metres of street that each further block adds along x
 
 
 def unit(v: Any) -> Array:
@@ -178,8 +185,90 @@ class Builder:
             self.recess(f, (s0, s1), (z0, z1), depth, back, "reveal", **params)
 
 
-def build_scene(tpm: float) -> tuple[Builder, list[dict[str, Any]]]:
-    """The fixed layout of the street corner."""
+def _facade_record(name: str, f: Frame, length: float, height: float) -> dict[str, Any]:
+    return {
+        "name": name,
+        "origin": f.origin.tolist(),
+        "right": f.right.tolist(),
+        "normal": f.normal.tolist(),
+        "length": length,
+        "height": height,
+    }
+
+
+def _street_block(b: Builder, k: int) -> dict[str, Any]:
+    """Block ``k`` >= 1 of the continued street: a facade in the plane y = 0 for x in
+    [32 k, 32 (k + 1)] facing +y, the ground in front of it, and street furniture. Its layout is
+    drawn from a generator seeded by ``k`` only (not the scene's seed, which draws textures)."""
+    rng = np.random.default_rng([7919, k])
+    x0, length = BLOCK_LENGTH * k, BLOCK_LENGTH
+    f = Frame(
+        np.array([x0 + length, 0.0, 0.0]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    )
+    height = float(rng.choice([9.5, 11.0, 12.5, 14.0, 15.5]))
+    street = float(rng.uniform(3.2, 4.0))
+    g = b.surface("ground", np.array([x0, GROUND_Y, 0.0]), np.array([1.0, 0, 0]),
+                  np.array([0, -1.0, 0]), length, GROUND_Y)  # fmt: skip
+    b.rect(g, 0.0, length, 0.0, GROUND_Y)
+
+    # ground floor: shops and doors in bays of random widths, left to right
+    holes: list[tuple[float, float, float, float, float, str]] = []
+    s = float(rng.uniform(0.6, 1.4))
+    while s < length - 2.5:
+        kind = str(rng.choice(["shop", "shop", "door", "shutter"]))
+        w = (
+            float(rng.uniform(2.8, 5.0))
+            if kind in ("shop", "shutter")
+            else float(rng.uniform(1.4, 2.2))
+        )
+        if s + w > length - 0.6:
+            break
+        z0 = 0.0 if kind != "shop" else float(rng.uniform(0.5, 0.9))
+        z1 = min(street - 0.4, float(rng.uniform(2.4, 3.0)))
+        depth = {"shop": 0.18, "door": 0.55, "shutter": 0.35}[kind]
+        holes.append((s, s + w, z0, z1, depth, kind))
+        s += w + float(rng.uniform(0.8, 3.5))
+    # upper floors: a window grid with its own pitch, size and storey height
+    pitch, win_w = float(rng.uniform(2.4, 3.6)), float(rng.uniform(1.0, 1.6))
+    storey, win_h = float(rng.uniform(2.8, 3.4)), float(rng.uniform(1.2, 1.8))
+    n_win = int((length - 1.0) // pitch)
+    margin = (length - (n_win - 1) * pitch - win_w) / 2
+    z = street + 0.8
+    while z + win_h < height - 0.6:
+        holes += [(margin + pitch * j, margin + pitch * j + win_w, z, z + win_h, 0.25, "glass")
+                  for j in range(n_win)]  # fmt: skip
+        z += storey
+    b.wall(f, length, height, holes, "wall", style=str(rng.choice(["brick", "ashlar"])),
+           street=street)  # fmt: skip
+    b.box(f, (0.0, length), (0.0, float(rng.uniform(0.08, 0.16))), (street, street + 0.2),
+          "concrete")  # cornice  # fmt: skip
+    b.box(f, (0.0, 0.45), (0.0, 0.3), (0.0, height), "concrete")  # pilaster at the block's end
+
+    # street furniture at free places in front of the facade
+    for _ in range(int(rng.integers(3, 7))):
+        kind = str(rng.choice(["bench", "bollards", "kiosk", "planter", "lamp", "crates"]))
+        s0 = float(rng.uniform(1.0, length - 4.0))
+        if kind == "bench":
+            b.box(f, (s0, s0 + 2.0), (2.6, 3.1), (0.0, 0.45), "wood")
+        elif kind == "bollards":
+            for j in range(3):
+                b.box(f, (s0 + 1.2 * j, s0 + 1.2 * j + 0.2), (4.0, 4.2), (0.0, 0.9), "metal")
+        elif kind == "kiosk":
+            b.box(f, (s0, s0 + 2.0), (3.0, 4.2), (0.0, 2.4), "metal")
+        elif kind == "planter":
+            b.box(f, (s0, s0 + 1.6), (1.8, 3.0), (0.0, 0.7), "concrete")
+        elif kind == "lamp":
+            b.box(f, (s0, s0 + 0.25), (3.4, 3.65), (0.0, 4.5), "metal", skip=("top",))
+            b.box(f, (s0 - 0.2, s0 + 0.45), (3.2, 3.85), (4.5, 4.7), "metal")
+        else:
+            b.box(f, (s0, s0 + 1.0), (1.2, 2.2), (0.0, 0.9), "wood")
+    return _facade_record(f"A{k}", f, length, height)
+
+
+def build_scene(tpm: float, blocks: int = 1) -> tuple[Builder, list[dict[str, Any]]]:
+    """The fixed layout of the street corner, with ``blocks`` - 1 further blocks of street."""
+    if blocks < 1:
+        raise ValueError(f"blocks must be >= 1, got {blocks}")
     b = Builder(tpm)
     fa = Frame(
         np.array([GROUND_X, 0.0, 0.0]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
@@ -242,22 +331,6 @@ def build_scene(tpm: float) -> tuple[Builder, list[dict[str, Any]]]:
     b.box(fb, (0.3, 0.45), (0.0, 0.15), (0.0, hb), "metal")  # drain pipe
     b.box(fb, (0.6, 2.4), (0.6, 2.4), (0.0, 0.8), "concrete")  # corner planter
 
-    facades = [
-        {
-            "name": "A",
-            "origin": fa.origin.tolist(),
-            "right": fa.right.tolist(),
-            "normal": fa.normal.tolist(),
-            "length": la,
-            "height": ha,
-        },
-        {
-            "name": "B",
-            "origin": fb.origin.tolist(),
-            "right": fb.right.tolist(),
-            "normal": fb.normal.tolist(),
-            "length": lb,
-            "height": hb,
-        },
-    ]
+    facades = [_facade_record("A", fa, la, ha), _facade_record("B", fb, lb, hb)]
+    facades += [_street_block(b, k) for k in range(1, blocks)]
     return b, facades

@@ -57,8 +57,9 @@ class SceneOptions:
     focal: float = 525.0  # pixels
     noise_sigma: float = 2.0  # Gaussian sensor noise, grey levels (0..255)
     jpeg_quality: int = 90
-    scanner_points: int = 1_000_000  # points in scanner.ply
+    scanner_points: int = 1_000_000  # points in scanner.ply per block of street
     texels_per_m: float = 100.0  # texture resolution
+    blocks: int = 1  # blocks of street: 1 is the street corner, each further one adds 32 m
 
 
 def _tmp_like(path: Path) -> Path:
@@ -135,6 +136,8 @@ def _check(options: SceneOptions) -> None:
         problems.append("need noise_sigma >= 0 and jpeg_quality in 1..100")
     if options.scanner_points < 1 or options.texels_per_m <= 0:
         problems.append("need scanner_points >= 1 and texels_per_m > 0")
+    if options.blocks < 1:
+        problems.append("need blocks >= 1")
     if problems:
         raise ValueError(f"Invalid SceneOptions ({'; '.join(problems)}): {options}")
 
@@ -146,20 +149,24 @@ def generate_scene(out_dir: Path, options: SceneOptions, *, threads: int = 1) ->
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    scene = assemble(options.seed, options.texels_per_m)
+    scene = assemble(options.seed, options.texels_per_m, options.blocks)
     _write_mesh(out / "mesh.ply", scene)
     pts, cols = _sample_scanner(
-        scene, options.scanner_points, np.random.default_rng([options.seed, 3])
+        scene, options.scanner_points * options.blocks, np.random.default_rng([options.seed, 3])
     )
     _write_point_cloud(out / "scanner.ply", pts, cols)
 
     jobs = [
         ("train", p)
-        for p in trajectory(np.random.default_rng([options.seed, 4]), options.n_train, query=False)
+        for p in trajectory(
+            np.random.default_rng([options.seed, 4]), options.n_train, False, options.blocks
+        )
     ]
     jobs += [
         ("query", p)
-        for p in trajectory(np.random.default_rng([options.seed, 5]), options.n_query, query=True)
+        for p in trajectory(
+            np.random.default_rng([options.seed, 5]), options.n_query, True, options.blocks
+        )
     ]
     names, counters = [], {"train": 0, "query": 0}
     for split, _ in jobs:

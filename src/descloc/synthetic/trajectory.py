@@ -2,7 +2,9 @@
 
 A path runs parallel to facade A towards the corner, round it on a quarter circle, then parallel
 to facade B, the camera looking at the facades; train and query paths differ in distance,
-height and heading, and every pose gets a small random jitter.
+height and heading, and every pose gets a small random jitter. With further blocks of street
+the paths start that much further along facade A's line, so the photos spread over the whole
+street at the density the given counts make.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from descloc.synthetic.layout import UP, unit
+from descloc.synthetic.layout import BLOCK_LENGTH, UP, unit
 from descloc.utils.geometry import Pose
 
 Array = NDArray[np.float64]
@@ -48,19 +50,21 @@ def _rotate(v: Array, angle: float) -> Array:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
-def trajectory(rng: np.random.Generator, n: int, query: bool) -> list[Pose]:
+def trajectory(rng: np.random.Generator, n: int, query: bool, blocks: int = 1) -> list[Pose]:
     """Train: 8 m from the facades at 1.6 m, looking at them. Query: from 6.5 m to 11 m away,
-    from 2.6 m down to 1.1 m high, turned 10 degrees towards the direction of travel."""
+    from 2.6 m down to 1.1 m high, turned 10 degrees towards the direction of travel. Both
+    start ``blocks`` - 1 blocks further along facade A's line."""
+    extra = BLOCK_LENGTH * (blocks - 1)
     poses = []
     for i in range(n):
         frac = (i + 0.5) / n
         if query:
             d, r, z = 6.5 + 4.5 * frac, 3.0, 2.6 - 1.5 * frac
-            xy, look = _corner_path(frac, d, r, 24.0, 16.5)
+            xy, look = _corner_path(frac, d, r, 24.0 + extra, 16.5)
             yaw, pitch = np.radians(-10.0), np.radians(9.0)
         else:
             d, r, z = 8.0, 4.0, 1.6
-            xy, look = _corner_path(frac, d, r, 26.0, 17.0)
+            xy, look = _corner_path(frac, d, r, 26.0 + extra, 17.0)
             yaw, pitch = 0.0, np.radians(5.0)
         yaw += np.radians(rng.normal(0, 2.0))
         pitch += np.radians(rng.normal(0, 1.5))
