@@ -29,6 +29,12 @@ non-zero when a difference exceeds it or a query registers in one run only.
 
     python tools/paper_formats.py --formats cambridge --max-difference 0
     python tools/paper_formats.py --formats 7scenes colmap bundler
+    python tools/paper_formats.py --formats cambridge --source shop_sized \\
+        --source-config config/scale.yaml --no-reference --also results/paper/table3.csv
+
+With ``--no-reference`` the source is only rendered and ingested (its dataset, not its run)
+and nothing is compared: the run of the entry is then the measurement (docs/performance.md,
+"The paper's datasets at their size"). ``--also`` adds targets of the entry's run.
 """
 
 from __future__ import annotations
@@ -67,10 +73,11 @@ def serve(directory: Path) -> http.server.ThreadingHTTPServer:
     return server
 
 
-def snakemake(configs: list[Path], target: str, cores: int) -> None:
+def snakemake(configs: list[Path], target: str | list[str], cores: int) -> None:
+    targets = [target] if isinstance(target, str) else target
     cmd = [sys.executable, "-m", "snakemake", "--cores", str(cores), "--rerun-incomplete",
            "--configfile", str(ROOT / "config" / "datasets.yaml"), *map(str, configs),
-           "--", target]  # fmt: skip
+           "--", *targets]  # fmt: skip
     print("  $ snakemake " + " ".join(cmd[3:]), flush=True)
     subprocess.run(cmd, cwd=ROOT, check=True)
 
@@ -131,6 +138,12 @@ def main() -> int:
                     help="the config that defines --source (default config/ci.yaml)")  # fmt: skip
     ap.add_argument("--work", type=Path, default=ROOT / "resources" / "paper_formats")
     ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="only ingest the source (no run of it) and compare nothing",
+    )
+    ap.add_argument("--also", nargs="*", default=[], help="more targets of the entry's run")
     ap.add_argument("--max-difference", type=float, default=None,
                     help="fail if a query's error differs by more (metres, degrees)")  # fmt: skip
     args = ap.parse_args()
@@ -142,7 +155,8 @@ def main() -> int:
     args.work.mkdir(parents=True, exist_ok=True)
     params_cfg = write_yaml(args.work / "params.yaml", layer)
     print(f"== {args.source}: the scene in the synthetic format", flush=True)
-    snakemake([args.source_config], f"results/{args.source}/table.csv", args.cores)
+    what = "dataset/dataset.json" if args.no_reference else "table.csv"
+    snakemake([args.source_config], f"results/{args.source}/{what}", args.cores)
     tables = []
     for fmt in args.formats:
         entry = ENTRIES[fmt]
@@ -166,9 +180,12 @@ def main() -> int:
             url_cfg = write_yaml(args.work / f"{entry}-url.yaml", {
                 "datasets": {entry: {"source": {"download": [{"url": url, "sha256": res.sha256}]}}}
             })  # fmt: skip
-            snakemake([url_cfg, params_cfg], f"results/{entry}/table.csv", args.cores)
+            targets = [f"results/{entry}/table.csv", *args.also]
+            snakemake([url_cfg, params_cfg], targets, args.cores)
         finally:
             server.shutdown()
+        if args.no_reference:
+            continue
         reference = args.source
         if spec.get("split", {}).get("method", "official") != "official":
             reference = f"{args.source}_{spec['split']['method']}"
@@ -182,6 +199,8 @@ def main() -> int:
             snakemake([ref_cfg], f"results/{reference}/table.csv", args.cores)
         errors = [pd.read_csv(ROOT / "results" / d / "errors.csv") for d in (entry, reference)]
         tables.append(compare(fmt, entry, reference, *errors, pd.read_csv(res.names_csv)))
+    if not tables:
+        return 0
     table = pd.concat(tables, ignore_index=True)
     table.to_csv(args.work / "comparison.csv", index=False)
     print(table.to_string(index=False), flush=True)

@@ -23,6 +23,7 @@ from fixtures.workflow_helpers import (
 )
 
 from descloc.datasets.base import images_in
+from descloc.scheduling import planned_jobs
 
 pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering
 
@@ -55,6 +56,22 @@ def test_fresh_clone_plans_the_real_scenes_from_their_public_downloads(tmp_path)
                     "templering/downloads/templeRing.zip"):  # fmt: skip
         assert f"resources/{archive}" in out
     assert "rule ingest:" in out and "no_shared" not in out  # nothing read from data_root
+
+
+def test_the_paper_sized_scenes_plan_from_the_rendering(tmp_path):
+    """config/scale.yaml (docs/performance.md's runs at the paper's sizes) validates and
+    plans both scenes from their rendering, the jobs sized for their photo counts."""
+    proc = snakemake("-n", "--forceall", "--configfile", str(REPO / "config/datasets.yaml"),
+                     str(REPO / "config/scale.yaml"), "--directory", str(tmp_path),
+                     "--", "results/shop_sized/table.csv",
+                     "results/hospital_sized/table.csv")  # fmt: skip
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    jobs = planned_jobs(proc.stdout)
+    rendered = {j["wildcards"] for j in jobs if j["rule"] == "synthesize_scene"}
+    assert rendered == {"dataset=shop_sized", "dataset=hospital_sized"}
+    mem = {j["wildcards"]: int(j["resources"]["mem_mb"]) for j in jobs if j["rule"] == "sparse"}
+    assert mem["dataset=hospital_sized"] > mem["dataset=shop_sized"]  # 1,077 photos, 334
 
 
 @pytest.mark.parametrize(
