@@ -8,7 +8,7 @@ from typing import Any
 
 import yaml
 
-from descloc.config import load_config
+from descloc.config import load_config, load_config_files
 from descloc.datasets.base import images_in, read_cameras, read_meta, read_split, units_of
 from descloc.keypoints3d.features import read_features3d
 from descloc.localization.localizers import LocalizeOptions, localize_options
@@ -35,10 +35,16 @@ class Outputs:
     matcher: Matcher
 
 
-def load_outputs(dataset: str, *, threads: int, base: Path = REPO) -> Outputs:
-    """``base/results/{dataset}``'s outputs (``base``: a checkout or a workflow's directory)."""
-    with open(REPO / "config" / "datasets.yaml") as fh:
-        cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
+def load_outputs(
+    dataset: str, *, threads: int, base: Path = REPO, configfiles: list[Path] | None = None
+) -> Outputs:
+    """``base/results/{dataset}``'s outputs (``base``: a checkout or a workflow's directory),
+    with config/datasets.yaml and ``configfiles`` over it (as ``snakemake --configfile``)."""
+    if configfiles:
+        cfg = load_config_files([REPO / "config" / "datasets.yaml", *configfiles], base_dir=REPO)
+    else:
+        with open(REPO / "config" / "datasets.yaml") as fh:
+            cfg = load_config(yaml.safe_load(fh), base_dir=REPO)
     params = cfg.params(dataset)
     d = DatasetPaths(dataset, base=base)
     split = read_split(d.split)

@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
-from _outputs import load_outputs
+from _outputs import REPO, load_outputs
 
 from descloc.datasets.base import read_gt_poses
 from descloc.evaluation.metrics import localization_errors, position_error_column
@@ -28,12 +28,19 @@ def main() -> None:
     ap.add_argument("--dataset", default="herzjesu25")
     ap.add_argument("--budgets", type=int, nargs="+", default=[800_000, 500_000, 300_000])
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--directory", type=Path, default=None,
+                    help="the workflow's directory (default this checkout)")  # fmt: skip
+    ap.add_argument("--configfile", type=Path, nargs="*", default=[],
+                    help="config over config/datasets.yaml that defines --dataset")  # fmt: skip
+    ap.add_argument("--shares", type=float, nargs="*", default=[None],
+                    help="localize.min_shortlist_share values, each with every budget")  # fmt: skip
     args = ap.parse_args()
-    out = load_outputs(args.dataset, threads=args.threads)
+    out = load_outputs(args.dataset, threads=args.threads, base=args.directory or REPO,
+                       configfiles=args.configfile)  # fmt: skip
     queries, f = out.queries, out.features
     gt = read_gt_poses(out.paths.gt_poses)
-    for budget in args.budgets:
-        o = replace(out.options, pair_budget=budget)
+    for share, budget in [(s, b) for s in args.shares for b in args.budgets]:
+        o = replace(out.options, pair_budget=budget, min_shortlist_share=share)
         loc = DescriptorMatcherLocalizer(out.matcher, f.points3D, f.descriptors, o)
         results = localize_queries(loc, image_dir=out.images, names=queries, cameras=out.cameras,
                                    model=None, options=o)  # fmt: skip
@@ -45,7 +52,8 @@ def main() -> None:
         position = reg[position_error_column(out.unit)]
         false = int(((position > 1) | (reg.rotation_error_deg > 10)).sum())
         times = {c[8:]: details[c].median() for c in details.columns if c.startswith("seconds_")}
-        print(f"{args.dataset} pair_budget {budget}: {len(reg)}/{len(err)} registered, {false} "
+        print(f"{args.dataset} pair_budget {budget}, share {share}: {len(reg)}/{len(err)} "
+              f"registered, {false} "
               f"false; median {position.median():.4f} {out.unit} / "
               f"{reg.rotation_error_deg.median():.3f} deg; inliers {details.inliers.tolist()}; "
               f"median {details.seconds.median():.2f} s ("

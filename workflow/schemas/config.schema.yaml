@@ -264,6 +264,16 @@ $defs:
           sift_first_octave: {type: integer, minimum: -1, maximum: 2, default: -1, description: "The Descriptor-Matcher's query SIFT starts at this octave of the sparse stage's pyramid, whose coarsest octave it keeps (-1 - the sparse stage's extraction, from the image doubled; 0 - without the doubled image - about 3x faster SIFT and only features of scale 1.6 px and up, the ones max_query_features prefers; docs/method.md, step 9). The SfM baseline always uses the sparse stage's."}
           shortlist_length: {type: [integer, "null"], minimum: 1, default: null, description: Candidates per query feature; null derives it from pair_budget.}
           pair_budget: {type: [integer, "null"], minimum: 1, default: 500000, description: Pairs the forest scores per query, spread evenly over the query's features (null and no shortlist_length - the matcher's validated length).}
+          min_shortlist_share:
+            type: [number, "null"]
+            exclusiveMinimum: 0
+            maximum: 1
+            default: null
+            description: >
+              Each query feature's candidates are at least this share of the searched 3D
+              keypoints (null - none): the shortlist's recall at a fixed length falls as the
+              map grows, so with a share the pairs scored per query grow with the map instead
+              (docs/performance.md, "The paper's datasets at their size").
           min_score: {type: number, minimum: 0, maximum: 1, default: 0.0, description: A selected match needs at least this forest probability.}
           max_matches: {type: integer, minimum: 4, default: 1000, description: Best-scored one-to-one matches given to P3P + MLESAC.}
           max_per_keypoint: {type: integer, minimum: 1, default: 1, description: Query features one 3D keypoint may be matched with.}

@@ -6,6 +6,7 @@ in the ground-truth frame); a failure is recorded in it, never dropped."""
 from __future__ import annotations
 
 import logging
+import math
 import time
 import traceback
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -40,6 +41,9 @@ class LocalizeOptions:
     shortlist_length: int | None = None  # DM: candidates per 2D feature; None: from pair_budget
     pair_budget: int | None = 500_000  # DM: pairs the forest scores per query (spread evenly;
     # None with no shortlist_length: the matcher's validated length)
+    # DM: each feature's candidates are at least this share of the searched 3D keypoints, so
+    # that the shortlist's recall holds as the map grows (the budget then grows with the map)
+    min_shortlist_share: float | None = None
     min_score: float = 0.0  # DM: a selected match needs at least this forest probability
     max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator
     max_per_keypoint: int = 1  # DM: 2D features one 3D keypoint may be matched with
@@ -162,6 +166,9 @@ class DescriptorMatcherLocalizer:
         length = o.shortlist_length
         if length is None and o.pair_budget is not None:
             length = max(1, min(o.pair_budget // max(len(d2), 1), len(self.desc3d)))
+        if length is not None and o.min_shortlist_share is not None:
+            length = min(max(length, math.ceil(o.min_shortlist_share * len(self.desc3d))),
+                         len(self.desc3d))  # fmt: skip
         cand = self.matcher.shortlist.candidates(d2, length)
         n, ell = cand.shape
         t1 = time.perf_counter()
