@@ -147,13 +147,14 @@ def main() -> None:
     if args.skip_forest_checks:
         return
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba
+    from descloc.localization.localizers import candidates_per_feature
     from descloc.sfm.sift import SiftExtractor
 
     sift = SiftExtractor(opts.sift)
     feats = sift.extract(sift.read(out.images / queries[0]))
     # the keypoints queries are matched against (the shortlist's indices refer to these)
     searched = f.descriptors if matcher.searched is None else f.descriptors[matcher.searched]
-    length = max(1, min(opts.pair_budget // len(feats), len(searched)))
+    length = candidates_per_feature(opts, len(feats), len(searched))
     cand = matcher.shortlist.candidates(feats.descriptors, length)
     t_cf, t_sk = [], []
     for _ in range(args.repeats):

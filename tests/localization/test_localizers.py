@@ -16,6 +16,7 @@ from descloc.errors import InputError
 from descloc.localization.localizers import (
     DescriptorMatcherLocalizer,
     LocalizeOptions,
+    candidates_per_feature,
     localize_queries,
     pinhole_view,
     query_camera,
@@ -220,3 +221,17 @@ def test_each_method_gets_only_its_own_parameters() -> None:
     assert localize_options(other, threads=1, seed=0).sift.first_octave == -1
     with pytest.raises(ValueError, match="Unknown localization method"):
         localize_params(params, "other")
+
+
+def test_the_shortlist_grows_with_the_map_only_where_a_share_is_set() -> None:
+    """candidates_per_feature: the pair budget spread over the features, at least
+    min_shortlist_share of the searched keypoints where set, never more than all of them."""
+    o = LocalizeOptions(pair_budget=500_000)
+    assert candidates_per_feature(o, 1400, 4650) == 357  # the default scene's queries
+    assert candidates_per_feature(o, 1400, 60_000) == 357  # the same, however large the map
+    assert candidates_per_feature(o, 1400, 200) == 200  # never more than the map has
+    share = LocalizeOptions(pair_budget=500_000, min_shortlist_share=0.04)
+    assert candidates_per_feature(share, 1400, 4650) == 357  # the budget's length is larger
+    assert candidates_per_feature(share, 1400, 60_000) == 2400  # 4 % of the keypoints
+    assert candidates_per_feature(LocalizeOptions(shortlist_length=50), 1400, 4650) == 50
+    assert candidates_per_feature(LocalizeOptions(pair_budget=None), 1400, 4650) is None

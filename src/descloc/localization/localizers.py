@@ -94,6 +94,20 @@ class Localizer(Protocol):
     def localize(self, name: str, features: Features2D, camera: pycolmap.Camera) -> QueryResult: ...
 
 
+def candidates_per_feature(options: LocalizeOptions, features: int, keypoints: int) -> int | None:
+    """The shortlist's length for a query of ``features`` features against ``keypoints``
+    searched 3D keypoints: ``shortlist_length``, else a fixed forest cost per query
+    (``pair_budget`` pairs spread evenly over the features), at least ``min_shortlist_share``
+    of the keypoints where that is set, at most all of them; None (the matcher's validated
+    length) with neither a length nor a budget."""
+    length = options.shortlist_length
+    if length is None and options.pair_budget is not None:
+        length = max(1, options.pair_budget // max(features, 1))
+    if length is not None and options.min_shortlist_share is not None:
+        length = max(length, math.ceil(options.min_shortlist_share * keypoints))
+    return None if length is None else min(length, keypoints)
+
+
 class DescriptorMatcherLocalizer:
     """The paper's method: 2D SIFT against the map's 3D keypoints through the trained forest."""
 
@@ -162,13 +176,7 @@ class DescriptorMatcherLocalizer:
         if o.max_query_features is not None and idx.size > o.max_query_features:
             idx = np.sort(np.argsort(-features.scales, kind="stable")[: o.max_query_features])
         d2 = features.descriptors[idx]
-        # a fixed forest cost per query: pair_budget pairs, spread evenly over the features
-        length = o.shortlist_length
-        if length is None and o.pair_budget is not None:
-            length = max(1, min(o.pair_budget // max(len(d2), 1), len(self.desc3d)))
-        if length is not None and o.min_shortlist_share is not None:
-            length = min(max(length, math.ceil(o.min_shortlist_share * len(self.desc3d))),
-                         len(self.desc3d))  # fmt: skip
+        length = candidates_per_feature(o, len(d2), len(self.desc3d))
         cand = self.matcher.shortlist.candidates(d2, length)
         n, ell = cand.shape
         t1 = time.perf_counter()
