@@ -45,8 +45,8 @@ PHOTOS_PER_BLOCK = 90  # the default scene's 72 + 18 on its one block
 RUN_COLUMNS = ["run", "dataset", "photos", "train", "query", "blocks", "width", "height",
                "cores", "rule", "jobs", "wall_s", "cpu_s", "max_rss_mb", "map_points",
                "keypoints3d", "disk_mb", "job_wall_s", "shortlist_length", "shortlist_recall",
-               "shortlist_top1", "forest_precision", "dm_registered", "dm_median_m",
-               "refined_median_m", "baseline_median_m", "date"]  # fmt: skip
+               "observation_recall", "shortlist_top1", "forest_precision", "dm_registered",
+               "dm_median_m", "refined_median_m", "baseline_median_m", "date"]  # fmt: skip
 
 
 def scene_of(photos: int) -> dict:
@@ -136,6 +136,7 @@ def collect(work: Path, name: str, cores: int, wall: float) -> list[dict]:
         keypoints = json.loads(report.read_text()).get("keypoints", keypoints)
     val = json.loads((res / "model/validation.json").read_text())
     shortlist = val["shortlist"]
+    obs = shortlist.get("observations") or {}
     table = pd.read_csv(res / "table_all.csv")
     (work / "table_all.csv").write_text(table.to_csv(index=False))  # kept beside the log
     dm = table[(table["method"] == "descriptor_matcher") & (table["error"] == "position")]
@@ -153,6 +154,8 @@ def collect(work: Path, name: str, cores: int, wall: float) -> list[dict]:
         "disk_mb": round(_du_mb(work / "results"), 1), "job_wall_s": round(wall, 1),
         "shortlist_length": shortlist.get("length"),
         "shortlist_recall": shortlist["recall"].get(str(shortlist.get("length"))),
+        # with shortlist observations: the recall from the other photos at its length
+        "observation_recall": obs.get("recall_other_photos", {}).get(str(obs.get("length"))),
         "shortlist_top1": val["validation"].get("shortlist_top1"),
         "forest_precision": val["validation"].get("precision"),
         "dm_registered": float(dm["registered"].iloc[0] / dm["queries"].iloc[0]),
@@ -209,7 +212,8 @@ def fit(runs: pd.DataFrame, predict: list[int], args: argparse.Namespace) -> Non
     for col in ("map_points", "keypoints3d", "disk_mb", "job_wall_s"):
         _, b = power_fit(x, per_run[col].to_numpy(float))
         print(f"  {col:<17} ~ photos^{b:.2f}  ({', '.join(map(str, per_run[col]))})")
-    for col in ("shortlist_recall", "shortlist_top1", "forest_precision", "dm_registered",
+    for col in ("shortlist_recall", "observation_recall", "shortlist_top1", "forest_precision",
+                "dm_registered",
                 "dm_median_m", "refined_median_m", "baseline_median_m"):  # fmt: skip
         print(f"  {col:<17} {', '.join(f'{v:.3g}' for v in per_run[col])}")
     print(f"\n{'rule':<18} {'b: photos':>9} {'map pts':>8} {'kp3d':>6} {'memory':>7}  "
@@ -256,6 +260,7 @@ def fit(runs: pd.DataFrame, predict: list[int], args: argparse.Namespace) -> Non
             )
 
     models = {r: m for r, m in models.items() if r not in args.leave_out}
+    disk_fit = power_fit(x, per_run["disk_mb"].to_numpy(float))
     for n in predict:
         parts = {r: at(m["wall"], n) * factor[r]["wall"] for r, m in models.items()}
         line = ", ".join(
@@ -265,8 +270,10 @@ def fit(runs: pd.DataFrame, predict: list[int], args: argparse.Namespace) -> Non
         on = {c: sum(_on_cores(at(m["cpu"], n) * factor[r]["cpu"], parts[r], args.cores, c)
                      for r, m in models.items()) for c in args.project_cores}  # fmt: skip
         cores = ", ".join(f"{t / 60:.0f} min on {c} cores" for c, t in on.items())
+        disk = at(disk_fit, n) / 1000
         print(f"\nprojected at {n} photos: jobs summed {sum(parts.values()) / 60:.0f} min "
-              f"({line} min), {cores}; largest job peak memory {peak / 1000:.1f} GB")  # fmt: skip
+              f"({line} min), {cores}; largest job peak memory {peak / 1000:.1f} GB; "
+              f"disk {disk:.1f} GB")  # fmt: skip
 
 
 def main() -> None:

@@ -26,7 +26,7 @@ SMALL_GRID = {"n_estimators": [16], "max_depth": [8, 12], "min_samples_leaf": [2
 @pytest.mark.slow
 def test_training_reports_grouped_validation_and_learns(tmp_path: Path) -> None:
     d3, pairs, sift = toy_pairs()
-    options = MatcherOptions(grid=SMALL_GRID, shortlist_fit_pairs=2000, seed=1)
+    options = MatcherOptions(grid=SMALL_GRID, shortlist_fit_pairs=2000, seed=1, shortlist="cca")
     matcher, report = train_matcher(desc3d=d3, pairs=pairs, options=options)
     assert report["grouped_by"] == "3D keypoint"
     assert report["validation_keypoints"] == pytest.approx(0.15 * 600, abs=2)
@@ -206,3 +206,31 @@ def test_the_forest_is_chosen_by_what_it_visits_not_by_the_clock(monkeypatch) ->
     assert quiet["chosen"] == loaded["chosen"] == quiet["grid"][0]["settings"]
     costs = [t["nodes_per_pair"] for t in quiet["grid"]]
     assert costs == sorted(costs) and costs[0] < costs[-1]
+
+
+@pytest.mark.slow
+def test_the_observation_shortlist_is_trained_saved_and_loaded(tmp_path: Path) -> None:
+    """shortlist observations: the forest is trained as with cca (the same forest), the
+    shortlist indexes the positives' 2D descriptors, its recall from the other photos is
+    reported, and it comes back from the file unchanged."""
+    d3, pairs, sift = toy_pairs(k=300)
+    small = {"grid": {"n_estimators": [8], "max_depth": [8]}, "shortlist_fit_pairs": 1000,
+             "max_tuning_pairs": 4000, "max_training_pairs": 6000, "top1_queries": 100,
+             "seed": 2}  # fmt: skip
+    cca = MatcherOptions(**small)
+    obs = MatcherOptions(**small, shortlist="observations", observation_length=8)
+    m_cca, _ = train_matcher(desc3d=d3, pairs=pairs, options=cca)
+    m_obs, r_obs = train_matcher(desc3d=d3, pairs=pairs, options=obs)
+    rows = np.arange(0, 300, 3)
+    fresh = sift(rows)
+    np.testing.assert_array_equal(m_obs.score(d3[rows], fresh), m_cca.score(d3[rows], fresh))
+    recall = r_obs["shortlist"]["observations"]["recall_other_photos"]
+    assert recall["8"] > 0.9 and list(recall.values()) == sorted(recall.values())
+    assert r_obs["shortlist"]["observations"]["observations"] == 300 * 6
+    cand = m_obs.shortlist.candidates(fresh, 500)
+    assert cand.shape == (rows.size, 8)
+    assert np.mean([r in c for r, c in zip(rows, cand, strict=True)]) > 0.9
+    back = load_matcher(save_matcher(tmp_path / "m.joblib", m_obs), d3)
+    np.testing.assert_array_equal(back.shortlist.candidates(fresh, 500), cand)
+    with pytest.raises(ValueError, match="observation_length"):
+        MatcherOptions(shortlist="observations", observation_length=0)

@@ -6,7 +6,15 @@ import numpy as np
 from fixtures.descriptor_pairs import toy_pairs
 
 from descloc.matching.matcher import MatcherOptions, train_matcher
-from descloc.matching.shortlist import CCA_MAX_ITER, CCASpace, Shortlist, _t2, _t3
+from descloc.matching.shortlist import (
+    CCA_MAX_ITER,
+    CCASpace,
+    ObservationShortlist,
+    Shortlist,
+    _t3,
+    first_unique,
+    root_sift,
+)
 
 
 def test_exhaustive_shortlist_lists_every_keypoint() -> None:
@@ -18,7 +26,9 @@ def test_exhaustive_shortlist_lists_every_keypoint() -> None:
 def test_shortlist_candidates_are_the_exact_top_l() -> None:
     """The L most similar keypoints in the CCA space, best first, however many rows."""
     d3, pairs, sift = toy_pairs(k=300)
-    opts = MatcherOptions(grid={"n_estimators": [4], "max_depth": [4]}, shortlist_fit_pairs=500)
+    opts = MatcherOptions(
+        grid={"n_estimators": [4], "max_depth": [4]}, shortlist_fit_pairs=500, shortlist="cca"
+    )
     matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
     sl = matcher.shortlist
     d2 = sift(np.arange(0, 300, 3))
@@ -45,10 +55,40 @@ def test_cca_space_scores_equal_scikit_learns_cca_transform() -> None:
     pos = np.flatnonzero(pairs["label"] == 1)[::2]
     x3, x2 = d3[pairs["kp_index"][pos]], pairs["desc2d"][pos]
     space = CCASpace.fit(x3, x2, components=8)
-    cca = CCA(n_components=8, max_iter=CCA_MAX_ITER).fit(_t3(x3), _t2(x2))
+    cca = CCA(n_components=8, max_iter=CCA_MAX_ITER).fit(_t3(x3), root_sift(x2))
     fresh = sift(np.arange(0, 300, 2))
-    want3, want2 = cca.transform(_t3(d3).astype(np.float64), _t2(fresh).astype(np.float64))
+    want3, want2 = cca.transform(_t3(d3).astype(np.float64), root_sift(fresh).astype(np.float64))
     np.testing.assert_array_equal(space.scores3d(d3), want3)
     np.testing.assert_array_equal(space.scores2d(fresh), want2)
     assert space.x_rotations.shape == (32, 8) and space.y_rotations.shape == (128, 8)
     assert np.ptp(want3) > 0.1  # the scores are not trivial
+
+
+def test_first_unique_keeps_each_rows_first_distinct_labels_in_order() -> None:
+    labels = np.array(
+        [[5, 5, 3, 5, 7, 3, 9], [2, -1, 2, 2, -1, 2, 2], [-1, -1, -1, -1, -1, -1, -1]]
+    )
+    np.testing.assert_array_equal(
+        first_unique(labels, 3), [[5, 3, 7], [2, 2, 2], [0, 0, 0]]
+    )  # a row with fewer is padded with its first; a row with none with 0
+    np.testing.assert_array_equal(first_unique(labels, 5)[0], [5, 3, 7, 9, 5])
+
+
+def test_the_observation_shortlist_finds_the_keypoints_that_were_seen_like_the_query() -> None:
+    """Each keypoint seen in 6 photos; a fresh view of it finds it among its 4 candidates far
+    more often than the CCA space does among 25, and the index is the same for the same seed."""
+    d3, pairs, sift = toy_pairs(k=600)
+    pos = pairs["label"] == 1
+    sl = ObservationShortlist.build(pairs["desc2d"][pos], pairs["kp_index"][pos], 4,
+                                    num_keypoints=600, seed=3)  # fmt: skip
+    rows = np.arange(0, 600, 3)
+    cand = sl.candidates(sift(rows), 100)  # at most its own length
+    assert cand.shape == (rows.size, 4) and cand.max() < 600
+    found = np.mean([r in c for r, c in zip(rows, cand, strict=True)])
+    assert found > 0.9
+    back = ObservationShortlist.from_dict(sl.to_dict())
+    again = ObservationShortlist.build(pairs["desc2d"][pos], pairs["kp_index"][pos], 4,
+                                       num_keypoints=600, seed=3)  # fmt: skip
+    fresh = sift(rows)
+    np.testing.assert_array_equal(back.candidates(fresh), sl.candidates(fresh))
+    np.testing.assert_array_equal(again.candidates(fresh), sl.candidates(fresh))

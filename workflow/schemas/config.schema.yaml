@@ -245,7 +245,18 @@ $defs:
           top1_queries: {type: integer, minimum: 10, default: 2000, description: Validation positives of the selection criterion (the forest ranks the true partner first among the shortlist).}
           max_tuning_pairs: {type: integer, minimum: 100, default: 60000, description: Pairs each grid setting is fitted on.}
           max_training_pairs: {type: integer, minimum: 100, default: 150000, description: Pairs of the final refit (a stratified random subset).}
-          shortlist: {enum: [cca, exhaustive], default: cca, description: Candidate 3D keypoints per 2D feature; exhaustive lets the forest score every pair (small maps only).}
+          shortlist:
+            enum: [cca, observations, exhaustive]
+            default: observations
+            description: >
+              Candidate 3D keypoints per 2D feature. observations - the keypoints of the
+              nearest 2D descriptors of the training photos that saw them (the positives of the
+              training pairs, a faiss HNSW index; the forest is trained as with cca and decides
+              among these candidates); cca (the paper's recipe) - the nearest in a space shared
+              by the 2D and the 3D descriptors, whose recall falls as the map grows;
+              exhaustive lets the forest score every pair (small maps only). docs/method.md,
+              step 8.
+          observation_length: {type: integer, minimum: 1, default: 32, description: "Shortlist observations - candidates per 2D feature (localize's pair budget does not lengthen it)."}
           shortlist_components: {type: integer, minimum: 1, default: 16, description: Dimensions of the CCA space.}
           shortlist_fit_pairs: {type: integer, minimum: 100, default: 20000, description: Positive pairs the CCA is fitted on.}
           shortlist_length:

@@ -18,7 +18,13 @@ import numpy as np
 
 from descloc.errors import InputError
 from descloc.matching.forest import CompiledForest
-from descloc.matching.shortlist import CCASpace, Shortlist
+from descloc.matching.shortlist import (
+    CCASpace,
+    ObservationShortlist,
+    Shortlist,
+    first_unique,
+    root_sift,
+)
 from descloc.utils.io import atomic_path
 
 logger = logging.getLogger(__name__)
@@ -49,7 +55,11 @@ class MatcherOptions:
     max_training_pairs: int = 150_000  # pairs of the final refit (stratified subset)
     hard_negative_ratio: int = 4  # shortlist hard negatives per positive (0: none)
     top1_queries: int = 2000  # validation positives of the shortlist top-1 criterion
-    shortlist: Literal["cca", "exhaustive"] = "cca"  # exhaustive: the forest scores every pair
+    # observations: the keypoints of the nearest 2D descriptors of the photos that saw them
+    # (the forest trained as with cca); cca: the paper's recipe, candidates nearest in a space
+    # shared by the 2D and 3D descriptors; exhaustive: the forest scores every pair
+    shortlist: Literal["cca", "observations", "exhaustive"] = "observations"
+    observation_length: int = 32  # observations: candidates per 2D descriptor
     shortlist_components: int = 16  # dimensions of the shared space
     shortlist_fit_pairs: int = 20_000  # positive pairs the CCA is fitted on
     shortlist_length: int | Literal["auto"] = "auto"  # candidates per 2D descriptor
@@ -65,8 +75,10 @@ class MatcherOptions:
             raise ValueError("matcher.validation_fraction must lie in (0, 1)")
         if self.search_keypoints not in ("trained", "all"):
             raise ValueError(f"Unknown matcher.search_keypoints: {self.search_keypoints!r}")
-        if self.shortlist not in ("cca", "exhaustive"):
+        if self.shortlist not in ("cca", "observations", "exhaustive"):
             raise ValueError(f"Unknown shortlist: {self.shortlist!r}")
+        if self.observation_length < 1:
+            raise ValueError("matcher.observation_length must be >= 1")
         if self.shortlist_length != "auto" and int(self.shortlist_length) < 1:
             raise ValueError("matcher.shortlist_length must be >= 1 or 'auto'")
         unknown = set(self.grid) - {
@@ -92,7 +104,7 @@ class Matcher:
     """A trained Descriptor-Matcher: forest, shortlist, operating threshold and metadata."""
 
     forest: Any
-    shortlist: Shortlist
+    shortlist: Shortlist | ObservationShortlist
     threshold: float
     meta: dict[str, Any]
     # indices into the map's 3D keypoints that queries are matched against (the shortlist
@@ -279,7 +291,7 @@ def train_matcher(
     curve: dict[int, float] = {}
     length = desc3d.shape[0]
     pos_va = _subset(rng, va[label[va] == 1], 20_000)
-    if options.shortlist == "cca":
+    if options.shortlist in ("cca", "observations"):  # observations: trained as with cca
         pos_tr = _subset(rng, tr[label[tr] == 1], options.shortlist_fit_pairs)
         space = CCASpace.fit(
             desc3d[kp[pos_tr]], d2[pos_tr], components=options.shortlist_components
@@ -430,10 +442,51 @@ def train_matcher(
     meta["searched_keypoints"] = {"rule": options.search_keypoints, "count": int(searched.size),
                                   "of": int(len(desc3d))}  # fmt: skip
     report["searched_keypoints"] = meta["searched_keypoints"]
-    matcher = Matcher(
-        forest, Shortlist(space, desc3d[searched], length), best["threshold"], meta, searched
-    )
+    shortlist: Shortlist | ObservationShortlist = Shortlist(space, desc3d[searched], length)
+    if options.shortlist == "observations":
+        shortlist, report["shortlist"]["observations"] = _observation_shortlist(
+            pairs, searched, options
+        )
+    matcher = Matcher(forest, shortlist, best["threshold"], meta, searched)
     return matcher, report
+
+
+OBSERVATION_RECALL_LENGTHS = (1, 2, 4, 8, 16, 32, 64)
+
+
+def _observation_shortlist(
+    pairs: Mapping[str, np.ndarray], searched: np.ndarray, options: MatcherOptions
+) -> tuple[ObservationShortlist, dict[str, Any]]:
+    """The shortlist of the positives' 2D descriptors (labelled by position in ``searched``)
+    and its recall: for up to 2,000 positives, whether their keypoint is among the first L
+    found from the other photos' observations (the positive's own photo left out, as a new
+    photo has none), at each L of OBSERVATION_RECALL_LENGTHS."""
+    label = np.asarray(pairs["label"]).astype(bool)
+    kp = np.asarray(pairs["kp_index"])[label]
+    image = np.asarray(pairs["image_index"])[label]
+    d2 = np.asarray(pairs["desc2d"])[label]
+    where = np.full(int(max(kp.max(), searched.max())) + 1, -1, dtype=np.int64)
+    where[searched] = np.arange(searched.size)
+    ok = where[kp] >= 0
+    kp, image, d2 = where[kp[ok]], image[ok], d2[ok]
+    sl = ObservationShortlist.build(
+        d2, kp, options.observation_length, num_keypoints=searched.size, seed=options.seed
+    )
+    rng = np.random.default_rng([options.seed, 31])
+    probe = _subset(rng, np.arange(kp.size), 2000)
+    longest = max(OBSERVATION_RECALL_LENGTHS)
+    k = 4 * longest + 32  # room for the probe's own photo's observations, which are dropped
+    _, nn = sl.index.search(np.ascontiguousarray(root_sift(d2[probe]), dtype=np.float32), k)
+    labels = np.where(nn >= 0, kp[np.maximum(nn, 0)], -1)
+    labels[(nn >= 0) & (image[np.maximum(nn, 0)] == image[probe][:, None])] = -1
+    ranked = first_unique(labels, longest)
+    hit = ranked == kp[probe][:, None]
+    recall = {str(n): float(hit[:, :n].any(axis=1).mean()) for n in OBSERVATION_RECALL_LENGTHS}
+    report = {"observations": int(kp.size), "length": options.observation_length,
+              "recall_other_photos": recall, "probes": int(probe.size)}  # fmt: skip
+    logger.info("matcher: observation shortlist over %d observations of %d keypoints, recall "
+                "%s", kp.size, searched.size, recall)  # fmt: skip
+    return sl, report
 
 
 def save_matcher(path: Path, matcher: Matcher) -> Path:
@@ -442,11 +495,15 @@ def save_matcher(path: Path, matcher: Matcher) -> Path:
     import joblib
 
     space = matcher.shortlist.space
+    observations = (
+        matcher.shortlist.to_dict() if isinstance(matcher.shortlist, ObservationShortlist) else None
+    )
     with atomic_path(path) as tmp:
         joblib.dump(
             {
                 "forest": matcher.forest,
                 "shortlist": None if space is None else space.to_dict(),
+                "observations": observations,
                 "length": matcher.shortlist.length,
                 "threshold": matcher.threshold,
                 "meta": matcher.meta,
@@ -485,7 +542,13 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
         raise InputError(
             f"{path}: trained on a map with more 3D keypoints than the {len(desc3d)} given"
         )
-    shortlist = Shortlist(space, desc3d if searched is None else desc3d[searched], d["length"])
+    shortlist: Shortlist | ObservationShortlist
+    if d.get("observations") is not None:
+        shortlist = ObservationShortlist.from_dict(d["observations"])
+        if searched is None or shortlist.num_keypoints != searched.size:
+            raise InputError(f"{path}: its observation shortlist does not match its keypoints")
+    else:
+        shortlist = Shortlist(space, desc3d if searched is None else desc3d[searched], d["length"])
     return Matcher(d["forest"], shortlist, d["threshold"], d["meta"], searched)
 
 

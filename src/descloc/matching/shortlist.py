@@ -1,10 +1,13 @@
 """The Descriptor-Matcher's candidate shortlist (docs/method.md, step 8 and section 5): a
 canonical-correlation space shared by the 3D and the 2D descriptors, where each 2D descriptor's
-cosine nearest 3D keypoints are the forest's candidates; without a space, every keypoint."""
+cosine nearest 3D keypoints are the forest's candidates; without a space, every keypoint. Or
+(:class:`ObservationShortlist`) the keypoints of the nearest 2D descriptors of the photos that
+saw them (the training pairs' positives)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -16,7 +19,7 @@ def _t3(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.asarray(x, dtype=np.float32), 0))
 
 
-def _t2(x: np.ndarray) -> np.ndarray:
+def root_sift(x: np.ndarray) -> np.ndarray:
     """2D descriptors for the linear shortlist: RootSIFT of COLMAP's uint8 SIFT."""
     x = np.asarray(x, dtype=np.float32)
     return np.sqrt(x / np.maximum(x.sum(axis=1, keepdims=True), 1e-9))
@@ -51,7 +54,7 @@ class CCASpace:
         fitted model's, the centring and scaling are computed here from the same rows."""
         from sklearn.cross_decomposition import CCA
 
-        x, y = _t3(desc3d), _t2(desc2d)
+        x, y = _t3(desc3d), root_sift(desc2d)
         cca = CCA(n_components=components, max_iter=CCA_MAX_ITER).fit(x, y)
         (x_mean, x_std), (y_mean, y_std) = _centre_scale(x), _centre_scale(y)
         return cls(x_mean, x_std, cca.x_rotations_, y_mean, y_std, cca.y_rotations_)
@@ -62,7 +65,7 @@ class CCASpace:
 
     def scores2d(self, desc2d: np.ndarray) -> np.ndarray:
         """(N, C) float64 scores of (N, 128) 2D descriptors."""
-        return (_t2(desc2d) - self.y_mean) / self.y_std @ self.y_rotations
+        return (root_sift(desc2d) - self.y_mean) / self.y_std @ self.y_rotations
 
     def to_dict(self) -> dict[str, np.ndarray]:
         """The arrays by field name (what a saved matcher stores)."""
@@ -131,4 +134,90 @@ class Shortlist:
         return out
 
 
-__all__ = ["CCASpace", "Shortlist"]
+def first_unique(labels: np.ndarray, length: int) -> np.ndarray:
+    """(N, length): each row's first ``length`` distinct labels in their order (labels < 0
+    are no label), padded with the row's first label where it has fewer; a row with none at
+    all is padded with 0 (the forest then scores keypoint 0, which selection may drop)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    n, k = labels.shape
+    order = np.argsort(labels, axis=1, kind="stable")
+    sorted_ = np.take_along_axis(labels, order, axis=1)
+    first = np.ones((n, k), dtype=bool)
+    dup = sorted_[:, 1:] == sorted_[:, :-1]  # a repeat of the label before it (in sorted order)
+    rows = np.repeat(np.arange(n), k - 1).reshape(n, k - 1)
+    first[rows[dup], order[:, 1:][dup]] = False
+    first &= labels >= 0
+    count = np.cumsum(first, axis=1)
+    take = first & (count <= length)
+    fill = np.where(first.any(axis=1), labels[np.arange(n), np.argmax(first, axis=1)], 0)
+    out = np.repeat(fill[:, None], length, axis=1)
+    r, c = np.nonzero(take)
+    out[r, count[r, c] - 1] = labels[r, c]
+    return out
+
+
+class ObservationShortlist:
+    """Candidate 3D keypoints per 2D descriptor from the photos that saw them: the nearest
+    (RootSIFT, L2) of the 2D descriptors of the training pairs' positives, each labelled with
+    its 3D keypoint, give each query descriptor the keypoints of its nearest observations,
+    nearest first. A faiss HNSW index (built on one thread with a seed: the same inputs give
+    the same index); the forest then decides among these candidates as among the CCA ones."""
+
+    def __init__(self, index: Any, labels: np.ndarray, length: int, *, num_keypoints: int,
+                 neighbours_per_candidate: int = 4) -> None:  # fmt: skip
+        self.index = index
+        self.labels = np.asarray(labels, dtype=np.int64)
+        self.length = int(length)
+        self.num_keypoints = int(num_keypoints)
+        self.neighbours_per_candidate = int(neighbours_per_candidate)
+        self.space = None  # no CCA space (what save_matcher reads of a CCA shortlist)
+
+    @classmethod
+    def build(cls, desc2d: np.ndarray, labels: np.ndarray, length: int, *, num_keypoints: int,
+              seed: int, hnsw_m: int = 16, ef_construction: int = 64,
+              ef_search: int = 64) -> ObservationShortlist:  # fmt: skip
+        """The index over ``desc2d`` (M, 128) uint8 SIFT labelled ``labels`` (M,) keypoints."""
+        import faiss
+
+        x = np.ascontiguousarray(root_sift(desc2d), dtype=np.float32)
+        index = faiss.IndexHNSWFlat(x.shape[1], hnsw_m)
+        index.hnsw.efConstruction = ef_construction
+        index.hnsw.efSearch = ef_search
+        index.hnsw.rng = faiss.RandomGenerator(int(seed))
+        before = faiss.omp_get_max_threads()
+        faiss.omp_set_num_threads(1)  # a parallel add is order-dependent: not reproducible
+        try:
+            index.add(x)
+        finally:
+            faiss.omp_set_num_threads(before)
+        return cls(index, labels, length, num_keypoints=num_keypoints)
+
+    def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
+        """(N, L) 3D keypoint indices per 2D descriptor, the keypoints of its nearest
+        observations, nearest first; L is at most this shortlist's own length (more
+        candidates than the observations separate add only pairs for the forest)."""
+        ell = min(int(length or self.length), self.length, self.num_keypoints)
+        k = max(ell * self.neighbours_per_candidate, ell)
+        _, nn = self.index.search(np.ascontiguousarray(root_sift(desc2d), dtype=np.float32), k)
+        labels = np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1)
+        return first_unique(labels, ell)
+
+    def to_dict(self) -> dict[str, Any]:
+        """What a saved matcher stores: the serialised index and the labels."""
+        import faiss
+
+        return {"index": np.asarray(faiss.serialize_index(self.index), dtype=np.uint8),
+                "labels": self.labels, "length": self.length,
+                "num_keypoints": self.num_keypoints,
+                "neighbours_per_candidate": self.neighbours_per_candidate}  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ObservationShortlist:
+        import faiss
+
+        index = faiss.deserialize_index(np.ascontiguousarray(d["index"]))
+        return cls(index, d["labels"], d["length"], num_keypoints=d["num_keypoints"],
+                   neighbours_per_candidate=d["neighbours_per_candidate"])  # fmt: skip
+
+
+__all__ = ["CCASpace", "ObservationShortlist", "Shortlist", "first_unique", "root_sift"]
