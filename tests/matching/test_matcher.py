@@ -149,7 +149,8 @@ def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
     d3, pairs, sift = toy_pairs()
     d2 = sift(np.arange(40))
     grid = {"n_estimators": [12], "max_depth": [10], "min_samples_leaf": [2]}
-    matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=MatcherOptions(grid=grid, seed=2))
+    opts = MatcherOptions(grid=grid, seed=2, shortlist="cca")  # distinct candidates per row
+    matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
     points = np.zeros((len(d3), 3))
     off = DescriptorMatcherLocalizer(matcher, points, d3, LocalizeOptions(prefilter_trees=None))
     cand = matcher.shortlist.candidates(d2, 30)
