@@ -111,12 +111,15 @@ def collect(work: Path, name: str, cores: int, wall: float) -> list[dict]:
     precision and each method's registered share and median error."""
     rules: dict[str, dict] = defaultdict(lambda: {"jobs": 0, "wall_s": 0.0, "cpu_s": 0.0,
                                                   "max_rss_mb": 0.0})  # fmt: skip
-    for tsv in sorted((work / "benchmarks").glob("*/*.tsv")):
-        if name not in tsv.name and tsv.parent.name not in ("paper_table", "paper_table8"):
+    for tsv in sorted((work / "benchmarks").glob("**/*.tsv")):
+        rel = tsv.relative_to(work / "benchmarks")
+        stem = rel.name.removesuffix(".tsv")
+        mine = (len(rel.parts) > 2 and rel.parts[1] == name) or stem == name  # download/NAME/..
+        if not (mine or stem.startswith(f"{name}_") or rel.parts[0].startswith("paper_table")):
             continue
         with tsv.open() as f:
             row = list(csv.DictReader(f, delimiter="\t"))[-1]
-        r = rules[tsv.parent.name]
+        r = rules[tsv.relative_to(work / "benchmarks").parts[0]]
         r["jobs"] += 1
         r["wall_s"] += float(row["s"])
         r["cpu_s"] += float(row.get("cpu_time") or "nan")
