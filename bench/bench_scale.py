@@ -203,7 +203,9 @@ def fit(runs: pd.DataFrame, predict: list[int], args: argparse.Namespace) -> Non
     ``--height``, per rule, and project the headline job to the ``predict`` sizes."""
     family = runs["dataset"].str.startswith("scale") & (runs["cores"] == args.cores)
     same = (runs["width"] == args.width) & (runs["height"] == args.height)
-    other = runs[family & ~same]  # the same street at another resolution: per-rule factors
+    # a run at another resolution (the street, or its export through a paper entry, such as
+    # the Shop-Facade-sized run): per-rule factors against the fit at its photo count
+    other = runs[(runs["cores"] == args.cores) & ~same]
     runs = runs[family & same]
     if runs.empty:
         raise SystemExit(f"bench_scale: no runs of the synthetic street at {args.cores} cores")
