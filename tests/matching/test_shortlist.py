@@ -75,8 +75,8 @@ def test_first_unique_keeps_each_rows_first_distinct_labels_in_order() -> None:
 
 
 def test_the_observation_shortlist_finds_the_keypoints_that_were_seen_like_the_query() -> None:
-    """Each keypoint seen in 6 photos; a fresh view of it finds it among its 4 candidates far
-    more often than the CCA space does among 25, and the index is the same for the same seed."""
+    """Each keypoint seen in 6 photos; a fresh view of it finds it among its 4 candidates in
+    over 90 % of the queries, and the index is the same for the same seed and after saving."""
     d3, pairs, sift = toy_pairs(k=600)
     pos = pairs["label"] == 1
     sl = ObservationShortlist.build(pairs["desc2d"][pos], pairs["kp_index"][pos], 4,

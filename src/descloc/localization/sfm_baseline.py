@@ -36,11 +36,9 @@ where the dataset has one).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -51,6 +49,7 @@ import pycolmap
 
 from descloc.matching.zeta_pairs import train_tracks
 from descloc.sfm.sift import Features2D, read_database_features
+from descloc.utils.ann import faiss_threads, seeded_hnsw
 from descloc.utils.io import write_npz
 
 logger = logging.getLogger(__name__)
@@ -98,17 +97,6 @@ class BaselineOptions:
             raise ValueError("baseline: max_num_trials, num_threads >= 1 and min_inliers >= 3")
 
 
-@contextlib.contextmanager
-def _faiss_threads(n: int) -> Iterator[None]:
-    """faiss's OpenMP thread count set to ``n`` for the block, then restored."""
-    before = faiss.omp_get_max_threads()
-    faiss.omp_set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        faiss.omp_set_num_threads(before)
-
-
 def _make_index(descriptors: np.ndarray, options: BaselineOptions) -> faiss.Index:
     """The faiss index over float32 descriptors; the HNSW build is single-threaded and seeded."""
     d = descriptors.shape[1]
@@ -116,12 +104,8 @@ def _make_index(descriptors: np.ndarray, options: BaselineOptions) -> faiss.Inde
         index = faiss.IndexFlatL2(d)
         index.add(descriptors)
         return index
-    index = faiss.IndexHNSWFlat(d, options.hnsw_m)
-    index.hnsw.efConstruction = options.ef_construction
-    index.hnsw.rng = faiss.RandomGenerator(int(options.seed))
-    with _faiss_threads(1):  # a parallel add is order-dependent, hence not reproducible
-        index.add(descriptors)
-    return index
+    return seeded_hnsw(descriptors, m=options.hnsw_m, ef_construction=options.ef_construction,
+                       seed=options.seed)  # fmt: skip
 
 
 @dataclass
@@ -256,7 +240,7 @@ class BaselineIndex:
             return np.zeros((q.shape[0], k), np.float32), np.full((q.shape[0], k), -1, np.int64)
         if isinstance(self.index, faiss.IndexHNSW):
             self.index.hnsw.efSearch = max(options.ef_search, k)
-        with _faiss_threads(options.num_threads):
+        with faiss_threads(options.num_threads):
             dist, rows = self.index.search(q, k)
         return dist, rows
 

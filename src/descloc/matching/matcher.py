@@ -491,7 +491,8 @@ def _observation_shortlist(
 
 def save_matcher(path: Path, matcher: Matcher) -> Path:
     """joblib dump, atomically: the forest, the shortlist's CCA space as arrays (None when
-    exhaustive), its length, the threshold and the metadata."""
+    exhaustive or observations), the observation shortlist's serialised index and labels
+    (None otherwise), its length, the threshold and the metadata."""
     import joblib
 
     space = matcher.shortlist.space

@@ -9,7 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
+import faiss
 import numpy as np
+
+from descloc.utils.ann import seeded_hnsw
 
 CCA_MAX_ITER = 1000
 
@@ -177,19 +180,8 @@ class ObservationShortlist:
               seed: int, hnsw_m: int = 16, ef_construction: int = 64,
               ef_search: int = 64) -> ObservationShortlist:  # fmt: skip
         """The index over ``desc2d`` (M, 128) uint8 SIFT labelled ``labels`` (M,) keypoints."""
-        import faiss
-
-        x = np.ascontiguousarray(root_sift(desc2d), dtype=np.float32)
-        index = faiss.IndexHNSWFlat(x.shape[1], hnsw_m)
-        index.hnsw.efConstruction = ef_construction
+        index = seeded_hnsw(root_sift(desc2d), m=hnsw_m, ef_construction=ef_construction, seed=seed)
         index.hnsw.efSearch = ef_search
-        index.hnsw.rng = faiss.RandomGenerator(int(seed))
-        before = faiss.omp_get_max_threads()
-        faiss.omp_set_num_threads(1)  # a parallel add is order-dependent: not reproducible
-        try:
-            index.add(x)
-        finally:
-            faiss.omp_set_num_threads(before)
         return cls(index, labels, length, num_keypoints=num_keypoints)
 
     def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
@@ -204,8 +196,6 @@ class ObservationShortlist:
 
     def to_dict(self) -> dict[str, Any]:
         """What a saved matcher stores: the serialised index and the labels."""
-        import faiss
-
         return {"index": np.asarray(faiss.serialize_index(self.index), dtype=np.uint8),
                 "labels": self.labels, "length": self.length,
                 "num_keypoints": self.num_keypoints,
@@ -213,8 +203,6 @@ class ObservationShortlist:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ObservationShortlist:
-        import faiss
-
         index = faiss.deserialize_index(np.ascontiguousarray(d["index"]))
         return cls(index, d["labels"], d["length"], num_keypoints=d["num_keypoints"],
                    neighbours_per_candidate=d["neighbours_per_candidate"])  # fmt: skip
