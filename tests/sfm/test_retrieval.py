@@ -12,18 +12,21 @@ from fixtures.dataset_files import dataset_inputs, sparse_outputs
 from fixtures.options import step_options
 
 from descloc.datasets.base import read_gt_poses
-from descloc.sfm.retrieval import retrieval_pairs, write_pairs
+from descloc.sfm.incremental import SparseOptions, imported_pairs
+from descloc.sfm.retrieval import retrieval_pairs, sequential_pairs, write_pairs
 from descloc.steps import sparse
 
 
-def scene_descriptors(rng: np.random.Generator, n_per_group: int) -> dict[str, np.ndarray]:
+def scene_descriptors(
+    rng: np.random.Generator, n_per_group: int, per_image: int = 300
+) -> dict[str, np.ndarray]:
     """Two groups of images ("a*", "b*"): each image's SIFT are noisy copies of its group's
     own 40 prototypes (the two groups share none)."""
     protos = {g: rng.integers(0, 120, (40, 128)) for g in "ab"}
     out = {}
     for g in "ab":
         for i in range(n_per_group):
-            pick = protos[g][rng.integers(0, 40, 300)]
+            pick = protos[g][rng.integers(0, 40, per_image)]
             out[f"{g}{i:02d}.jpg"] = np.clip(pick + rng.integers(-3, 4, pick.shape), 0, 255)
     return {k: v.astype(np.uint8) for k, v in out.items()}
 
@@ -39,6 +42,37 @@ def test_similar_images_pair_up_and_dissimilar_ones_do_not():
     assert retrieval_pairs(desc, neighbours=3, words=64, seed=0) == pairs  # repeatable
     with pytest.raises(ValueError, match="neighbours must be >= 1"):
         retrieval_pairs(desc, neighbours=0)
+
+
+def test_sequential_pairs_join_each_frame_to_the_next_ones_in_name_order():
+    names = ["seq2/frame00002.png", "seq1/frame00002.png", "seq2/frame00001.png",
+             "seq1/frame00001.png", "seq1/frame00003.png"]  # fmt: skip
+    assert sequential_pairs(names, overlap=1) == [
+        ("seq1/frame00001.png", "seq1/frame00002.png"),
+        ("seq1/frame00002.png", "seq1/frame00003.png"),
+        ("seq1/frame00003.png", "seq2/frame00001.png"),
+        ("seq2/frame00001.png", "seq2/frame00002.png"),
+    ]
+    two = sequential_pairs(names, overlap=2)
+    assert len(two) == 4 + 3 and ("seq1/frame00001.png", "seq1/frame00003.png") in two
+    assert len(sequential_pairs(names, overlap=10)) == 5 * 4 // 2  # all pairs, none twice
+    with pytest.raises(ValueError, match="overlap must be >= 1"):
+        sequential_pairs(names, overlap=0)
+
+
+def test_sequential_retrieval_matches_the_union_of_both_pair_lists():
+    """Two groups that share no SIFT: retrieval alone never joins them; with the sequential
+    pairs, the last frames of group a and the first of group b (next in name order) are
+    matched too, and every retrieved pair is kept."""
+    desc = scene_descriptors(np.random.default_rng(0), 6, per_image=40)  # 480 words at most
+    options = SparseOptions(retrieval_neighbours=3, sequential_overlap=2)
+    retrieved = imported_pairs(desc, options, matcher="retrieval")
+    both = imported_pairs(desc, options, matcher="sequential_retrieval")
+    assert retrieved == retrieval_pairs(desc, neighbours=3, seed=0)
+    assert set(retrieved) < set(both) and both == sorted(both)
+    assert set(both) == set(retrieved) | set(sequential_pairs(list(desc), overlap=2))
+    assert {p for p in both if p[0][0] != p[1][0]} == {
+        ("a04.jpg", "b00.jpg"), ("a05.jpg", "b00.jpg"), ("a05.jpg", "b01.jpg")}  # fmt: skip
 
 
 def test_pair_list_is_colmaps_format(tmp_path: Path):

@@ -74,13 +74,13 @@ $defs:
           max_image_size: {type: integer, minimum: 64, default: 1200, description: "SIFT extraction (SfM, training pairs and queries) downscales images to at most this size (pixels); the dense stage's default is the same."}
           max_num_features: {type: integer, minimum: 100, default: 8192, description: SIFT features per image.}
           matcher:
-            enum: [auto, exhaustive, sequential, retrieval]
+            enum: [auto, exhaustive, sequential, retrieval, sequential_retrieval]
             default: auto
-            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, retrieval beyond; sequential pairs each image with the next sequential_overlap (video); retrieval matches each image with its retrieval_neighbours most similar images (bag of visual words learnt from the dataset's own SIFT, tf-idf; descloc.sfm.retrieval).
+            description: Image pairs to match; auto is exhaustive up to exhaustive_max_images images, retrieval beyond; sequential pairs each image with the next sequential_overlap in name order (video); retrieval matches each image with its retrieval_neighbours most similar images (bag of visual words learnt from the dataset's own SIFT, tf-idf; descloc.sfm.retrieval); sequential_retrieval is the union of the two (video frames in name order, with retrieval closing loops, as hloc's and COLMAP's sequential matching with loop detection).
           retrieval_neighbours: {type: integer, minimum: 1, default: 20, description: "Matcher retrieval: each image is matched with this many most similar images (pairs are the union, so an image can have more)."}
           exhaustive_max_images: {type: integer, minimum: 2, default: 50, description: "Largest image count matched exhaustively by matcher auto (exhaustive matching is quadratic in the image count: 90 images are 4005 pairs)."}
           global_ba_ratio: {type: number, minimum: 1.0, default: 1.5, description: "Mapping: COLMAP runs a global bundle adjustment each time the model has grown by this factor in registered images or in 3D points since the last one (its ba_global_frames_ratio and ba_global_points_ratio); larger is faster (COLMAP's default 1.1; 1.5 measured 0.73x the sparse stage's time on synthetic, camera errors unchanged: docs/performance.md), and the final global adjustment of the model is always run."}
-          sequential_overlap: {type: integer, minimum: 1, default: 20, description: Sequential matching pairs each image with this many following ones.}
+          sequential_overlap: {type: integer, minimum: 1, default: 20, description: Matchers sequential and sequential_retrieval pair each image with this many following ones in name order.}
           known_intrinsics:
             enum: [fixed, refine]
             default: fixed

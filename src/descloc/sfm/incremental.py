@@ -17,9 +17,11 @@ from descloc.datasets.base import (
 )
 from descloc.errors import InputError, MissingInputError
 from descloc.sfm.align import AlignOptions
-from descloc.sfm.retrieval import retrieval_pairs, write_pairs
+from descloc.sfm.retrieval import retrieval_pairs, sequential_pairs, write_pairs
 
 logger = logging.getLogger(__name__)
+
+Matcher = Literal["auto", "exhaustive", "sequential", "retrieval", "sequential_retrieval"]
 
 
 @dataclass(kw_only=True)
@@ -33,8 +35,9 @@ class SparseOptions:
     # a later one drops the finest octaves and keeps the same coarsest one (the query SIFT of
     # the Descriptor-Matcher, localize.sift_first_octave; docs/method.md, step 9)
     first_octave: int = -1
-    # image pairs: auto is exhaustive up to exhaustive_max_images images, retrieval beyond
-    matcher: Literal["auto", "exhaustive", "sequential", "retrieval"] = "auto"
+    # image pairs: auto is exhaustive up to exhaustive_max_images images, retrieval beyond;
+    # sequential_retrieval is the union of the sequential and the retrieval pairs (video)
+    matcher: Matcher = "auto"
     exhaustive_max_images: int = 50
     sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
     retrieval_neighbours: int = 20  # retrieval: each image with this many most similar ones
@@ -83,6 +86,26 @@ def _camera_groups(
             raise KeyError(f"No camera given for image {name!r}")
         groups.setdefault(cameras[name], []).append(name)
     return list(groups.items())
+
+
+def imported_pairs(
+    descriptors: Mapping[str, Any],
+    options: SparseOptions,
+    *,
+    matcher: Literal["retrieval", "sequential_retrieval"],
+) -> list[tuple[str, str]]:
+    """The image pairs COLMAP matches for ``matcher`` retrieval (each image with its
+    ``retrieval_neighbours`` most similar) or sequential_retrieval (those and each image with
+    its ``sequential_overlap`` next ones in name order), from each image's SIFT
+    ``descriptors``."""
+    pairs = retrieval_pairs(descriptors, neighbours=options.retrieval_neighbours, seed=options.seed)
+    retrieved = len(pairs)
+    if matcher == "sequential_retrieval":
+        sequential = sequential_pairs(list(descriptors), overlap=options.sequential_overlap)
+        pairs = sorted(set(pairs) | set(sequential))
+    logger.info("sparse: %d image pairs (%d by retrieval; exhaustive: %d)", len(pairs),
+                retrieved, len(descriptors) * (len(descriptors) - 1) // 2)  # fmt: skip
+    return pairs
 
 
 def reconstruct_sparse(
@@ -152,16 +175,15 @@ def reconstruct_sparse(
         pycolmap.match_sequential(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
         )
-    elif matcher == "retrieval":
+    elif matcher in ("retrieval", "sequential_retrieval"):
         from descloc.sfm.sift import read_database_features  # sift imports this module
 
         features = read_database_features(database, image_names)
-        desc = {name: f.descriptors for name, f in features.items()}
-        pairs = retrieval_pairs(desc, neighbours=options.retrieval_neighbours, seed=options.seed)
+        pairs = imported_pairs(
+            {name: f.descriptors for name, f in features.items()}, options, matcher=matcher
+        )
         pairing = pycolmap.ImportedPairingOptions()
         pairing.match_list_path = write_pairs(work_dir / "pairs.txt", pairs)
-        logger.info("sparse: %d image pairs by retrieval (exhaustive: %d)", len(pairs),
-                    len(image_names) * (len(image_names) - 1) // 2)  # fmt: skip
         pycolmap.match_image_pairs(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
         )

@@ -82,6 +82,16 @@ def retrieval_pairs(
     return sorted(pairs)
 
 
+def sequential_pairs(names: Sequence[str], *, overlap: int) -> list[tuple[str, str]]:
+    """Unordered image pairs (sorted names, sorted list): every image with the ``overlap``
+    images that follow it in name order, the pairs of COLMAP's sequential matcher (video
+    frames named in capture order: neighbours in name are neighbours in space)."""
+    if overlap < 1:
+        raise ValueError(f"sequential pairs: overlap must be >= 1, got {overlap}")
+    ordered = sorted(names)
+    return sorted((a, b) for i, a in enumerate(ordered) for b in ordered[i + 1 : i + 1 + overlap])
+
+
 def write_pairs(path: Path, pairs: Sequence[tuple[str, str]]) -> Path:
     """COLMAP's image-pair list (one ``name1 name2`` line per pair)."""
     for a, b in pairs:
@@ -91,4 +101,4 @@ def write_pairs(path: Path, pairs: Sequence[tuple[str, str]]) -> Path:
     return path
 
 
-__all__ = ["bag_of_words", "retrieval_pairs", "write_pairs"]
+__all__ = ["bag_of_words", "retrieval_pairs", "sequential_pairs", "write_pairs"]
