@@ -28,6 +28,7 @@ import pycolmap
 
 from descloc.datasets.base import read_gt_poses, read_split
 from descloc.sfm.align import AlignOptions, align_to_ground_truth
+from descloc.sfm.incremental import SparseOptions, incremental_mapping_options
 
 
 def mapping_options(mapper: str, *, threads: int, seed: int):
@@ -40,12 +41,9 @@ def mapping_options(mapper: str, *, threads: int, seed: int):
         ba = o.mapper.bundle_adjustment
         ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
         return o
-    o = pycolmap.IncrementalPipelineOptions()
-    o.num_threads = o.mapper.num_threads = threads
-    o.random_seed = o.mapper.random_seed = o.triangulation.random_seed = seed
-    o.ba_global_frames_ratio = o.ba_global_points_ratio = 1.5
-    o.ba_refine_focal_length = o.ba_refine_principal_point = o.ba_refine_extra_params = False
-    o.mapper.abs_pose_refine_focal_length = o.mapper.abs_pose_refine_extra_params = False
+    o = incremental_mapping_options(
+        SparseOptions(num_threads=threads, seed=seed), fixed_intrinsics=True
+    )
     if mapper == "incremental_pruned":
         o.mapper.ba_global_ignore_redundant_points3D = True
     elif mapper != "incremental":

@@ -39,7 +39,7 @@ class SparseOptions:
     # sequential_retrieval is the union of the sequential and the retrieval pairs (video)
     matcher: Matcher = "auto"
     exhaustive_max_images: int = 50
-    sequential_overlap: int = 20  # sequential: each image is matched with this many next ones
+    sequential_overlap: int = 20  # sequential(_retrieval): each image with this many next ones
     retrieval_neighbours: int = 20  # retrieval: each image with this many most similar ones
     # mapping: a global bundle adjustment each time the model has grown by this factor in
     # registered images or in points since the last one (COLMAP's ba_global_frames_ratio and
@@ -106,6 +106,28 @@ def imported_pairs(
     logger.info("sparse: %d image pairs (%d by retrieval; exhaustive: %d)", len(pairs),
                 retrieved, len(descriptors) * (len(descriptors) - 1) // 2)  # fmt: skip
     return pairs
+
+
+def incremental_mapping_options(
+    options: SparseOptions, *, fixed_intrinsics: bool
+) -> pycolmap.IncrementalPipelineOptions:
+    """COLMAP's incremental mapper as the sparse stage runs it: seeded, ``options``' threads
+    and global-adjustment ratio; ``fixed_intrinsics`` holds the cameras' intrinsics."""
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = options.sfm_threads
+    mapping.random_seed = options.seed
+    mapping.mapper.num_threads = options.sfm_threads
+    mapping.mapper.random_seed = options.seed
+    mapping.triangulation.random_seed = options.seed
+    mapping.ba_global_frames_ratio = options.global_ba_ratio
+    mapping.ba_global_points_ratio = options.global_ba_ratio
+    if fixed_intrinsics:
+        mapping.ba_refine_focal_length = False
+        mapping.ba_refine_principal_point = False
+        mapping.ba_refine_extra_params = False
+        mapping.mapper.abs_pose_refine_focal_length = False
+        mapping.mapper.abs_pose_refine_extra_params = False
+    return mapping
 
 
 def reconstruct_sparse(
@@ -191,20 +213,8 @@ def reconstruct_sparse(
         raise ValueError(f"Unknown matcher: {options.matcher!r}")
     t2 = time.perf_counter()
 
-    mapping = pycolmap.IncrementalPipelineOptions()
-    mapping.num_threads = options.sfm_threads
-    mapping.random_seed = options.seed
-    mapping.mapper.num_threads = options.sfm_threads
-    mapping.mapper.random_seed = options.seed
-    mapping.triangulation.random_seed = options.seed
-    mapping.ba_global_frames_ratio = options.global_ba_ratio
-    mapping.ba_global_points_ratio = options.global_ba_ratio
-    if cameras is not None and not refine_intrinsics:  # known intrinsics: keep them fixed
-        mapping.ba_refine_focal_length = False
-        mapping.ba_refine_principal_point = False
-        mapping.ba_refine_extra_params = False
-        mapping.mapper.abs_pose_refine_focal_length = False
-        mapping.mapper.abs_pose_refine_extra_params = False
+    fixed = cameras is not None and not refine_intrinsics  # known intrinsics: held fixed
+    mapping = incremental_mapping_options(options, fixed_intrinsics=fixed)
     sparse_dir = work_dir / "sparse"
     sparse_dir.mkdir(exist_ok=True)
     models = pycolmap.incremental_mapping(database, image_dir, sparse_dir, options=mapping)
