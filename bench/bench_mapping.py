@@ -3,12 +3,13 @@ wall time, models, registered images, and the largest model's camera errors agai
 ground truth after the sparse stage's alignment (train centres only).
 
     .venv/bin/python bench/bench_mapping.py --database results/X/sparse/database.db \\
-        --results results/X --mappers incremental incremental_pruned global
+        --results results/X --mappers incremental hierarchical global
 
-Mappers: ``incremental`` is the sparse stage's (``sparse.global_ba_ratio`` 1.5, intrinsics
-held fixed); ``incremental_pruned`` the same with COLMAP's
+Mappers: ``incremental`` and ``hierarchical`` are the sparse stage's (``sparse.mapper``, its
+defaults, intrinsics held fixed); ``incremental_pruned`` the same with COLMAP's
 ``ba_global_ignore_redundant_points3D`` (global bundle adjustments on a subset of the points
-that still covers every image); ``global`` COLMAP's global mapper (GLOMAP), on the CPU.
+that still covers every image); ``hierarchical`` takes its cluster size from
+``--leaf-images``; ``global`` is COLMAP's global mapper (GLOMAP), on the CPU.
 The database is copied first (mapping reads it only). ``--results`` is a run's
 ``results/<dataset>`` (its ``dataset/`` is read). Not a test: these machines are shared and
 noisy; one run per mapper, in the order given.
@@ -28,27 +29,32 @@ import pycolmap
 
 from descloc.datasets.base import read_gt_poses, read_split
 from descloc.sfm.align import AlignOptions, align_to_ground_truth
-from descloc.sfm.incremental import SparseOptions, incremental_mapping_options
+from descloc.sfm.incremental import SparseOptions, incremental_mapping_options, map_sparse
 
 
-def mapping_options(mapper: str, *, threads: int, seed: int):
-    if mapper == "global":
-        o = pycolmap.GlobalPipelineOptions()
-        o.num_threads = o.mapper.num_threads = threads
-        o.random_seed = o.mapper.random_seed = seed
-        o.mapper.global_positioning.use_gpu = False
-        o.mapper.bundle_adjustment.ceres.use_gpu = False
-        ba = o.mapper.bundle_adjustment
-        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
-        return o
-    o = incremental_mapping_options(
-        SparseOptions(num_threads=threads, seed=seed), fixed_intrinsics=True
+def run_mapper(mapper: str, database: Path, images: Path, out: Path, args) -> dict:
+    """One mapper's models (the sparse stage's own code for incremental and hierarchical)."""
+    options = SparseOptions(
+        num_threads=args.threads, seed=args.seed, global_ba_tolerance=args.ba_tolerance
     )
+    if mapper in ("incremental", "hierarchical"):
+        options.mapper = mapper
+        options.hierarchical_leaf_images = args.leaf_images
+        return map_sparse(database, images, out, options, fixed_intrinsics=True)
     if mapper == "incremental_pruned":
+        o = incremental_mapping_options(options, fixed_intrinsics=True)
         o.mapper.ba_global_ignore_redundant_points3D = True
-    elif mapper != "incremental":
-        raise SystemExit(f"unknown mapper {mapper!r}")
-    return o
+        return pycolmap.incremental_mapping(database, images, out, options=o)
+    if mapper == "global":
+        g = pycolmap.GlobalPipelineOptions()
+        g.num_threads = g.mapper.num_threads = args.threads
+        g.random_seed = g.mapper.random_seed = args.seed
+        g.mapper.global_positioning.use_gpu = False
+        g.mapper.bundle_adjustment.ceres.use_gpu = False
+        ba = g.mapper.bundle_adjustment
+        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+        return pycolmap.global_mapping(database, images, out, options=g)
+    raise SystemExit(f"unknown mapper {mapper!r}")
 
 
 def main() -> None:
@@ -58,6 +64,8 @@ def main() -> None:
     ap.add_argument("--mappers", nargs="+", default=["incremental", "incremental_pruned"])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--leaf-images", type=int, default=500)  # COLMAP's default
+    ap.add_argument("--ba-tolerance", type=float, default=0.0)  # sparse.global_ba_tolerance
     args = ap.parse_args()
     data = args.results / "dataset"
     gt = read_gt_poses(data / "gt_poses.csv")
@@ -68,15 +76,14 @@ def main() -> None:
             db = Path(tmp) / "database.db"
             shutil.copy(args.database, db)
             (Path(tmp) / "sparse").mkdir()
-            options = mapping_options(mapper, threads=args.threads, seed=args.seed)
-            run = pycolmap.global_mapping if mapper == "global" else pycolmap.incremental_mapping
             t0 = time.perf_counter()
-            models = run(db, data / "images", Path(tmp) / "sparse", options=options)
+            models = run_mapper(mapper, db, data / "images", Path(tmp) / "sparse", args)
             seconds = time.perf_counter() - t0
         best = max(models.values(), key=lambda r: r.num_reg_images())
         report = align_to_ground_truth(best, gt, train=train, options=AlignOptions())
         row = {
             "mapper": mapper,
+            "ba_tolerance": args.ba_tolerance,
             "seconds": round(seconds, 1),
             "models": sorted((r.num_reg_images() for r in models.values()), reverse=True),
             "points": best.num_points3D(),

@@ -80,7 +80,14 @@ $defs:
           retrieval_neighbours: {type: integer, minimum: 1, default: 20, description: "Matcher retrieval: each image is matched with this many most similar images (pairs are the union, so an image can have more)."}
           exhaustive_max_images: {type: integer, minimum: 2, default: 50, description: "Largest image count matched exhaustively by matcher auto (exhaustive matching is quadratic in the image count: 90 images are 4005 pairs)."}
           global_ba_ratio: {type: number, minimum: 1.0, default: 1.5, description: "Mapping: COLMAP runs a global bundle adjustment each time the model has grown by this factor in registered images or in 3D points since the last one (its ba_global_frames_ratio and ba_global_points_ratio); larger is faster (COLMAP's default 1.1; 1.5 measured 0.73x the sparse stage's time on synthetic, camera errors unchanged: docs/performance.md), and the final global adjustment of the model is always run."}
+          global_ba_tolerance: {type: number, minimum: 0, maximum: 0.01, default: 0.0, description: "Mapping: each Levenberg-Marquardt run of a global bundle adjustment stops once an iteration lowers the cost by less than this share (Ceres' function_tolerance, its own default 1e-6). COLMAP's 0 runs all 50 iterations of each of up to 5 refinement rounds; from a few hundred photos these adjustments are most of the mapping: 1e-6 mapped the 1,077-photo street several times faster (docs/performance.md)."}
           sequential_overlap: {type: integer, minimum: 1, default: 20, description: Matchers sequential and sequential_retrieval pair each image with this many following ones in name order.}
+          mapper:
+            enum: [incremental, hierarchical]
+            default: incremental
+            description: "Mapping: incremental is COLMAP's incremental mapper over all photos; hierarchical is COLMAP's hierarchical mapper (the scene graph cut into overlapping clusters of at most hierarchical_leaf_images photos, each mapped incrementally with the same settings, the clusters side by side one per thread, then merged by their shared photos), not measured at size yet (docs/performance.md)."
+          hierarchical_leaf_images: {type: integer, minimum: 10, default: 500, description: "Mapper hierarchical: the largest cluster, in photos, before its overlap with its neighbours (hierarchical_overlap_images) (COLMAP's default 500)."}
+          hierarchical_overlap_images: {type: integer, minimum: 1, default: 50, description: "Mapper hierarchical: photos each cluster takes from its neighbours, so that the merge has shared photos to align them by (COLMAP's default 50)."}
           known_intrinsics:
             enum: [fixed, refine]
             default: fixed

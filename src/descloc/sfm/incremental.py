@@ -1,5 +1,5 @@
 """Sparse reconstruction (structure from motion) with pycolmap: SIFT, matching, incremental
-mapping."""
+(or hierarchical) mapping."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from descloc.sfm.retrieval import retrieval_pairs, sequential_pairs, write_pairs
 logger = logging.getLogger(__name__)
 
 Matcher = Literal["auto", "exhaustive", "sequential", "retrieval", "sequential_retrieval"]
+MapperName = Literal["incremental", "hierarchical"]
 
 
 @dataclass(kw_only=True)
@@ -45,6 +46,16 @@ class SparseOptions:
     # registered images or in points since the last one (COLMAP's ba_global_frames_ratio and
     # ba_global_points_ratio; its default 1.1); the model's final global adjustment is kept
     global_ba_ratio: float = 1.5
+    # ... and each of its Levenberg-Marquardt runs stops once an iteration lowers the cost by
+    # less than this share (Ceres' function_tolerance; COLMAP's 0 runs every one of its 50
+    # iterations, five times over with its retriangulation)
+    global_ba_tolerance: float = 0.0
+    # mapping: COLMAP's incremental mapper over all photos, or its hierarchical one (the scene
+    # graph cut into overlapping clusters of at most hierarchical_leaf_images photos, each
+    # mapped incrementally, the clusters side by side one per thread, then merged)
+    mapper: MapperName = "incremental"
+    hierarchical_leaf_images: int = 500  # COLMAP's default leaf size ...
+    hierarchical_overlap_images: int = 50  # ... and photos each cluster shares with the next
     num_threads: int = 2
     seed: int = 0
     deterministic: bool = False  # extract, match and map on one thread: the same model bit
@@ -121,6 +132,7 @@ def incremental_mapping_options(
     mapping.triangulation.random_seed = options.seed
     mapping.ba_global_frames_ratio = options.global_ba_ratio
     mapping.ba_global_points_ratio = options.global_ba_ratio
+    mapping.ba_global_function_tolerance = options.global_ba_tolerance
     if fixed_intrinsics:
         mapping.ba_refine_focal_length = False
         mapping.ba_refine_principal_point = False
@@ -128,6 +140,28 @@ def incremental_mapping_options(
         mapping.mapper.abs_pose_refine_focal_length = False
         mapping.mapper.abs_pose_refine_extra_params = False
     return mapping
+
+
+def map_sparse(
+    database: Path,
+    image_dir: Path,
+    output_dir: Path,
+    options: SparseOptions,
+    *,
+    fixed_intrinsics: bool,
+) -> dict[int, pycolmap.Reconstruction]:
+    """COLMAP's mapping (``options.mapper``) of a matched ``database`` into
+    ``output_dir``/<k>: the models."""
+    incremental = incremental_mapping_options(options, fixed_intrinsics=fixed_intrinsics)
+    if options.mapper == "incremental":
+        return pycolmap.incremental_mapping(database, image_dir, output_dir, options=incremental)
+    hierarchical = pycolmap.HierarchicalPipelineOptions()
+    hierarchical.num_threads = hierarchical.num_workers = options.sfm_threads
+    hierarchical.clustering_options.leaf_max_num_images = options.hierarchical_leaf_images
+    hierarchical.clustering_options.image_overlap = options.hierarchical_overlap_images
+    incremental.ba_refine_sensor_from_rig = False  # one camera per photo: no rig to refine
+    hierarchical.incremental_options = incremental
+    return pycolmap.hierarchical_mapping(database, image_dir, output_dir, options=hierarchical)
 
 
 def reconstruct_sparse(
@@ -214,10 +248,15 @@ def reconstruct_sparse(
     t2 = time.perf_counter()
 
     fixed = cameras is not None and not refine_intrinsics  # known intrinsics: held fixed
-    mapping = incremental_mapping_options(options, fixed_intrinsics=fixed)
     sparse_dir = work_dir / "sparse"
     sparse_dir.mkdir(exist_ok=True)
-    models = pycolmap.incremental_mapping(database, image_dir, sparse_dir, options=mapping)
+    models = map_sparse(
+        database,
+        image_dir,
+        sparse_dir,
+        options,
+        fixed_intrinsics=fixed,
+    )
     t3 = time.perf_counter()
     if not models:
         raise InputError(
@@ -261,6 +300,10 @@ def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Spar
             sequential_overlap=sp["sequential_overlap"],
             retrieval_neighbours=sp["retrieval_neighbours"],
             global_ba_ratio=sp["global_ba_ratio"],
+            global_ba_tolerance=sp["global_ba_tolerance"],
+            mapper=sp["mapper"],
+            hierarchical_leaf_images=sp["hierarchical_leaf_images"],
+            hierarchical_overlap_images=sp["hierarchical_overlap_images"],
             num_threads=threads,
             seed=seed,
             deterministic=bool(params["deterministic"]),
