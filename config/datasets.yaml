@@ -72,8 +72,6 @@ datasets:
       download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251336/ShopFacade.zip"}]
       root: ShopFacade
     split: {method: official}
-    overrides:  # video frames in name order: sequential pairs hold the path together
-      sparse: {matcher: sequential_retrieval}  # (docs/performance.md, the Shop-sized street)
   oldhospital:
     format: cambridge
     description: Cambridge Landmarks Old Hospital (official split, 182 queries)
