@@ -28,7 +28,7 @@ def test_the_config_reaches_the_mapper():
                 "hierarchical_overlap_images": 7,
                 "global_ba_tolerance": 1e-6,
             },
-        ),  # fmt: skip
+        ),
         seed=3,
         threads=2,
     ).sfm

@@ -123,7 +123,8 @@ def incremental_mapping_options(
     options: SparseOptions, *, fixed_intrinsics: bool
 ) -> pycolmap.IncrementalPipelineOptions:
     """COLMAP's incremental mapper as the sparse stage runs it: seeded, ``options``' threads
-    and global-adjustment ratio; ``fixed_intrinsics`` holds the cameras' intrinsics."""
+    and global adjustments' ratio and tolerance; ``fixed_intrinsics`` holds the cameras'
+    intrinsics."""
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.num_threads = options.sfm_threads
     mapping.random_seed = options.seed
@@ -250,13 +251,7 @@ def reconstruct_sparse(
     fixed = cameras is not None and not refine_intrinsics  # known intrinsics: held fixed
     sparse_dir = work_dir / "sparse"
     sparse_dir.mkdir(exist_ok=True)
-    models = map_sparse(
-        database,
-        image_dir,
-        sparse_dir,
-        options,
-        fixed_intrinsics=fixed,
-    )
+    models = map_sparse(database, image_dir, sparse_dir, options, fixed_intrinsics=fixed)
     t3 = time.perf_counter()
     if not models:
         raise InputError(
