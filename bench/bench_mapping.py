@@ -10,6 +10,9 @@ defaults, intrinsics held fixed); ``incremental_pruned`` the same with COLMAP's
 ``ba_global_ignore_redundant_points3D`` (global bundle adjustments on a subset of the points
 that still covers every image); ``hierarchical`` takes its cluster size from
 ``--leaf-images``; ``global`` is COLMAP's global mapper (GLOMAP), on the CPU.
+``--ba-tolerance`` and ``--direct-solver-max-images`` are ``sparse.global_ba_tolerance`` and
+``sparse.direct_solver_max_images`` (another limit than COLMAP's 1000 runs the incremental
+mapper's loop from descloc.sfm.controller).
 The database is copied first (mapping reads it only). ``--results`` is a run's
 ``results/<dataset>`` (its ``dataset/`` is read). Not a test: these machines are shared and
 noisy; one run per mapper, in the order given.
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import shutil
 import tempfile
 import time
@@ -29,13 +33,17 @@ import pycolmap
 
 from descloc.datasets.base import read_gt_poses, read_split
 from descloc.sfm.align import AlignOptions, align_to_ground_truth
+from descloc.sfm.controller import COLMAP_DIRECT_SOLVER_MAX_IMAGES
 from descloc.sfm.incremental import SparseOptions, incremental_mapping_options, map_sparse
 
 
 def run_mapper(mapper: str, database: Path, images: Path, out: Path, args) -> dict:
     """One mapper's models (the sparse stage's own code for incremental and hierarchical)."""
     options = SparseOptions(
-        num_threads=args.threads, seed=args.seed, global_ba_tolerance=args.ba_tolerance
+        num_threads=args.threads,
+        seed=args.seed,
+        global_ba_tolerance=args.ba_tolerance,
+        direct_solver_max_images=args.direct_solver_max_images,
     )
     if mapper in ("incremental", "hierarchical"):
         options.mapper = mapper
@@ -66,7 +74,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--leaf-images", type=int, default=500)  # COLMAP's default
     ap.add_argument("--ba-tolerance", type=float, default=0.0)  # sparse.global_ba_tolerance
+    ap.add_argument(  # sparse.direct_solver_max_images (COLMAP's 1000: COLMAP's own loop)
+        "--direct-solver-max-images", type=int, default=COLMAP_DIRECT_SOLVER_MAX_IMAGES
+    )
     args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
+    logging.getLogger("descloc.sfm.controller").setLevel(logging.DEBUG)  # its refinements' times
     data = args.results / "dataset"
     gt = read_gt_poses(data / "gt_poses.csv")
     split = read_split(data / "split.csv")
@@ -84,6 +97,7 @@ def main() -> None:
         row = {
             "mapper": mapper,
             "ba_tolerance": args.ba_tolerance,
+            "direct_solver_max_images": args.direct_solver_max_images,
             "seconds": round(seconds, 1),
             "models": sorted((r.num_reg_images() for r in models.values()), reverse=True),
             "points": best.num_points3D(),

@@ -24,5 +24,6 @@ datasets:
     split: {method: official}
     overrides:
       synthetic: {n_train: 895, n_query: 182, blocks: 12}
-      sparse: {global_ba_tolerance: 1.0e-6}  # global adjustments to convergence, not 5x50 steps
+      # global adjustments to convergence, not 5x50 steps, and by sparse Cholesky at any size
+      sparse: {global_ba_tolerance: 1.0e-6, direct_solver_max_images: 2000}
       localize: {sift_first_octave: 0}  # as the synthetic entry of config/datasets.yaml

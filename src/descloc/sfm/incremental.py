@@ -17,6 +17,7 @@ from descloc.datasets.base import (
 )
 from descloc.errors import InputError, MissingInputError
 from descloc.sfm.align import AlignOptions
+from descloc.sfm.controller import COLMAP_DIRECT_SOLVER_MAX_IMAGES, incremental_mapping
 from descloc.sfm.retrieval import retrieval_pairs, sequential_pairs, write_pairs
 
 logger = logging.getLogger(__name__)
@@ -50,6 +51,10 @@ class SparseOptions:
     # less than this share (Ceres' function_tolerance; COLMAP's 0 runs every one of its 50
     # iterations, five times over with its retriangulation)
     global_ba_tolerance: float = 0.0
+    # ... and factorise the reduced camera system directly (sparse Cholesky) up to this many
+    # registered images, iterative Schur beyond (COLMAP's 1,000, which its own loop does not
+    # let one change; another value runs the loop of descloc.sfm.controller)
+    direct_solver_max_images: int = COLMAP_DIRECT_SOLVER_MAX_IMAGES
     # mapping: COLMAP's incremental mapper over all photos, or its hierarchical one (the scene
     # graph cut into overlapping clusters of at most hierarchical_leaf_images photos, each
     # mapped incrementally, the clusters side by side one per thread, then merged)
@@ -61,6 +66,15 @@ class SparseOptions:
     deterministic: bool = False  # extract, match and map on one thread: the same model bit
     # for bit (on several, COLMAP numbers the images in the order their extraction finishes,
     # and its RANSAC and bundle adjustment are not repeatable)
+
+    def __post_init__(self) -> None:
+        if self.mapper != "incremental" and (
+            self.direct_solver_max_images != COLMAP_DIRECT_SOLVER_MAX_IMAGES
+        ):
+            raise ValueError(
+                f"sparse.direct_solver_max_images {self.direct_solver_max_images}: only the "
+                f"incremental mapper takes it (sparse.mapper is {self.mapper!r})"
+            )
 
     @property
     def sfm_threads(self) -> int:
@@ -154,8 +168,17 @@ def map_sparse(
     """COLMAP's mapping (``options.mapper``) of a matched ``database`` into
     ``output_dir``/<k>: the models."""
     incremental = incremental_mapping_options(options, fixed_intrinsics=fixed_intrinsics)
-    if options.mapper == "incremental":
+    colmap_solver = options.direct_solver_max_images == COLMAP_DIRECT_SOLVER_MAX_IMAGES
+    if options.mapper == "incremental" and colmap_solver:
         return pycolmap.incremental_mapping(database, image_dir, output_dir, options=incremental)
+    if options.mapper == "incremental":
+        return incremental_mapping(
+            database,
+            image_dir,
+            output_dir,
+            incremental,
+            direct_solver_max_images=options.direct_solver_max_images,
+        )
     hierarchical = pycolmap.HierarchicalPipelineOptions()
     hierarchical.num_threads = hierarchical.num_workers = options.sfm_threads
     hierarchical.clustering_options.leaf_max_num_images = options.hierarchical_leaf_images
@@ -299,6 +322,7 @@ def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Spar
             mapper=sp["mapper"],
             hierarchical_leaf_images=sp["hierarchical_leaf_images"],
             hierarchical_overlap_images=sp["hierarchical_overlap_images"],
+            direct_solver_max_images=sp["direct_solver_max_images"],
             num_threads=threads,
             seed=seed,
             deterministic=bool(params["deterministic"]),
