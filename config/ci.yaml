@@ -24,6 +24,8 @@ datasets:
     split: {method: official}
     overrides:
       synthetic: {n_train: 12, n_query: 4, scanner_points: 100000, width: 320, height: 240, focal: 262.5}
-      sparse: {max_num_features: 4096}
+      # the Cambridge and 7-Scenes entries' image pairs, so that the format check compares
+      # runs that differ in the format alone (tools/paper_formats.py)
+      sparse: {max_num_features: 4096, matcher: sequential_retrieval}
       localize: {sift_first_octave: 0}
       deterministic: true  # the runs compared with this one must give the same bytes

@@ -72,6 +72,7 @@ datasets:
       download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251336/ShopFacade.zip"}]
       root: ShopFacade
     split: {method: official}
+    overrides: {sparse: {matcher: sequential_retrieval}}  # video: frames in name order (docs/method.md)
   oldhospital:
     format: cambridge
     description: Cambridge Landmarks Old Hospital (official split, 182 queries)
@@ -80,6 +81,7 @@ datasets:
       download: [{url: "https://www.repository.cam.ac.uk/bitstream/handle/1810/251340/OldHospital.zip"}]
       root: OldHospital
     split: {method: official}
+    overrides: {sparse: {matcher: sequential_retrieval}}  # video: frames in name order (docs/method.md)
   heads:
     format: 7scenes
     description: 7-Scenes Heads (train seq-02, test seq-01)
@@ -89,6 +91,7 @@ datasets:
       root: heads
       nested: true
     split: {method: official, stride: {train: 10, query: 10}}
+    overrides: {sparse: {matcher: sequential_retrieval}}  # video: frames in name order (docs/method.md)
   fire:
     format: 7scenes
     description: 7-Scenes Fire (train seq-01,02, test seq-03,04)
@@ -98,6 +101,7 @@ datasets:
       root: fire
       nested: true
     split: {method: official, stride: {train: 10, query: 10}}
+    overrides: {sparse: {matcher: sequential_retrieval}}  # video: frames in name order (docs/method.md)
   pumpkin:
     format: 7scenes
     description: 7-Scenes Pumpkin (train seq-02,03,06,08, test seq-01,07)
@@ -107,3 +111,4 @@ datasets:
       root: pumpkin
       nested: true
     split: {method: official, stride: {train: 10, query: 10}}
+    overrides: {sparse: {matcher: sequential_retrieval}}  # video: frames in name order (docs/method.md)

@@ -18,9 +18,11 @@ For each format (cambridge -> ``shopfacade``, 7scenes -> ``heads``, colmap ->
    ``deterministic: true``), so that the two runs differ in nothing but the format;
 4. compares ``results/ENTRY/errors.csv`` with the errors of the same scene run through the
    synthetic format: ``results/SOURCE`` where the entry's split is official (cambridge,
-   7scenes), else a synthetic-format entry ``SOURCE_<method>`` (the source entry with the
-   paper entry's split, run here), since colmap and bundler have no official split and the
-   entries draw theirs at random (the names are kept, so the draw picks the same images).
+   7scenes) and its own ``overrides`` are already the source's; else a synthetic-format
+   entry run here, the source with the paper entry's split (``SOURCE_<method>``: colmap and
+   bundler have no official split and the entries draw theirs at random; the names are kept,
+   so the draw picks the same images) and the paper entry's overrides laid on the source's
+   (``..._ENTRY``: e.g. the Cambridge entries' image pairs).
 
 It prints, per format and method, the registered queries and the median errors of both runs
 and the largest difference over the queries (the names mapped through the export's
@@ -85,6 +87,44 @@ def snakemake(configs: list[Path], target: str | list[str], cores: int) -> None:
 def write_yaml(path: Path, data: dict) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
+
+
+def merged(base: dict, over: dict) -> dict:
+    """``over`` laid on ``base``, mappings merged key by key (as the workflow layers a
+    dataset's ``overrides`` on ``params``)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def reference_entry(
+    source_name: str, source: dict, entry: str, spec: dict
+) -> tuple[str, dict | None]:
+    """The synthetic-format run the paper ``entry`` (its config ``spec``) is compared with:
+    ``source_name`` itself (and None) where the entry's split is official and its own
+    ``overrides`` are already the source's; else a new entry, named after what it takes from
+    the paper entry, and its config: the source with the entry's split and the entry's
+    overrides laid on the source's (the paper entry's run has the source's as ``params``)."""
+    own = spec.get("overrides", {})
+    method = spec.get("split", {}).get("method", "official")
+    source_overrides = source.get("overrides", {})
+    same_settings = merged(source_overrides, own) == source_overrides
+    if method == "official" and same_settings:
+        return source_name, None
+    name, takes = source_name, []
+    if method != "official":
+        name, takes = f"{name}_{method}", [f"{entry}'s split"]
+    if not same_settings:
+        name, takes = f"{name}_{entry}", [*takes, f"{entry}'s settings"]
+    ref = copy.deepcopy(source)
+    ref["split"] = copy.deepcopy(spec.get("split", ref.get("split", {})))
+    ref["overrides"] = merged(source_overrides, own)
+    ref["description"] = f"{source_name} with {' and '.join(takes)} (paper_formats)"
+    return name, ref
 
 
 def compare(
@@ -186,16 +226,12 @@ def main() -> int:
             server.shutdown()
         if args.no_reference:
             continue
-        reference = args.source
-        if spec.get("split", {}).get("method", "official") != "official":
-            reference = f"{args.source}_{spec['split']['method']}"
-            ref_spec = copy.deepcopy(source)
-            ref_spec["split"] = spec["split"]
-            ref_spec["description"] = f"{args.source} with {entry}'s split (paper_formats)"
+        reference, ref_spec = reference_entry(args.source, source, entry, spec)
+        if ref_spec is not None:
             ref_cfg = write_yaml(
                 args.work / f"{reference}.yaml", {"datasets": {reference: ref_spec}}
             )
-            print(f"== {reference}: the reference with {entry}'s split", flush=True)
+            print(f"== {reference}: {ref_spec['description']}", flush=True)
             snakemake([ref_cfg], f"results/{reference}/table.csv", args.cores)
         errors = [pd.read_csv(ROOT / "results" / d / "errors.csv") for d in (entry, reference)]
         tables.append(compare(fmt, entry, reference, *errors, pd.read_csv(res.names_csv)))

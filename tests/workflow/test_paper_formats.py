@@ -86,3 +86,29 @@ def test_the_server_serves_the_folder_on_localhost(tmp_path):
             assert r.read() == (tmp_path / "ShopFacade.zip").read_bytes()
     finally:
         server.shutdown()
+
+
+def test_the_reference_takes_what_the_entry_sets_beyond_the_source():
+    """The synthetic-format run is the source itself while the entry adds nothing to it, and
+    otherwise a new entry with the paper entry's split and its overrides on the source's."""
+    sparse = {"max_num_features": 4096, "matcher": "auto"}
+    source = {"format": "synthetic", "split": {"method": "official"},
+              "overrides": {"synthetic": {"n_train": 12}, "sparse": sparse}}  # fmt: skip
+    plain = {"format": "cambridge", "split": {"method": "official"}}
+    assert paper_formats.reference_entry("mini", source, "shopfacade", plain) == ("mini", None)
+    already = {**plain, "overrides": {"sparse": {"matcher": "auto"}}}  # the source's own value
+    assert paper_formats.reference_entry("mini", source, "shopfacade", already) == ("mini", None)
+    pairs = {**plain, "overrides": {"sparse": {"matcher": "sequential_retrieval"}}}
+    name, ref = paper_formats.reference_entry("mini", source, "shopfacade", pairs)
+    assert name == "mini_shopfacade"
+    assert ref["overrides"]["sparse"] == {"max_num_features": 4096,
+                                          "matcher": "sequential_retrieval"}  # fmt: skip
+    assert ref["overrides"]["synthetic"] == {"n_train": 12} and ref["format"] == "synthetic"
+    assert source["overrides"]["sparse"]["matcher"] == "auto"  # the source is left as it was
+    drawn = {"format": "colmap", "split": {"method": "random", "query_fraction": 0.2}}
+    name, ref = paper_formats.reference_entry("mini", source, "southbuilding", drawn)
+    assert name == "mini_random" and ref["split"] == drawn["split"]
+    assert ref["overrides"] == source["overrides"]
+    both = {**drawn, "overrides": pairs["overrides"]}
+    name, ref = paper_formats.reference_entry("mini", source, "x", both)
+    assert name == "mini_random_x" and "x's split and x's settings" in ref["description"]
