@@ -10,7 +10,8 @@ defaults, intrinsics held fixed); ``incremental_pruned`` the same with COLMAP's
 ``ba_global_ignore_redundant_points3D`` (global bundle adjustments on a subset of the points
 that still covers every image); ``hierarchical`` takes its cluster size from
 ``--leaf-images``; ``global`` is COLMAP's global mapper (GLOMAP), on the CPU.
-``--ba-tolerance`` and ``--direct-solver-max-images`` are ``sparse.global_ba_tolerance`` and
+``--ba-ratio``, ``--ba-tolerance`` and ``--direct-solver-max-images`` are
+``sparse.global_ba_ratio``, ``sparse.global_ba_tolerance`` and
 ``sparse.direct_solver_max_images`` (another limit than COLMAP's 1000 runs the incremental
 mapper's loop from descloc.sfm.controller).
 The database is copied first (mapping reads it only). ``--results`` is a run's
@@ -42,6 +43,7 @@ def run_mapper(mapper: str, database: Path, images: Path, out: Path, args) -> di
     options = SparseOptions(
         num_threads=args.threads,
         seed=args.seed,
+        global_ba_ratio=args.ba_ratio,
         global_ba_tolerance=args.ba_tolerance,
         direct_solver_max_images=args.direct_solver_max_images,
     )
@@ -74,6 +76,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--leaf-images", type=int, default=500)  # COLMAP's default
     ap.add_argument("--ba-tolerance", type=float, default=0.0)  # sparse.global_ba_tolerance
+    ap.add_argument(
+        "--ba-ratio", type=float, default=SparseOptions().global_ba_ratio
+    )  # sparse.global_ba_ratio
     ap.add_argument(  # sparse.direct_solver_max_images (COLMAP's 1000: COLMAP's own loop)
         "--direct-solver-max-images", type=int, default=COLMAP_DIRECT_SOLVER_MAX_IMAGES
     )
@@ -96,6 +101,7 @@ def main() -> None:
         report = align_to_ground_truth(best, gt, train=train, options=AlignOptions())
         row = {
             "mapper": mapper,
+            "ba_ratio": args.ba_ratio,
             "ba_tolerance": args.ba_tolerance,
             "direct_solver_max_images": args.direct_solver_max_images,
             "seconds": round(seconds, 1),
