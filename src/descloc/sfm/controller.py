@@ -4,10 +4,9 @@ take a setting COLMAP's own loop does not expose.
 COLMAP's ``IncrementalPipeline`` builds each global bundle adjustment's options itself, and
 above ``max_num_images_direct_sparse_cpu_solver`` registered images (1,000) they switch Ceres
 from a sparse Cholesky factorisation of the reduced camera system to iterative Schur (conjugate
-gradients). On a street of 1,077 photos that made each Levenberg-Marquardt iteration 30 s
-against 4.5 s at 704 photos, for a cost decrease of 3e-6 of the cost per iteration
-(docs/performance.md, "Mapping"). A street's camera system is banded, so the direct
-factorisation stays cheap well beyond 1,000 photos.
+gradients), which on the 1,077-photo street made each Levenberg-Marquardt iteration several
+times slower (docs/performance.md, "Mapping"). A street's camera system is banded, so the
+direct factorisation stays cheap well beyond 1,000 photos.
 
 :func:`incremental_mapping` runs the same steps as ``pycolmap.incremental_mapping`` in the
 same order, each one COLMAP's own (``IncrementalMapper``: initial pair, registration with the
@@ -20,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pycolmap
@@ -61,7 +59,6 @@ class _Run:
         pipeline: pycolmap.IncrementalPipeline,
         options: pycolmap.IncrementalPipelineOptions,
         direct_solver_max_images: int,
-        on_registered: Callable[[int], None] | None,
     ):
         self.pipeline = pipeline
         self.options = options
@@ -70,7 +67,6 @@ class _Run:
         self.global_ba = global_adjustment_options(options, direct_solver_max_images)
         self.local_ba = options.get_local_bundle_adjustment()
         self.triangulation = options.get_triangulation()
-        self.on_registered = on_registered
 
     def global_refinement(self, mapper: pycolmap.IncrementalMapper, mapper_options) -> None:
         """Retriangulation and global bundle adjustment rounds, then frame filtering
@@ -154,8 +150,6 @@ class _Run:
                     ba_points = reconstruction.num_points3D()
                 if o.extract_colors:
                     reconstruction.extract_colors_for_image(image_id, o.image_path)
-                if self.on_registered is not None:
-                    self.on_registered(reconstruction.num_reg_frames())
                 self.pipeline.callback(pycolmap.IncrementalPipelineCallback.NEXT_IMAGE_REG_CALLBACK)
             if mapper.num_shared_reg_images() >= o.max_model_overlap:
                 break
@@ -169,25 +163,29 @@ class _Run:
             self.global_refinement(mapper, mapper_options)
         return Status.SUCCESS
 
-    def reconstruct(self, mapper, mapper_options, *, continue_reconstruction: bool) -> bool:
-        """Models from up to init_num_trials initial pairs (COLMAP's Reconstruct); False once
-        a model was interrupted."""
+    def reconstruct(self, mapper, mapper_options, *, continue_reconstruction: bool) -> Status:
+        """Models from up to init_num_trials initial pairs (COLMAP's Reconstruct): STOP when
+        mapping is over (enough models, every image, or an interrupt), else CONTINUE."""
         o = self.options
         for trial in range(o.init_num_trials):
+            if self.pipeline.check_reached_max_runtime():
+                return Status.STOP
             index = self.models.add() if not continue_reconstruction or trial > 0 else 0
             reconstruction = self.models.get(index)
             status = self.sub_model(mapper, mapper_options, reconstruction)
-            if status == Status.INTERRUPTED:
+            if status == Status.INTERRUPTED:  # kept as it is
                 reconstruction.update_point_3d_errors()
                 mapper.end_reconstruction(False)
-                return False
+                return Status.STOP
             if status in (Status.NO_INITIAL_PAIR, Status.BAD_INITIAL_PAIR,
                           Status.UNKNOWN_SENSOR_FROM_RIG):  # fmt: skip
                 mapper.end_reconstruction(True)
                 self.models.delete(index)
                 if status == Status.BAD_INITIAL_PAIR:  # the next trial tries another pair
                     continue
-                return True
+                if status == Status.UNKNOWN_SENSOR_FROM_RIG:
+                    return Status.STOP
+                return Status.CONTINUE  # no pair left: only relaxed thresholds can find one
             if status != Status.SUCCESS:
                 raise RuntimeError(f"COLMAP mapping: unexpected status {status}")
             total = mapper.num_total_reg_images()
@@ -208,28 +206,37 @@ class _Run:
                 or self.models.size() >= o.max_num_models
                 or total >= self.cache.num_images() - 1
             ):
-                return True
-        return True
+                return Status.STOP
+        return Status.CONTINUE
 
     def run(self) -> None:
         """COLMAP's Run: reconstruct, then twice relax the initial pair's thresholds while
         images are left."""
         mapper = pycolmap.IncrementalMapper(self.cache)
         mapper_options = self.options.get_mapper()
-        if not self.reconstruct(mapper, mapper_options, continue_reconstruction=False):
+        n = self.cache.num_images()
+
+        def over() -> bool:
+            return mapper.num_total_reg_images() == n or self.pipeline.check_reached_max_runtime()
+
+        if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == Status.STOP:
             return
         for _ in range(INITIALIZATION_RELAXATIONS):
-            if mapper.num_total_reg_images() == self.cache.num_images():
-                break
+            if over():
+                return
             mapper_options.init_min_num_inliers //= 2
             mapper.reset_initialization_stats()
-            if not self.reconstruct(mapper, mapper_options, continue_reconstruction=False):
+            if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == (
+                Status.STOP
+            ):
                 return
-            if mapper.num_total_reg_images() == self.cache.num_images():
-                break
+            if over():
+                return
             mapper_options.init_min_tri_angle /= 2
             mapper.reset_initialization_stats()
-            if not self.reconstruct(mapper, mapper_options, continue_reconstruction=False):
+            if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == (
+                Status.STOP
+            ):
                 return
 
 
@@ -240,18 +247,16 @@ def incremental_mapping(
     options: pycolmap.IncrementalPipelineOptions,
     *,
     direct_solver_max_images: int = COLMAP_DIRECT_SOLVER_MAX_IMAGES,
-    on_registered: Callable[[int], None] | None = None,
 ) -> dict[int, pycolmap.Reconstruction]:
     """COLMAP's incremental mapping of the matched ``database`` into ``output_dir``/<k>, as
     ``pycolmap.incremental_mapping``, with global bundle adjustments that factorise the reduced
-    camera system directly up to ``direct_solver_max_images`` registered images (COLMAP: 1,000);
-    ``on_registered`` is called with the model's size after each registered image."""
+    camera system directly up to ``direct_solver_max_images`` registered images (COLMAP: 1,000)."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     options.image_path = str(image_dir)
     models = pycolmap.ReconstructionManager()
     pipeline = pycolmap.IncrementalPipeline(options, pycolmap.Database.open(database), models)
-    _Run(pipeline, options, direct_solver_max_images, on_registered).run()
+    _Run(pipeline, options, direct_solver_max_images).run()
     out: dict[int, pycolmap.Reconstruction] = {}
     for index in range(models.size()):
         (output_dir / str(index)).mkdir(exist_ok=True)
