@@ -54,6 +54,7 @@ from urllib.parse import urlparse
 import pandas as pd
 import yaml
 
+from descloc.config import merge
 from descloc.datasets.export_formats import export_dataset
 from descloc.evaluation.metrics import position_error_column, position_error_unit
 
@@ -89,18 +90,6 @@ def write_yaml(path: Path, data: dict) -> Path:
     return path
 
 
-def merged(base: dict, over: dict) -> dict:
-    """``over`` laid on ``base``, mappings merged key by key (as the workflow layers a
-    dataset's ``overrides`` on ``params``)."""
-    out = copy.deepcopy(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = merged(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
-
-
 def reference_entry(
     source_name: str, source: dict, entry: str, spec: dict
 ) -> tuple[str, dict | None]:
@@ -112,7 +101,7 @@ def reference_entry(
     own = spec.get("overrides", {})
     method = spec.get("split", {}).get("method", "official")
     source_overrides = source.get("overrides", {})
-    same_settings = merged(source_overrides, own) == source_overrides
+    same_settings = merge(source_overrides, own) == source_overrides
     if method == "official" and same_settings:
         return source_name, None
     name, takes = source_name, []
@@ -122,7 +111,7 @@ def reference_entry(
         name, takes = f"{name}_{entry}", [*takes, f"{entry}'s settings"]
     ref = copy.deepcopy(source)
     ref["split"] = copy.deepcopy(spec.get("split", ref.get("split", {})))
-    ref["overrides"] = merged(source_overrides, own)
+    ref["overrides"] = merge(source_overrides, own)
     ref["description"] = f"{source_name} with {' and '.join(takes)} (paper_formats)"
     return name, ref
 

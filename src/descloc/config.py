@@ -113,11 +113,13 @@ def load_schema(path: Path = SCHEMA_PATH) -> dict[str, Any]:
     return schema
 
 
-def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` laid on ``base``, mappings merged key by key (a dataset's ``overrides`` on
+    ``params``, a later config file on an earlier one)."""
     out = copy.deepcopy(dict(base))
     for k, v in over.items():
         if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = _merge(out[k], v)
+            out[k] = merge(out[k], v)
         else:
             out[k] = copy.deepcopy(v)
     return out
@@ -155,7 +157,7 @@ class Config:
 
     def params(self, name: str) -> dict[str, Any]:
         """Stage parameters of dataset ``name``: defaults, then ``params``, then overrides."""
-        return _merge(self.raw["params"], self.dataset(name)["overrides"])
+        return merge(self.raw["params"], self.dataset(name)["overrides"])
 
     def source_kind(self, name: str) -> str:
         """'path', 'download' or 'generate': with both a path and downloads, 'path' where
@@ -388,6 +390,6 @@ def load_config_files(
             raise ConfigError(f"{path}: not valid YAML ({err})") from None
         if not isinstance(data, Mapping):
             raise ConfigError(f"{path}: expected a mapping at the top level")
-        merged = _merge(merged, data)
+        merged = merge(merged, data)
     source = " + ".join(str(p) for p in paths)
     return load_config(merged, base_dir=base_dir, source=source, schema_path=schema_path)
