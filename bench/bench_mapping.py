@@ -76,9 +76,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--leaf-images", type=int, default=500)  # COLMAP's default
     ap.add_argument("--ba-tolerance", type=float, default=0.0)  # sparse.global_ba_tolerance
-    ap.add_argument(
-        "--ba-ratio", type=float, default=SparseOptions().global_ba_ratio
-    )  # sparse.global_ba_ratio
+    ap.add_argument("--ba-ratio", type=float, default=SparseOptions().global_ba_ratio)
     ap.add_argument(  # sparse.direct_solver_max_images (COLMAP's 1000: COLMAP's own loop)
         "--direct-solver-max-images", type=int, default=COLMAP_DIRECT_SOLVER_MAX_IMAGES
     )

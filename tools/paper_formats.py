@@ -101,7 +101,8 @@ def reference_entry(
     own = spec.get("overrides", {})
     method = spec.get("split", {}).get("method", "official")
     source_overrides = source.get("overrides", {})
-    same_settings = merge(source_overrides, own) == source_overrides
+    overrides = merge(source_overrides, own)
+    same_settings = overrides == source_overrides
     if method == "official" and same_settings:
         return source_name, None
     name, takes = source_name, []
@@ -111,7 +112,7 @@ def reference_entry(
         name, takes = f"{name}_{entry}", [*takes, f"{entry}'s settings"]
     ref = copy.deepcopy(source)
     ref["split"] = copy.deepcopy(spec.get("split", ref.get("split", {})))
-    ref["overrides"] = merge(source_overrides, own)
+    ref["overrides"] = overrides
     ref["description"] = f"{source_name} with {' and '.join(takes)} (paper_formats)"
     return name, ref
 

@@ -219,25 +219,24 @@ class _Run:
         def over() -> bool:
             return mapper.num_total_reg_images() == n or self.pipeline.check_reached_max_runtime()
 
+        def halve_inliers() -> None:
+            mapper_options.init_min_num_inliers //= 2
+
+        def halve_angle() -> None:
+            mapper_options.init_min_tri_angle /= 2
+
         if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == Status.STOP:
             return
         for _ in range(INITIALIZATION_RELAXATIONS):
-            if over():
-                return
-            mapper_options.init_min_num_inliers //= 2
-            mapper.reset_initialization_stats()
-            if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == (
-                Status.STOP
-            ):
-                return
-            if over():
-                return
-            mapper_options.init_min_tri_angle /= 2
-            mapper.reset_initialization_stats()
-            if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == (
-                Status.STOP
-            ):
-                return
+            for relax in (halve_inliers, halve_angle):
+                if over():
+                    return
+                relax()
+                mapper.reset_initialization_stats()
+                if self.reconstruct(mapper, mapper_options, continue_reconstruction=False) == (
+                    Status.STOP
+                ):
+                    return
 
 
 def incremental_mapping(
