@@ -46,6 +46,7 @@ def run_mapper(mapper: str, database: Path, images: Path, out: Path, args) -> di
         global_ba_ratio=args.ba_ratio,
         global_ba_tolerance=args.ba_tolerance,
         direct_solver_max_images=args.direct_solver_max_images,
+        min_num_matches=args.min_num_matches,
     )
     if mapper in ("incremental", "hierarchical"):
         options.mapper = mapper
@@ -80,6 +81,9 @@ def main() -> None:
     ap.add_argument(  # sparse.direct_solver_max_images (COLMAP's 1000: COLMAP's own loop)
         "--direct-solver-max-images", type=int, default=COLMAP_DIRECT_SOLVER_MAX_IMAGES
     )
+    ap.add_argument(  # sparse.min_num_matches
+        "--min-num-matches", type=int, default=SparseOptions().min_num_matches
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("descloc.sfm.controller").setLevel(logging.DEBUG)  # its refinements' times
@@ -102,6 +106,7 @@ def main() -> None:
             "ba_ratio": args.ba_ratio,
             "ba_tolerance": args.ba_tolerance,
             "direct_solver_max_images": args.direct_solver_max_images,
+            "min_num_matches": args.min_num_matches,
             "seconds": round(seconds, 1),
             "models": sorted((r.num_reg_images() for r in models.values()), reverse=True),
             "points": best.num_points3D(),

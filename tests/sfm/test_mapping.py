@@ -3,6 +3,7 @@ hierarchical mapper's merged model is one model of every photo on the ground tru
 
 from __future__ import annotations
 
+import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,30 @@ def test_the_config_reaches_the_mapper():
         incremental_mapping_options(default, fixed_intrinsics=True).ba_global_function_tolerance
         == 0
     )
+
+
+def test_min_num_matches_leaves_weak_pairs_out_of_the_scene_graph(small_sparse: Path):
+    """sparse.min_num_matches reaches COLMAP: the mapper's scene graph holds exactly the
+    verified pairs of the database with at least that many inlier matches (counted here from
+    the database's own rows), so a higher value leaves the weak pairs out."""
+    with sqlite3.connect(small_sparse / "database.db") as db:
+        inliers = [rows for (rows,) in db.execute("SELECT rows FROM two_view_geometries")]
+    threshold = int(np.percentile([n for n in inliers if n >= 15], 50))
+    counted = {}
+    for value in (15, threshold):
+        sfm = sparse.stage_options(
+            step_options("m", sparse={"min_num_matches": value}), seed=0, threads=2
+        ).sfm
+        colmap = incremental_mapping_options(sfm, fixed_intrinsics=True)
+        assert colmap.min_num_matches == value
+        pipeline = pycolmap.IncrementalPipeline(
+            colmap, pycolmap.Database.open(small_sparse / "database.db"),
+            pycolmap.ReconstructionManager(),
+        )  # fmt: skip
+        counted[value] = pipeline.database_cache.correspondence_graph.num_image_pairs()
+        assert counted[value] == sum(n >= value for n in inliers)
+    assert counted[threshold] < counted[15]
+    assert sparse.stage_options(step_options("d"), seed=0, threads=2).sfm.min_num_matches == 15
 
 
 @pytest.mark.slow

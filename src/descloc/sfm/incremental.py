@@ -55,6 +55,9 @@ class SparseOptions:
     # registered images, iterative Schur beyond (COLMAP's 1,000, which its own loop does not
     # let one change; another value runs the loop of descloc.sfm.controller)
     direct_solver_max_images: int = COLMAP_DIRECT_SOLVER_MAX_IMAGES
+    # mapping: image pairs with fewer verified matches than this are left out of the scene
+    # graph (COLMAP's min_num_matches, default 15)
+    min_num_matches: int = 15
     # mapping: COLMAP's incremental mapper over all photos, or its hierarchical one (the scene
     # graph cut into overlapping clusters of at most hierarchical_leaf_images photos, each
     # mapped incrementally, the clusters side by side one per thread, then merged)
@@ -148,6 +151,7 @@ def incremental_mapping_options(
     mapping.ba_global_frames_ratio = options.global_ba_ratio
     mapping.ba_global_points_ratio = options.global_ba_ratio
     mapping.ba_global_function_tolerance = options.global_ba_tolerance
+    mapping.min_num_matches = options.min_num_matches
     if fixed_intrinsics:
         mapping.ba_refine_focal_length = False
         mapping.ba_refine_principal_point = False
@@ -323,6 +327,7 @@ def stage_options(params: Mapping[str, Any], *, seed: int, threads: int) -> Spar
             hierarchical_leaf_images=sp["hierarchical_leaf_images"],
             hierarchical_overlap_images=sp["hierarchical_overlap_images"],
             direct_solver_max_images=sp["direct_solver_max_images"],
+            min_num_matches=sp["min_num_matches"],
             num_threads=threads,
             seed=seed,
             deterministic=bool(params["deterministic"]),
