@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pycolmap
 import pytest
+from scipy import sparse
 from scipy.spatial.transform import Rotation
 
 from descloc.datasets.base import Camera
@@ -17,6 +18,7 @@ from descloc.localization.localizers import (
     DescriptorMatcherLocalizer,
     LocalizeOptions,
     candidates_per_feature,
+    covisible_matches,
     localize_queries,
     pinhole_view,
     query_camera,
@@ -183,6 +185,69 @@ def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
         assert r.matches == expected and r.registered, (limit, r.reason)
         assert np.linalg.norm(-r.R.T @ r.t - C_TRUE) < 0.02
         assert rotation_error_deg(R_TRUE, r.R) < 0.1
+
+
+def _visibility(rows: list[list[int]], photos: int) -> sparse.csr_matrix:
+    """The 0/1 (keypoints, photos) matrix in which keypoint i was seen by the photos rows[i]."""
+    r = np.repeat(np.arange(len(rows)), [len(x) for x in rows])
+    c = np.concatenate([np.asarray(x, dtype=np.int64) for x in rows])
+    return sparse.csr_matrix((np.ones(r.size), (r, c)), shape=(len(rows), photos))
+
+
+def test_covisible_matches_split_each_vote_among_the_photos_that_saw_it() -> None:
+    """60 matches to keypoints seen by photos 0 and 1, 180 to keypoints each seen by 3 of
+    photos 2-9: counted whole, the wrong photos win (about 67 votes each against 60); split
+    among the photos that saw the keypoint, photos 0 and 1 win (30 each against 22.5), so
+    the two most-voted photos keep exactly the 60. A keypoint nobody saw is never kept."""
+    rng = np.random.default_rng(4)
+    wrong = [list(rng.choice(np.arange(2, 10), 3, replace=False)) for _ in range(180)]
+    rows = [[0, 1]] * 60 + wrong
+    rows.append([])
+    vis = _visibility(rows, 10)
+    kept = covisible_matches(vis, np.arange(241), 2)
+    assert kept[:60].all() and not kept[60:].any()
+    whole = np.asarray(vis.sum(axis=0)).ravel()
+    assert set(np.argsort(-whole)[:2]) <= set(range(2, 10))  # counted whole: the wrong ones
+    assert covisible_matches(vis, np.arange(241), 10)[:240].all()  # every photo: every seen one
+    assert covisible_matches(vis, np.zeros(0, dtype=np.int64), 2).size == 0
+
+
+def test_covisible_photos_leave_the_querys_own_matches_to_the_pose() -> None:
+    """The localizer with localize.covisible_photos: of 60 right matches (keypoints photos 0
+    and 1 saw) and 180 to scattered wrong keypoints (each seen by 3 of photos 2-9), only the
+    60 reach P3P + MLESAC, and the pose is the true one; without it all 240 do."""
+    rng = np.random.default_rng(5)
+    n_right, n_wrong = 60, 180
+    k = n_right + n_wrong
+    pts_cam = np.c_[rng.uniform(-2.5, 2.5, (n_right, 2)), rng.uniform(6, 10, n_right)]
+    cam = pycolmap.Camera(model="PINHOLE", width=640, height=480, params=[525, 525, 320, 240])
+    uv_right = cam.img_from_cam(pts_cam)
+    assert ((uv_right > 0) & (uv_right < [640, 480])).all()
+    pts3d = np.r_[_world(pts_cam), rng.uniform(-50, 50, (n_wrong, 3))]
+    uv = np.r_[uv_right, rng.uniform([0, 0], [640, 480], (n_wrong, 2))].astype(np.float32)
+    desc3d = np.zeros((k, 32), np.float32)
+    desc3d[:, 0] = np.arange(k)
+    d2 = np.zeros((k, 128), np.uint8)
+    d2[:, 0] = np.arange(k)  # every feature matched to "its" keypoint, right or wrong
+    feats = Features2D(uv, np.ones(k, np.float32), d2)
+    matcher = _OracleMatcher(np.arange(k), k)
+    matcher.visibility = _visibility(
+        [[0, 1]] * n_right
+        + [list(rng.choice(np.arange(2, 10), 3, replace=False)) for _ in range(n_wrong)],
+        10,
+    )
+    for photos, matches in ((2, n_right), (None, k)):
+        opts = LocalizeOptions(covisible_photos=photos, prefilter_trees=None)
+        r = DescriptorMatcherLocalizer(matcher, pts3d, desc3d, opts).localize("q", feats, cam)
+        assert r.matches == matches, photos
+    opts = LocalizeOptions(covisible_photos=2, prefilter_trees=None)
+    r = DescriptorMatcherLocalizer(matcher, pts3d, desc3d, opts).localize("q", feats, cam)
+    assert r.registered and r.inliers == n_right, r.reason
+    assert np.linalg.norm(-r.R.T @ r.t - C_TRUE) < 0.02
+    assert rotation_error_deg(R_TRUE, r.R) < 0.1
+    matcher.visibility = None
+    with pytest.raises(ValueError, match="covisible_photos needs a matcher with visibility"):
+        DescriptorMatcherLocalizer(matcher, pts3d, desc3d, opts).localize("q", feats, cam)
 
 
 def test_each_method_gets_only_its_own_parameters() -> None:

@@ -233,5 +233,24 @@ def test_the_observation_shortlist_is_trained_saved_and_loaded(tmp_path: Path) -
     assert np.mean([r in c for r, c in zip(rows, cand, strict=True)]) > 0.9
     back = load_matcher(save_matcher(tmp_path / "m.joblib", m_obs), d3)
     np.testing.assert_array_equal(back.shortlist.candidates(fresh, 500), cand)
+    # which photos saw each keypoint: toy_pairs' keypoints were all seen by photos 0-5
+    assert m_obs.visibility.shape == (300, 6) and m_obs.visibility.nnz == 300 * 6
+    assert (back.visibility != m_obs.visibility).nnz == 0
     with pytest.raises(ValueError, match="observation_length"):
         MatcherOptions(shortlist="observations", observation_length=0)
+
+
+def test_keypoint_visibility_marks_the_photos_of_each_searched_keypoints_positives() -> None:
+    """Row i holds the photos of the positives of keypoint searched[i], once each; negatives
+    and keypoints not searched add nothing."""
+    from descloc.matching.matcher import keypoint_visibility
+
+    pairs = {
+        "kp_index": np.array([0, 0, 2, 2, 2, 1, 0, 3]),
+        "image_index": np.array([0, 3, 1, 1, 2, 0, 2, 1]),
+        "label": np.array([1, 1, 1, 1, 1, 0, 0, 1], np.uint8),
+        "image_names": np.array(["a", "b", "c", "d"]),
+    }
+    vis = keypoint_visibility(pairs, np.array([0, 2]))
+    assert vis.shape == (2, 4)
+    np.testing.assert_array_equal(vis.toarray(), [[1, 0, 0, 1], [0, 1, 1, 0]])

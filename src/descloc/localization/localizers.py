@@ -25,6 +25,8 @@ from descloc.sfm.incremental import SparseOptions
 from descloc.sfm.sift import Features2D, SiftExtractor
 
 if TYPE_CHECKING:
+    from scipy import sparse
+
     from descloc.localization.intrinsics import FovBounds
     from descloc.localization.sfm_baseline import BaselineIndex, BaselineOptions
     from descloc.matching.matcher import Matcher
@@ -47,6 +49,10 @@ class LocalizeOptions:
     min_score: float = 0.0  # DM: a selected match needs at least this forest probability
     max_matches: int = 1000  # DM: best-scored one-to-one matches passed to the estimator
     max_per_keypoint: int = 1  # DM: 2D features one 3D keypoint may be matched with
+    # DM: only the matches whose 3D keypoints one of the covisible_photos train photos most
+    # voted for saw (each match's vote split evenly among the photos that saw its keypoint;
+    # covisible_matches); None: every match (the paper's recipe)
+    covisible_photos: int | None = None
     # DM, a cascade: every candidate is scored by the forest's first prefilter_trees trees, and
     # only each feature's prefilter_keep best by that partial score by the whole forest
     # (None: every candidate by the whole forest)
@@ -106,6 +112,25 @@ def candidates_per_feature(options: LocalizeOptions, features: int, keypoints: i
     if length is not None and options.min_shortlist_share is not None:
         length = max(length, math.ceil(options.min_shortlist_share * keypoints))
     return None if length is None else min(length, keypoints)
+
+
+def covisible_matches(
+    visibility: sparse.csr_matrix, keypoints: np.ndarray, photos: int
+) -> np.ndarray:
+    """Mask over matches to ``keypoints`` (rows of ``visibility``, the (keypoints, train
+    photos) 0/1 matrix of who saw what): each match votes for the train photos that saw its
+    keypoint, its one vote split evenly among them, and a match is kept when one of the
+    ``photos`` most-voted photos (ties by photo order) saw its keypoint. A query's right
+    matches are seen together by the few photos near it; wrong ones spread over the map."""
+    seen = visibility[keypoints]
+    if seen.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    per_match = np.asarray(seen.sum(axis=1)).ravel()
+    weights = np.divide(1.0, per_match, out=np.zeros_like(per_match), where=per_match > 0)
+    votes = seen.T @ weights
+    top = np.argsort(-votes, kind="stable")[:photos]
+    top = top[votes[top] > 0]
+    return np.asarray(seen[:, top].sum(axis=1)).ravel() > 0
 
 
 class DescriptorMatcherLocalizer:
@@ -199,7 +224,12 @@ class DescriptorMatcherLocalizer:
         start = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
         rank = np.empty(keep.size, dtype=np.int64)
         rank[by_kp] = np.arange(sk.size) - np.repeat(start, np.diff(np.r_[start, sk.size]))
-        keep = keep[rank < o.max_per_keypoint][: o.max_matches]
+        keep = keep[rank < o.max_per_keypoint]
+        if o.covisible_photos is not None:
+            if self.matcher.visibility is None:
+                raise ValueError("localize.covisible_photos needs a matcher with visibility")
+            keep = keep[covisible_matches(self.matcher.visibility, kp[keep], o.covisible_photos)]
+        keep = keep[: o.max_matches]
         pts2d, K = pinhole_view(camera, features.points2D[idx[keep]])
         pose_opts = replace(o.pose, inlier_threshold_px=o.threshold_px(camera.width, camera.height))
         if estimate_focal:

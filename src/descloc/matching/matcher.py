@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from scipy import sparse
 
 from descloc.errors import InputError
 from descloc.matching.forest import CompiledForest
@@ -29,8 +30,9 @@ from descloc.utils.io import atomic_path
 
 logger = logging.getLogger(__name__)
 
-MATCHER_VERSION = 3  # 2: the shortlist's CCA space as arrays, not a CCA object; 3: the
-# indices of the 3D keypoints a query is matched against (``searched``)
+MATCHER_VERSION = 4  # 2: the shortlist's CCA space as arrays, not a CCA object; 3: the
+# indices of the 3D keypoints a query is matched against (``searched``); 4: which train
+# photos saw each of them (``visibility``)
 RECALL_LENGTHS = (5, 10, 25, 50, 100, 200, 400, 800)
 TOP1_TOLERANCE = 0.01
 COST_PAIRS = 2000  # validation pairs whose decision paths measure a forest's cost
@@ -110,6 +112,9 @@ class Matcher:
     # indices into the map's 3D keypoints that queries are matched against (the shortlist
     # holds exactly these, in this order); None: all of them
     searched: np.ndarray | None = None
+    # (searched keypoints, train photos) 0/1 CSR matrix: which train photos saw each of them
+    # (the training pairs' positives); None in a matcher built by hand
+    visibility: sparse.csr_matrix | None = None
 
     def score(self, desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
         """Forest probability that each (3D, 2D) pair is a match (scikit-learn, row by row)."""
@@ -447,8 +452,28 @@ def train_matcher(
         shortlist, report["shortlist"]["observations"] = _observation_shortlist(
             pairs, searched, options
         )
-    matcher = Matcher(forest, shortlist, best["threshold"], meta, searched)
+    matcher = Matcher(forest, shortlist, best["threshold"], meta, searched,
+                      keypoint_visibility(pairs, searched))  # fmt: skip
     return matcher, report
+
+
+def keypoint_visibility(pairs: Mapping[str, np.ndarray], searched: np.ndarray) -> sparse.csr_matrix:
+    """(len(searched), train photos) 0/1 CSR matrix: row i marks the train photos in which a
+    positive of keypoint ``searched[i]`` lies (ζ-matching: the photos that saw it)."""
+    label = np.asarray(pairs["label"]).astype(bool)
+    kp = np.asarray(pairs["kp_index"])[label].astype(np.int64)
+    image = np.asarray(pairs["image_index"])[label].astype(np.int64)
+    photos = len(pairs["image_names"])
+    where = np.full(int(max(kp.max(initial=-1), searched.max(initial=-1))) + 1, -1, np.int64)
+    where[searched] = np.arange(searched.size)
+    ok = where[kp] >= 0
+    m = sparse.csr_matrix(
+        (np.ones(int(ok.sum()), dtype=np.float32), (where[kp[ok]], image[ok])),
+        shape=(searched.size, photos),
+    )
+    m.sum_duplicates()
+    m.data[:] = 1.0
+    return m
 
 
 OBSERVATION_RECALL_LENGTHS = (1, 2, 4, 8, 16, 32, 64)
@@ -509,6 +534,13 @@ def save_matcher(path: Path, matcher: Matcher) -> Path:
                 "threshold": matcher.threshold,
                 "meta": matcher.meta,
                 "searched": matcher.searched,
+                "visibility": None
+                if matcher.visibility is None
+                else {
+                    "indptr": matcher.visibility.indptr,
+                    "indices": matcher.visibility.indices,
+                    "shape": matcher.visibility.shape,
+                },  # fmt: skip
             },
             tmp,
             compress=3,
@@ -529,8 +561,8 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
     if version != MATCHER_VERSION:
         raise InputError(
             f"{path}: matcher format version {version}, but this code reads "
-            f"{MATCHER_VERSION} (version 3 stores the 3D keypoints queries are matched "
-            "against); delete the file and rerun the train_matcher step"
+            f"{MATCHER_VERSION} (version 4 stores which train photos saw each "
+            "3D keypoint); delete the file and rerun the train_matcher step"
         )
     if desc3d.shape[1] + 128 != d["meta"]["layout"]["dims"]:
         raise InputError(
@@ -550,7 +582,14 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
             raise InputError(f"{path}: its observation shortlist does not match its keypoints")
     else:
         shortlist = Shortlist(space, desc3d if searched is None else desc3d[searched], d["length"])
-    return Matcher(d["forest"], shortlist, d["threshold"], d["meta"], searched)
+    visibility = None
+    if d.get("visibility") is not None:
+        v = d["visibility"]
+        visibility = sparse.csr_matrix(
+            (np.ones(v["indices"].size, dtype=np.float32), v["indices"], v["indptr"]),
+            shape=tuple(v["shape"]),
+        )
+    return Matcher(d["forest"], shortlist, d["threshold"], d["meta"], searched, visibility)
 
 
 def matcher_options(params: Mapping[str, Any], *, seed: int, threads: int) -> MatcherOptions:
