@@ -25,6 +25,6 @@ datasets:
     overrides:
       synthetic: {n_train: 895, n_query: 182, blocks: 12}
       # global adjustments to convergence, not 5x50 steps, and by sparse Cholesky at any size;
-      # pairs need COLMAP's 30 inliers of a registration (docs/performance.md: random matches)
-      sparse: {global_ba_tolerance: 1.0e-6, direct_solver_max_images: 2000, min_num_matches: 30}
+      # pairs need 22 verified matches (docs/performance.md: random matches fold the street)
+      sparse: {global_ba_tolerance: 1.0e-6, direct_solver_max_images: 2000, min_num_matches: 22}
       localize: {sift_first_octave: 0}  # as the synthetic entry of config/datasets.yaml
