@@ -24,7 +24,9 @@ datasets:
     split: {method: official}
     overrides:
       synthetic: {n_train: 895, n_query: 182, blocks: 12}
-      # global adjustments to convergence, not 5x50 steps, and by sparse Cholesky at any size;
-      # pairs need 22 verified matches (docs/performance.md: random matches fold the street)
-      sparse: {global_ba_tolerance: 1.0e-6, direct_solver_max_images: 2000, min_num_matches: 22}
+      # video frames in name order, as the oldhospital entry; global adjustments to
+      # convergence and by sparse Cholesky at any size; pairs need 30 verified matches
+      # (docs/performance.md: random matches between far photos)
+      sparse: {matcher: sequential_retrieval, global_ba_tolerance: 1.0e-6,
+               direct_solver_max_images: 2000, min_num_matches: 30}
       localize: {sift_first_octave: 0}  # as the synthetic entry of config/datasets.yaml
