@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import sparse
 from scipy.spatial.transform import Rotation
 
 from descloc.localization.robust import PoseOptions
@@ -85,6 +86,7 @@ class _Oracle:
     def __init__(self, k: int) -> None:
         self.shortlist = type("SL", (), {"candidates": lambda _, d2, length=None: np.broadcast_to(
             np.arange(k), (d2.shape[0], k))})()  # fmt: skip
+        self.visibility = sparse.csr_matrix(np.ones((k, 1)))  # one photo saw every keypoint
 
     def warm_up(self) -> None:
         pass

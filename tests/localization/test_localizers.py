@@ -97,6 +97,7 @@ class _OracleMatcher:
 
     def __init__(self, truth: np.ndarray, k: int) -> None:
         self.truth, self.k = truth, k
+        self.visibility = sparse.csr_matrix(np.ones((k, 1)))  # one photo saw every keypoint
 
         class SL:
             def candidates(_self, d2, length=None):

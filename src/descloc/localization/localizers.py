@@ -52,7 +52,7 @@ class LocalizeOptions:
     # DM: only the matches whose 3D keypoints one of the covisible_photos train photos most
     # voted for saw (each match's vote split evenly among the photos that saw its keypoint;
     # covisible_matches); None: every match (the paper's recipe)
-    covisible_photos: int | None = None
+    covisible_photos: int | None = 20
     # DM, a cascade: every candidate is scored by the forest's first prefilter_trees trees, and
     # only each feature's prefilter_keep best by that partial score by the whole forest
     # (None: every candidate by the whole forest)
