@@ -119,12 +119,15 @@ def test_queries_search_only_the_keypoints_it_was_trained_on(tmp_path: Path) -> 
 
     d3, pairs, _ = toy_pairs()
     unseen = np.isin(pairs["kp_index"], np.arange(100)) & (pairs["label"] == 1)
-    pairs = {k: np.asarray(v)[~unseen] for k, v in pairs.items()}  # keypoints 0-99: no photo
+    rows = [k for k in pairs if k != "image_names"]  # one entry per pair (image_names: photos)
+    pairs |= {k: np.asarray(pairs[k])[~unseen] for k in rows}  # keypoints 0-99: no photo
     matcher, report = train_matcher(
         desc3d=d3, pairs=pairs, options=MatcherOptions(grid=SMALL_GRID, seed=1)
     )
     np.testing.assert_array_equal(matcher.searched, np.arange(100, 600))
     assert report["searched_keypoints"] == {"rule": "trained", "count": 500, "of": 600}
+    # which photos saw each searched keypoint: every one of them all 6 (toy_pairs)
+    assert matcher.visibility.shape == (500, 6) and matcher.visibility.nnz == 500 * 6
     back = load_matcher(save_matcher(tmp_path / "m.joblib", matcher), d3)
     np.testing.assert_array_equal(back.searched, np.arange(100, 600))
     assert back.shortlist.candidates(d3[:5, :1].repeat(128, 1), 500).max() < 500
