@@ -38,15 +38,12 @@ from _outputs import load_outputs
 
 from descloc.datasets.base import read_gt_poses
 from descloc.evaluation.metrics import localization_errors, position_error_column
+from descloc.localization import methods
 from descloc.localization.localizers import (
-    BaselineLocalizer,
     DescriptorMatcherLocalizer,
-    baseline_localize_options,
-    baseline_options,
     localize_options,
     localize_queries,
 )
-from descloc.localization.sfm_baseline import BaselineIndex
 
 
 def main() -> None:
@@ -79,19 +76,15 @@ def main() -> None:
         out.paths, out.queries, out.cameras, out.options, out.features, out.matcher
     )  # fmt: skip
     matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
-    # each method with its own LocalizeOptions: the query SIFT is the sparse stage's for the
-    # baseline, and may start at a later octave for a Descriptor-Matcher (sift_first_octave)
-    options = {
-        "descriptor_matcher": opts,
-        "sfm_baseline": baseline_localize_options(out.params, threads=args.threads, seed=out.seed),
-    }
-    localizers = {
-        "descriptor_matcher": DescriptorMatcherLocalizer(matcher, f.points3D, f.descriptors, opts),
-        "sfm_baseline": BaselineLocalizer(
-            BaselineIndex.load(res.baseline_index),
-            baseline_options(out.params, threads=args.threads, seed=out.seed),
-        ),
-    }
+    # every localizer of the registry, built as its chunk jobs build it, each with its own
+    # LocalizeOptions: the query SIFT is the sparse stage's for the baseline, and may start at a
+    # later octave for a Descriptor-Matcher (sift_first_octave)
+    options, localizers = {}, {}
+    for name in methods.localizers():
+        job = methods.job_options(name, out.params, dataset=args.dataset, seed=out.seed)
+        files = methods.job_inputs(name, res, out.params)
+        built = methods.get(name).build(files, job, args.threads)
+        localizers[name], options[name] = built.localizer, built.options
     for spec in args.candidate:  # one extra Descriptor-Matcher per --candidate
         params = copy.deepcopy(out.params)
         for item in spec.split(","):
@@ -106,10 +99,10 @@ def main() -> None:
                 raise SystemExit(f"bench_localize: localize has no setting {key!r}")
             section[leaf] = yaml.safe_load(value)
         cand_opts = localize_options(params, threads=args.threads, seed=out.seed)
-        localizers[f"descriptor_matcher[{spec}]"] = DescriptorMatcherLocalizer(
+        localizers[f"{methods.PAPER}[{spec}]"] = DescriptorMatcherLocalizer(
             matcher, f.points3D, f.descriptors, cand_opts
         )
-        options[f"descriptor_matcher[{spec}]"] = cand_opts
+        options[f"{methods.PAPER}[{spec}]"] = cand_opts
     gt = read_gt_poses(res.gt_poses)
     print(f"{args.dataset}: {len(queries)} queries x {args.repeats} repeats, "
           f"{len(f)} 3D keypoints, {args.threads} threads")  # fmt: skip
@@ -137,13 +130,13 @@ def main() -> None:
               + (f"; median error {err[position_error_column(out.unit)].median():.4g} "
                  f"{out.unit}, "
                  f"{err.rotation_error_deg.median():.3g} deg" if len(err) else ""))  # fmt: skip
-        if method == "descriptor_matcher":
+        if method == methods.PAPER:
             pairs = statistics.median(r["pairs_scored"] for r in rows[method])
             per_pair = med["forest"] / max(pairs, 1)
+    base = methods.BASELINE
     for method, total in totals.items():
-        if method != "sfm_baseline":
-            print(f"  {method} / sfm_baseline median per query: "
-                  f"{total / totals['sfm_baseline']:.3f}")  # fmt: skip
+        if method != base:
+            print(f"  {method} / {base} median per query: {total / totals[base]:.3f}")
     if args.skip_forest_checks:
         return
     # one query's shortlist pairs: the compiled forest against scikit-learn's predict_proba

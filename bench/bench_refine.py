@@ -23,6 +23,7 @@ import yaml
 
 from descloc.datasets import base as dataset
 from descloc.evaluation.error_plots import registered_poses
+from descloc.localization import methods
 from descloc.localization.localizers import query_camera
 from descloc.localization.render_match import (
     RenderMatcher,
@@ -68,7 +69,7 @@ def main() -> None:
     import pycolmap
 
     model = pycolmap.Reconstruction(str(d.model))
-    dm = registered_poses(d.poses("descriptor_matcher"), offset_of(dataset.read_meta(d.meta)))
+    dm = registered_poses(d.poses(methods.PAPER), offset_of(dataset.read_meta(d.meta)))
     extra = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     options = RenderMatchOptions(
         max_rounds=args.rounds,
@@ -132,7 +133,7 @@ def main() -> None:
             + f"); rejected: {(~kept).sum()} (their DM errors: {b[~kept].round(4).tolist()})"
         )
         print(f"median refinement time {np.median(t):.2f} s per query ({args.repeats} repeats)")
-        for method in ("descriptor_matcher", "sfm_baseline"):
+        for method in (methods.PAPER, methods.BASELINE):
             seconds = pd.read_csv(d.poses(method)).seconds
             print(f"  {method} in the run's poses.csv: median {seconds.median():.2f} s per query")
 

@@ -31,6 +31,7 @@ import pandas as pd
 import yaml
 
 from descloc.evaluation.metrics import nearest_rank, position_error_column, position_error_unit
+from descloc.localization import methods
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
@@ -63,7 +64,7 @@ def measure(work: Path, dataset: str) -> dict:
         "map_points": dmap["points"],
         "spacing_m": dmap["median_spacing"],
     }
-    for method, tag in (("descriptor_matcher", "dm"), ("sfm_baseline", "baseline")):
+    for method, tag in ((methods.PAPER, "dm"), (methods.BASELINE, "baseline")):
         e = err[err.method == method]
         reg = e[e.registered.astype(bool)]
         out[f"{tag}_median_m"] = float(reg[column].median())

@@ -39,6 +39,8 @@ import pandas as pd
 import PIL.Image
 import yaml
 
+from descloc.localization import methods
+
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 PHOTOS_PER_BLOCK = 90  # the default scene's 72 + 18 on its one block
@@ -142,7 +144,7 @@ def collect(work: Path, name: str, cores: int, wall: float) -> list[dict]:
     obs = shortlist.get("observations") or {}
     table = pd.read_csv(res / "table_all.csv")
     (work / "table_all.csv").write_text(table.to_csv(index=False))  # kept beside the log
-    dm = table[(table["method"] == "descriptor_matcher") & (table["error"] == "position")]
+    dm = table[(table["method"] == methods.PAPER) & (table["error"] == "position")]
     scene = res / "scene/scene.json"
     counts = meta.get("counts", {})
     common = {
@@ -162,9 +164,9 @@ def collect(work: Path, name: str, cores: int, wall: float) -> list[dict]:
         "shortlist_top1": val["validation"].get("shortlist_top1"),
         "forest_precision": val["validation"].get("precision"),
         "dm_registered": float(dm["registered"].iloc[0] / dm["queries"].iloc[0]),
-        "dm_median_m": _median(table, "descriptor_matcher"),
-        "refined_median_m": _median(table, "descriptor_matcher_refined"),
-        "baseline_median_m": _median(table, "sfm_baseline"),
+        "dm_median_m": _median(table, methods.PAPER),
+        "refined_median_m": _median(table, methods.REFINED),
+        "baseline_median_m": _median(table, methods.BASELINE),
         "date": time.strftime("%Y-%m-%d"),
     }  # fmt: skip
     return [{**common, "rule": k, **v} for k, v in sorted(rules.items())]

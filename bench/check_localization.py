@@ -14,7 +14,8 @@ import pandas as pd
 
 from descloc.datasets.base import images_in, read_gt_poses, read_meta, read_split, units_of
 from descloc.evaluation.metrics import localization_errors, position_error_column
-from descloc.paths import METHODS, DatasetPaths
+from descloc.localization import methods
+from descloc.paths import DatasetPaths
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -30,7 +31,7 @@ def main() -> None:
     gt = read_gt_poses(d.gt_poses)
     unit = units_of(read_meta(d.meta))
     column = position_error_column(unit)
-    for method in METHODS:
+    for method in methods.names():
         path = d.details(method)
         if not path.is_file():
             print(f"{method}: no {path}")

@@ -19,6 +19,7 @@ from _outputs import REPO, load_outputs
 
 from descloc.datasets.base import read_gt_poses
 from descloc.evaluation.metrics import localization_errors, position_error_column
+from descloc.localization import methods
 from descloc.localization.localizers import DescriptorMatcherLocalizer, localize_queries
 from descloc.localization.results import write_results
 
@@ -46,7 +47,7 @@ def main() -> None:
                                    model=None, options=o)  # fmt: skip
         with tempfile.TemporaryDirectory() as tmp:
             details = pd.read_csv(write_results(Path(tmp) / "details.csv", results))
-        err = localization_errors(details, gt, method="descriptor_matcher", queries=queries,
+        err = localization_errors(details, gt, method=methods.PAPER, queries=queries,
                                   unit=out.unit)  # fmt: skip
         reg = err[err.registered]
         position = reg[position_error_column(out.unit)]

@@ -71,6 +71,11 @@ def test_arguments() -> None:
     assert args.camera.params == (500.0, 320.0, 240.0) and args.method == "sfm_baseline"
     assert args.configfile == [Path("one.yaml"), Path("two.yaml")]
     assert args.out is None and args.figure is False and args.default_focal_factor is None
+    # as snakemake takes it: several files after one --configfile, the photos after a --
+    args = parser.parse_args(["localize", "--dataset", "x", "--configfile", "one.yaml",
+                              "two.yaml", "--configfile", "three.yaml", "--", "a.jpg"])  # fmt: skip
+    assert args.configfile == [Path("one.yaml"), Path("two.yaml"), Path("three.yaml")]
+    assert args.photos == [Path("a.jpg")]
 
 
 @pytest.mark.parametrize(
@@ -132,7 +137,7 @@ def test_configuration_problems_exit_2(
     code, _, err = _run(capsys, "--root", root, "--dataset", "nosuch", photo)
     assert code == 2 and "Unknown dataset 'nosuch'" in err
     code, _, err = _run(capsys, "--root", root, "--dataset", "synthetic", "--configfile",
-                        tmp_path / "none.yaml", photo)  # fmt: skip
+                        tmp_path / "none.yaml", "--", photo)  # fmt: skip
     assert code == 2 and "none.yaml" in err
     # --configfile is merged over config/datasets.yaml: it can switch the refinement off
     off = tmp_path / "off.yaml"

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from descloc.paths import METHODS
+from descloc.localization import methods
 
 REPO = Path(__file__).resolve().parents[1]
 DATASET = "synthetic_mini"  # --dataset
@@ -165,7 +165,7 @@ def main() -> int:
     for rel in IDENTICAL:
         same = (res / rel).read_bytes() == (ref / rel).read_bytes()
         check(same, f"{rel} is identical to the uninterrupted run's")
-    for method in METHODS:
+    for method in methods.names():
         a = pd.read_csv(res / "localize" / method / "poses.csv").drop(columns="seconds")
         b = pd.read_csv(ref / "localize" / method / "poses.csv").drop(columns="seconds")
         check(a.equals(b), f"localize/{method}/poses.csv is identical (but for its timings)")

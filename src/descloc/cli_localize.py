@@ -50,6 +50,7 @@ import numpy as np
 import pandas as pd
 
 from descloc.errors import InputError, MissingInputError
+from descloc.localization import methods
 from descloc.localization.intrinsics import (
     DEFAULT_FOCAL_FACTOR,
     FovBounds,
@@ -63,10 +64,11 @@ from descloc.localization.intrinsics import (
     parse_camera,
 )
 from descloc.localization.results import POSE_COLUMNS, QueryResult
-from descloc.paths import LOCALIZERS, METHODS, REFINED, DatasetPaths
-from descloc.rule_params import localize_params
+from descloc.paths import DatasetPaths
+from descloc.utils.logs import libraries_to
 
 logger = logging.getLogger(__name__)
+LIBRARY_LOG = "localize.log"  # below --out: what COLMAP prints (its glog lines)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".ppm", ".pgm", ".webp")
 
 
@@ -105,9 +107,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--dataset", required=True, help="the trained dataset (config name)")
     p.add_argument(
         "--method",
-        choices=METHODS,
-        default="descriptor_matcher",
-        help="localizer (default: descriptor_matcher, the paper's method)",
+        choices=methods.names(),
+        default=methods.PAPER,
+        help=f"localization method (default: {methods.PAPER}, the paper's method)",
     )
     p.add_argument(
         "--root",
@@ -118,11 +120,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--configfile",
         type=Path,
-        action="append",
+        nargs="+",
+        action="extend",
         default=[],
         metavar="YAML",
-        help="a configuration file over config/datasets.yaml, as given to snakemake (e.g. "
-        "config/ci.yaml); repeat it for several, the later ones over the earlier",
+        help="configuration files over config/datasets.yaml, as snakemake takes them (e.g. "
+        "--configfile config/ci.yaml my.yaml, or the option repeated), the later ones over the "
+        "earlier; photos after it follow a --",
     )
     p.add_argument(
         "--out",
@@ -354,49 +358,27 @@ def check_arguments(args: argparse.Namespace, bounds: FovBounds, out: Path) -> N
                 f"larger side, outside {bounds.min_deg:g}-{bounds.max_deg:g} deg (the dataset's "
                 "ingest.min_fov_deg, max_fov_deg): no photo camera has it"
             )
-    if args.estimate_focal and args.method == "sfm_baseline":
-        raise InputError("--estimate-focal works with descriptor_matcher and its refinement only")
+    if args.estimate_focal and not methods.chain(args.method)[0].estimates_focal:
+        able = [m for m in methods.names() if methods.chain(m)[0].estimates_focal]
+        raise InputError(f"--estimate-focal works with {', '.join(able)} only")
 
 
 def required_files(d: DatasetPaths, params: dict[str, Any], method: str, figure: bool) -> dict:
-    """What ``method`` reads of the trained dataset (the files rule localize_chunk and, for
-    the refined method, rule refine_chunk read), by what they are."""
-    f = params["features3d"]
+    """What ``method`` reads of the trained dataset (the files its chunk jobs read, and those
+    of the method it refines), by what they are."""
     files = {"SfM model": d.model, "dataset description": d.meta}
-    if method == "sfm_baseline":
-        files["baseline index"] = d.baseline_index
-    else:
-        files["trained matcher"] = d.matcher
-        files["3D features"] = d.features3d(f["detector"], f["descriptor"])
-    if method == REFINED or figure:
+    for m in methods.chain(method):
+        files.update({m.what.get(k, k): path for k, path in m.files(d, params).items()})
+    if figure:
         files["dense map"] = d.map
-    if method == REFINED:
-        files["map report"] = d.map_report
     return files
 
 
-def _localizer(method: str, options: dict[str, Any], d: DatasetPaths, params: dict, threads: int):
-    """The method's localizer and its LocalizeOptions, built as rule localize_chunk does."""
-    from descloc.localization import localizers as loc
-
-    seed = int(options["seed"])
-    if method == "sfm_baseline":
-        from descloc.localization.sfm_baseline import BaselineIndex
-
-        opts = loc.baseline_localize_options(options, threads=threads, seed=seed)
-        return loc.BaselineLocalizer(
-            BaselineIndex.load(d.baseline_index),
-            loc.baseline_options(options, threads=threads, seed=seed),
-        ), opts
-    from descloc.keypoints3d.features import read_features3d
-    from descloc.matching.matcher import load_matcher
-
-    f = params["features3d"]
-    opts = loc.localize_options(options, threads=threads, seed=seed)
-    feats = read_features3d(d.features3d(f["detector"], f["descriptor"]))
-    return loc.DescriptorMatcherLocalizer(
-        load_matcher(d.matcher, feats.descriptors), feats.points3D, feats.descriptors, opts
-    ), opts
+def _inputs(name: str, d: DatasetPaths, params: dict[str, Any]) -> dict[str, Any]:
+    """The files a method's ``build`` is given, as its chunk job is given them."""
+    m = methods.get(name)
+    common = {"split": d.split, "cameras": d.cameras, "meta": d.meta, "images": d.images}
+    return {**common, "model": d.model, **m.files(d, params)}
 
 
 def _line(r: QueryResult) -> str:
@@ -475,10 +457,72 @@ def write_figures(
     return written
 
 
+def _localize(
+    method: str,
+    photos: list[Photo],
+    params: dict[str, Any],
+    seed: int,
+    d: DatasetPaths,
+    out: Path,
+    threads: int,
+    bounds: FovBounds,
+) -> dict[str, QueryResult]:
+    """Localize the ``photos`` that have intrinsics by ``method`` (its localizer, then each
+    refiner of its chain), printing a line per photo; their results by name. The photos whose
+    focal length was estimated get the estimate as their intrinsics."""
+    from descloc.localization import localizers as loc
+
+    name = d.dataset
+    t0 = time.perf_counter()
+    first, *refiners = methods.chain(method)
+    options = methods.job_options(first.name, params, dataset=name, seed=seed)
+    built = first.build(_inputs(first.name, d, params), options, threads)
+    localizer, opts = built.localizer, built.options
+    opts.fov_bounds = bounds
+    print(
+        f"descloc localize: {name}, {method}: loaded in {time.perf_counter() - t0:.2f} s; "
+        f"{len(photos)} photos",
+        flush=True,
+    )
+    usable = [p for p in photos if p.intrinsics.camera is not None]
+    cameras = {p.name: p.intrinsics.camera.to_pycolmap() for p in usable}  # type: ignore[union-attr]
+    estimated = {p.name for p in usable if p.estimate_focal}
+    found = getattr(localizer, "estimated_cameras", {})
+
+    def line(r: QueryResult) -> str:
+        if r.image in estimated and r.image in found:
+            return f"{_line(r)}; focal length estimated: f = {found[r.image].params[0]:.1f} px"
+        return _line(r)
+
+    report = None if refiners else (lambda r: print(line(r), flush=True))
+    done = loc.localize_files(
+        localizer,
+        [(p.name, p.path) for p in usable],
+        camera_of=cameras.__getitem__,
+        options=opts,
+        report=report,
+        estimate_focal=estimated,
+    )
+    for p in usable:  # the estimated focal lengths: the figure's, the refinement's, the output's
+        if p.estimate_focal and p.name in found:
+            cam = found[p.name]
+            cameras[p.name] = cam.to_pycolmap()
+            p.intrinsics = Intrinsics(
+                cam, p.intrinsics.source.replace("from f", f"f = {cam.params[0]:.1f} px, from f")
+            )
+            p.estimate_focal = False
+        elif p.estimate_focal:
+            p.intrinsics = Intrinsics(
+                None, p.intrinsics.source.replace("estimated", "not estimated")
+            )
+    for refiner in refiners:
+        done = _refine(refiner, done, usable, cameras, params, seed, d, out, threads)
+    return {r.image: r for r in done}
+
+
 def run(args: argparse.Namespace) -> int:
     """The ``localize`` command (see the module docstring); returns the exit status."""
     from descloc.config import load_config_files
-    from descloc.localization import localizers as loc
 
     root = args.root
     base = root / "config" / "datasets.yaml"
@@ -486,11 +530,9 @@ def run(args: argparse.Namespace) -> int:
     name, method = args.dataset, args.method
     params = cfg.params(name)  # a ConfigError names an unknown dataset
     d = DatasetPaths(name, base=root)
-    if method == REFINED and not params["refine"]["enabled"]:
-        raise InputError(
-            f"dataset {name!r} has the refinement switched off (refine.enabled); "
-            "use --method descriptor_matcher"
-        )
+    if method not in methods.enabled(params):
+        why = methods.get(method).disabled_hint or "the dataset's configuration switches it off"
+        raise InputError(f"dataset {name!r} does not run {method}: {why}")
     bounds = FovBounds.of(params)
     out = args.out if args.out is not None else d.results / "cli_localize" / method
     check_arguments(args, bounds, out)
@@ -516,55 +558,9 @@ def run(args: argparse.Namespace) -> int:
     )
     threads = max(int(args.threads), 1)
 
-    t0 = time.perf_counter()
-    located = LOCALIZERS[0] if method == REFINED else method
-    options = {
-        "dataset": name,
-        "method": located,
-        "seed": cfg.seed,
-        **localize_params(params, located),
-    }
-    localizer, opts = _localizer(located, options, d, params, threads)
-    opts.fov_bounds = bounds
-    print(
-        f"descloc localize: {name}, {method}: loaded in {time.perf_counter() - t0:.2f} s; "
-        f"{len(photos)} photos",
-        flush=True,
-    )
-    usable = [p for p in photos if p.intrinsics.camera is not None]
-    cameras = {p.name: p.intrinsics.camera.to_pycolmap() for p in usable}  # type: ignore[union-attr]
-    estimated = {p.name for p in usable if p.estimate_focal}
-    found = getattr(localizer, "estimated_cameras", {})
-
-    def line(r: QueryResult) -> str:
-        if r.image in estimated and r.image in found:
-            return f"{_line(r)}; focal length estimated: f = {found[r.image].params[0]:.1f} px"
-        return _line(r)
-
-    report = None if method == REFINED else (lambda r: print(line(r), flush=True))
-    done = loc.localize_files(
-        localizer,
-        [(p.name, p.path) for p in usable],
-        camera_of=cameras.__getitem__,
-        options=opts,
-        report=report,
-        estimate_focal=estimated,
-    )
-    for p in usable:  # the estimated focal lengths: the figure's, the refinement's, the output's
-        if p.estimate_focal and p.name in found:
-            cam = found[p.name]
-            cameras[p.name] = cam.to_pycolmap()
-            p.intrinsics = Intrinsics(
-                cam, p.intrinsics.source.replace("from f", f"f = {cam.params[0]:.1f} px, from f")
-            )
-            p.estimate_focal = False
-        elif p.estimate_focal:
-            p.intrinsics = Intrinsics(
-                None, p.intrinsics.source.replace("estimated", "not estimated")
-            )
-    if method == REFINED:
-        done = _refine(done, usable, cameras, params, cfg.seed, d, out, threads)
-    by_name = {r.image: r for r in done}
+    out.mkdir(parents=True, exist_ok=True)
+    with libraries_to(out / LIBRARY_LOG):  # COLMAP's log lines: in the log, off the console
+        by_name = _localize(method, photos, params, cfg.seed, d, out, threads, bounds)
     results = []
     for p in photos:
         if p.name in by_name:
@@ -582,11 +578,13 @@ def run(args: argparse.Namespace) -> int:
     n = sum(r.registered for r in results)
     times = [r.seconds for r in results if r.image in by_name]
     per = f", {np.median(times):.2f} s per photo (median)" if times else ""
-    print(f"descloc localize: {n}/{len(results)} registered{per}; poses in {out / 'poses.csv'}")
+    print(f"descloc localize: {n}/{len(results)} registered{per}; poses in {out / 'poses.csv'} "
+          f"(COLMAP's log: {out / LIBRARY_LOG})")  # fmt: skip
     return 0
 
 
 def _refine(
+    method: methods.Method,
     located: list[QueryResult],
     photos: list[Photo],
     cameras: dict[str, Any],
@@ -596,27 +594,18 @@ def _refine(
     out: Path,
     threads: int,
 ) -> list[QueryResult]:
-    """The Descriptor-Matcher's results refined as rule refine_chunk refines a chunk: read
-    back from the table the localizer writes (``out/descriptor_matcher.csv``), so that the
-    refinement starts from the same (written) poses as the rule's."""
-    import cv2
+    """The results of the method that ``method`` refines, refined as rule refine_chunk
+    refines a chunk: read back from the table the localizer writes (``out/<that
+    method>.csv``), so that the refinement starts from the same (written) poses as the
+    rule's."""
+    from descloc.localization.results import LOCATED_COLUMNS, read_poses, write_results
 
-    from descloc.localization.render_match import (
-        load_render_matcher,
-        refine_located,
-        refine_options,
-    )
-    from descloc.localization.results import read_poses, write_results
-
-    settings = refine_options(params["refine"], seed=seed)
-    cv2.setNumThreads(threads)
-    table = write_results(out / "descriptor_matcher.csv", located)
-    rows = read_poses(table, columns=[*POSE_COLUMNS[:9], "seconds"])
-    matcher = load_render_matcher(d.map, d.map_report, settings)
+    table = write_results(out / f"{method.refines}.csv", located)
+    rows = read_poses(table, columns=LOCATED_COLUMNS)
+    options = methods.job_options(method.name, params, dataset=d.dataset, seed=seed)
+    refine = method.build(_inputs(method.name, d, params), options, threads)
     paths = {p.name: p.path for p in photos}
-    results = refine_located(
-        matcher, rows, image_of=paths.__getitem__, camera_of=cameras.__getitem__
-    )
+    results = refine(rows, image_of=paths.__getitem__, camera_of=cameras.__getitem__)
     for r in results:
         print(_line(r), flush=True)
     return results

@@ -13,19 +13,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, get_args
-
-Method = Literal["descriptor_matcher", "descriptor_matcher_refined", "sfm_baseline"]
-METHODS: tuple[Method, ...] = get_args(Method)  # every method's poses.csv, in the tables' order
-# the methods rule localize_chunk runs (the paper's, then the baseline); the third is rule
-# refine_chunk's: the Descriptor-Matcher's poses refined against the map (render and match)
-LOCALIZERS: tuple[Method, ...] = ("descriptor_matcher", "sfm_baseline")
-REFINED: Method = "descriptor_matcher_refined"
-METHOD_LABELS: dict[str, str] = {
-    "descriptor_matcher": "Descriptor-Matcher",
-    "sfm_baseline": "SfM baseline",
-    "descriptor_matcher_refined": "Descriptor-Matcher, refined",
-}
 
 
 class _File:

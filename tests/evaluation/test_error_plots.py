@@ -16,14 +16,13 @@ from scipy.spatial.transform import Rotation
 
 from descloc.evaluation.error_plots import (
     GT_LABEL,
-    MARKERS,
     cumulative_errors_figure,
     plot_cumulative_errors,
     plot_top_view,
     top_view_basis,
     top_view_figure,
 )
-from descloc.paths import METHOD_LABELS
+from descloc.localization import methods
 from descloc.utils.geometry import Pose
 
 
@@ -136,7 +135,7 @@ def test_top_view_draws_the_given_centres(scene: dict, tmp_path: Path) -> None:
     lines = _error_lines(ax)
     assert set(lines) == set(est)
     for method, poses in est.items():
-        marks = by_label[METHOD_LABELS[method]]
+        marks = by_label[methods.label(method)]
         np.testing.assert_allclose(
             marks.get_offsets(), [p.center @ basis.T for p in poses.values()], atol=1e-12
         )
@@ -145,7 +144,7 @@ def test_top_view_draws_the_given_centres(scene: dict, tmp_path: Path) -> None:
         # one line per registered estimate, from its own ground truth, in the method's colour
         want = [np.stack([gt[n].center @ basis.T, p.center @ basis.T]) for n, p in poses.items()]
         np.testing.assert_allclose(lines[method], want, atol=1e-12)
-    shapes = {MARKERS[m][0] for m in est}
+    shapes = {methods.style(m).marker for m in est}
     assert len(shapes) == len(est)  # a distinct marker per method
     assert len(by_label["map points"].get_offsets()) == 5000  # all of them: not subsampled
     assert "(m)" in ax.get_xlabel() and "(m)" in ax.get_ylabel()
@@ -192,7 +191,7 @@ def test_top_view_without_ground_truth(scene: dict, tmp_path: Path) -> None:
         [cams[n].center @ basis.T for n in ("t1", "t2")],
         atol=1e-12,
     )  # the cameras all look the same way: the same up axis as from the ground truth
-    assert len(by_label[METHOD_LABELS["sfm_baseline"]].get_offsets()) == 2
+    assert len(by_label[methods.label(methods.BASELINE)].get_offsets()) == 2
     assert len(by_label["map points (subsampled)"].get_offsets()) == 1000
     assert ax.get_xlabel().endswith("(model units)")
     legend = [t.get_text() for t in axes["legend"].get_legend().get_texts()]

@@ -27,7 +27,7 @@ from descloc.evaluation.scene_view import (
     view_figure,
     write_view,
 )
-from descloc.paths import METHOD_LABELS
+from descloc.localization import methods
 from descloc.steps import view3d as view3d_step
 from descloc.utils.geometry import Pose
 
@@ -99,7 +99,7 @@ def test_figure_has_one_frustum_trace_per_group_with_its_cameras() -> None:
     )
     groups = _groups(fig)
     assert list(groups) == ["map", TRAIN, GROUND_TRUTH, "descriptor_matcher", "sfm_baseline"]
-    labels = [METHOD_LABELS.get(g, g) for g in groups]  # the legend speaks words
+    labels = [methods.label(g) for g in groups]  # the legend speaks words
     assert [t.name for t in fig.data][1:] == labels[1:]
     counts = {g: m.get("cameras") for g, m in groups.items()}
     assert counts == {"map": None, TRAIN: 7, GROUND_TRUTH: 3, "descriptor_matcher": 3,

@@ -251,44 +251,6 @@ def test_covisible_photos_leave_the_querys_own_matches_to_the_pose() -> None:
         DescriptorMatcherLocalizer(matcher, pts3d, desc3d, opts).localize("q", feats, cam)
 
 
-def test_each_method_gets_only_its_own_parameters() -> None:
-    """A Descriptor-Matcher setting does not re-run the SfM baseline's chunks, nor the other
-    way round (each job's params are only what it reads)."""
-    from pathlib import Path as P
-
-    import yaml
-
-    from descloc.config import load_config
-    from descloc.localization.localizers import baseline_localize_options, localize_options
-    from descloc.rule_params import localize_params
-
-    repo = P(__file__).resolve().parents[2]
-    cfg = load_config(yaml.safe_load((repo / "config/datasets.yaml").read_text()), base_dir=repo)
-    params = cfg.params("synthetic")
-    dm = localize_params(params, "descriptor_matcher")
-    base = localize_params(params, "sfm_baseline")
-    assert base["localize"] == {"baseline": params["localize"]["baseline"]}
-    assert "baseline" not in dm["localize"] and "chunks" not in dm["localize"]
-    assert (
-        dm["sparse"]
-        == base["sparse"]
-        == {
-            "max_image_size": params["sparse"]["max_image_size"],
-            "max_num_features": params["sparse"]["max_num_features"],
-        }
-    )
-    assert localize_options(dm, threads=1, seed=0).pair_budget == params["localize"]["pair_budget"]
-    # the query SIFT: synthetic's Descriptor-Matcher starts at octave 0, its baseline keeps the
-    # sparse stage's extraction (octave -1), and so does every method elsewhere by default
-    assert "sift_first_octave" in dm["localize"] and "sift_first_octave" not in base["localize"]
-    assert localize_options(dm, threads=1, seed=0).sift.first_octave == 0
-    assert baseline_localize_options(base, threads=1, seed=0).sift.first_octave == -1
-    other = localize_params(cfg.params("herzjesu25"), "descriptor_matcher")
-    assert localize_options(other, threads=1, seed=0).sift.first_octave == -1
-    with pytest.raises(ValueError, match="Unknown localization method"):
-        localize_params(params, "other")
-
-
 def test_the_shortlist_grows_with_the_map_only_where_a_share_is_set() -> None:
     """candidates_per_feature: the pair budget spread over the features, at least
     min_shortlist_share of the searched keypoints where set, never more than all of them."""

@@ -85,3 +85,34 @@ def test_colmap_log_goes_to_the_log_file_not_the_console(tmp_path: Path) -> None
     assert "feature_extraction" in log or "Processed file" in log  # COLMAP's glog lines
     assert "feature_extraction" not in proc.stderr and "Processed file" not in proc.stderr
     assert "a warning the user must see" in proc.stderr
+
+
+def test_the_command_lines_colmap_log_goes_to_its_file(tmp_path: Path) -> None:
+    """libraries_to (descloc localize): COLMAP's C++ lines go to the file; Python's warnings
+    and prints on standard error stay on the console, during and after."""
+    rng = np.random.default_rng(0)
+    images = tmp_path / "images"
+    images.mkdir()
+    cv2.imwrite(str(images / "0.png"), rng.integers(0, 255, (64, 80), np.uint8))
+    log = tmp_path / "out" / "localize.log"
+    log.parent.mkdir()
+    code = textwrap.dedent(
+        f"""
+        import logging, sys
+        import pycolmap
+        from descloc.utils.logs import libraries_to
+        logging.basicConfig(level=logging.WARNING)
+        with libraries_to({str(log)!r}):
+            pycolmap.extract_features({str(tmp_path / "db.db")!r}, {str(images)!r})
+            logging.getLogger("descloc.demo").warning("a warning during")
+            print("a print to stderr", file=sys.stderr)
+        logging.getLogger("descloc.demo").warning("a warning after")
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    text = log.read_text()
+    assert "feature_extraction" in text or "Processed file" in text  # COLMAP's glog lines
+    assert "feature_extraction" not in proc.stderr and "Processed file" not in proc.stderr
+    for line in ("a warning during", "a print to stderr", "a warning after"):
+        assert line in proc.stderr and line not in text

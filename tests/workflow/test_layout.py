@@ -150,11 +150,15 @@ def test_script_calls_only_its_steps_main_with_every_input_and_output(name: str)
     main = importlib.import_module(f"descloc.steps.{name}").main
     params = inspect.signature(main).parameters
     assert list(params)[0] == "options"
-    keywords = {p.name for p in params.values() if p.name != "options"}
+    # a method's own files (descloc.localization.methods), by its registry entry's names
+    spread_files = [p for p in params.values() if p.kind is inspect.Parameter.VAR_KEYWORD]
+    keywords = {p.name for p in params.values() if p.name != "options" and p not in spread_files}
     assert all(
         p.kind is inspect.Parameter.KEYWORD_ONLY for p in params.values() if p.name in keywords
     )
     named = set(rule.names("input")) | set(rule.names("output"))
+    if spread_files:
+        assert rule.unpacks("input"), "only an input function's files go to **files"
     if rule.unpacks("input"):  # an input function's names: main takes them as keywords
         assert named | extra <= keywords
     else:

@@ -137,6 +137,11 @@ def test_cli_localize_gives_the_workflows_poses(method: str, tmp_path: Path) -> 
         assert re.search(line + r"\d+\.\d\d s", done.stdout, re.M), (name, done.stdout)
     details = pd.read_csv(tmp_path / "details.csv", dtype={"image": str})
     assert details.intrinsics.str.startswith("the dataset's camera").all()
+    # COLMAP's log lines (glog: "I20261224 12:00:00.000000 123 sift.cc:764] ...") in the log
+    # file below --out, none on the console
+    glog = re.compile(r"^[IWE]\d{8} [\d:.]+ +\d+ \w+\.cc:\d+\]", re.M)
+    assert glog.search((tmp_path / "localize.log").read_text())
+    assert not glog.search(done.stderr) and not glog.search(done.stdout), done.stderr[-2000:]
 
 
 def _texture(path: Path) -> Path:

@@ -12,8 +12,9 @@ from descloc import scheduling
 from descloc.config import ConfigError, load_config, missing_source
 from descloc.evaluation import paper_numbers
 from descloc.mvs.cuda import cuda_available
-from descloc.paths import LOCALIZERS, METHODS, REFINED, DatasetPaths
-from descloc.rule_params import DENSE_MAP_KEYS, DENSE_MVS_KEYS, localize_params
+from descloc.localization import methods
+from descloc.paths import DatasetPaths
+from descloc.rule_params import DENSE_MAP_KEYS, DENSE_MVS_KEYS
 
 try:
     CFG = load_config(
@@ -36,6 +37,10 @@ TABLE8_DATASETS = [
     d for d in paper_numbers.PAPER_TABLE8["datasets"] if d in PAPER_SELECTED
 ]
 OFFLINE_DATASETS = list(paper_numbers.OFFLINE_DATASETS)
+# the localization methods (descloc.localization.methods): those rule localize_chunk runs and
+# those rule refine_chunk runs
+LOCALIZERS = methods.localizers()
+REFINERS = methods.refiners()
 P = DatasetPaths(
     "{dataset}"
 )  # the layout (descloc.paths) as the rules' wildcard patterns
@@ -45,7 +50,7 @@ wildcard_constraints:
     dataset="|".join(DATASETS),
     detector="sift3d|harris3d",
     descriptor="rift",
-    method="|".join(METHODS),
+    method="|".join(methods.names()),
     chunk=r"\d+",
     n="[1-7]",  # results/paper/table{n}: the paper's tables 1-7 (rule paper_table)
 
@@ -273,34 +278,27 @@ def features3d_for_training(wildcards):
 
 
 def localize_input(wildcards):
-    """What one chunk of queries needs, per method."""
-    d = DatasetPaths(wildcards.dataset)
-    common = {
-        "split": str(d.split),
-        "cameras": str(d.cameras),
-        "images": str(d.images),
-        "meta": str(d.meta),
-        "model": model_input(wildcards),
-    }
-    if wildcards.method == "descriptor_matcher":
-        return {
-            **common,
-            "matcher": str(d.matcher),
-            "features": features3d_for_training(wildcards),
-        }
-    return {**common, "index": str(d.baseline_index)}
+    """What one chunk job of a method reads (its registry entry's files, the common ones
+    and, for a refiner, the chunk it refines)."""
+    return methods.job_inputs(
+        wildcards.method,
+        DatasetPaths(wildcards.dataset),
+        CFG.params(wildcards.dataset),
+        wildcards.chunk,
+    )
 
 
 def localize_options(wildcards):
-    """What a localize_chunk job reads of the configuration: its method's parameters only."""
-    return {
-        "dataset": wildcards.dataset,
-        "method": wildcards.method,
-        "chunk": int(wildcards.chunk),
-        "chunks": CFG.params(wildcards.dataset)["localize"]["chunks"],
-        "seed": CFG.seed,
-        **localize_params(CFG.params(wildcards.dataset), wildcards.method),
-    }
+    """What a chunk job reads of the configuration: its method's slice only."""
+    params = CFG.params(wildcards.dataset)
+    return methods.job_options(
+        wildcards.method,
+        params,
+        dataset=wildcards.dataset,
+        seed=CFG.seed,
+        chunk=int(wildcards.chunk),
+        chunks=params["localize"]["chunks"],
+    )
 
 
 def paper_dataset(n):
@@ -320,10 +318,9 @@ def paper_table_input(wildcards):
 
 
 def dataset_methods(wildcards):
-    """The methods a dataset's tables, plots and figure show: all three, or the two
-    localizers where its config switches the refinement off (refine.enabled)."""
-    on = CFG.params(wildcards.dataset)["refine"]["enabled"]
-    return [m for m in METHODS if on or m != REFINED]
+    """The methods a dataset's tables, plots and figure show: every method it enables (the
+    refinement is left out where its config switches it off: refine.enabled)."""
+    return methods.enabled(CFG.params(wildcards.dataset))
 
 
 def method_poses(wildcards):
@@ -337,8 +334,8 @@ def figure_extra_inputs(wildcards):
     its third column (none when the refinement is switched off), and errors.csv for its
     captions where the dataset has ground truth."""
     out = errors_if_any(wildcards)
-    if REFINED in dataset_methods(wildcards):
-        out["refined"] = str(DatasetPaths(wildcards.dataset).poses(REFINED))
+    if methods.REFINED in dataset_methods(wildcards):
+        out["refined"] = str(DatasetPaths(wildcards.dataset).poses(methods.REFINED))
     return out
 
 
@@ -352,4 +349,4 @@ def figure_inliers(wildcards):
     """The Descriptor-Matcher's inlier matches, one file per chunk."""
     n = CFG.params(wildcards.dataset)["localize"]["chunks"]
     d = DatasetPaths(wildcards.dataset)
-    return [str(d.chunk_inliers("descriptor_matcher", k)) for k in range(n)]
+    return [str(d.chunk_inliers(methods.PAPER, k)) for k in range(n)]

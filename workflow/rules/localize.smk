@@ -41,27 +41,21 @@ rule localize_chunk:
 
 rule refine_chunk:
     input:
-        located="results/{dataset}/localize/descriptor_matcher/chunks/{chunk}.csv",
-        map="results/{dataset}/dense/map.ply",
-        map_report="results/{dataset}/dense/map.json",
-        cameras="results/{dataset}/dataset/cameras.csv",
-        meta="results/{dataset}/dataset/dataset.json",
-        images="results/{dataset}/dataset/images",
-        model=model_input,
+        unpack(localize_input),
     output:
-        chunk="results/{dataset}/localize/descriptor_matcher_refined/chunks/{chunk}.csv",
-        inliers="results/{dataset}/localize/descriptor_matcher_refined/chunks/{chunk}.inliers.npz",
+        chunk="results/{dataset}/localize/{method}/chunks/{chunk}.csv",
+        inliers="results/{dataset}/localize/{method}/chunks/{chunk}.inliers.npz",
     log:
-        "logs/refine/{dataset}_{chunk}.log",
+        "logs/refine/{dataset}_{method}_{chunk}.log",
     benchmark:
-        "benchmarks/refine_chunk/{dataset}_{chunk}.tsv"
+        "benchmarks/refine_chunk/{dataset}_{method}_{chunk}.tsv"
+    wildcard_constraints:
+        method="|".join(REFINERS),
     threads: threads_of("refine_chunk")
     resources:
         **resources_of("refine_chunk"),
     params:
-        options=step_options(
-            "refine", seed=True, extra=lambda wc: {"chunk": int(wc.chunk)}
-        ),
+        options=localize_options,
     script:
         "../scripts/refine_chunk.py"
 

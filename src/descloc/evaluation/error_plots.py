@@ -11,23 +11,14 @@ import numpy as np
 import pandas as pd
 
 from descloc.evaluation.metrics import position_error_column
+from descloc.localization import methods
 from descloc.localization.results import is_registered, read_local_poses
-from descloc.paths import METHOD_LABELS
 from descloc.utils.geometry import Pose
 from descloc.utils.io import atomic_path
 
-COLOURS = {
-    "descriptor_matcher": "tab:red",
-    "descriptor_matcher_refined": "tab:green",
-    "sfm_baseline": "tab:blue",
-}
-# the top view's estimate markers (shape, area): each smaller than the one drawn before it, all
-# smaller than the open ground-truth circle, so that estimates at one place stay visible
-MARKERS = {
-    "descriptor_matcher": ("s", 40),
-    "descriptor_matcher_refined": ("D", 20),
-    "sfm_baseline": ("X", 12),
-}
+# each method's colour and top-view marker are its registry entry's (methods.Style): the
+# shipped ones' markers each smaller than the one drawn before it, all smaller than the open
+# ground-truth circle, so that estimates at one place stay visible
 GT_SIZE = 110
 GT_LABEL = "ground truth (query)"
 TRAIN_LABEL = "train cameras"
@@ -74,9 +65,9 @@ def cumulative_errors_figure(errors: pd.DataFrame, *, unit: str):
         for ax, col in zip(axes, columns, strict=True):
             v = np.sort(reg[col].to_numpy(dtype=float))
             y = np.arange(1, v.size + 1) / max(n, 1)
-            label = f"{METHOD_LABELS.get(str(method), method)} ({len(reg)}/{n} registered)"
+            label = f"{methods.label(str(method))} ({len(reg)}/{n} registered)"
             ax.step(np.r_[0, v], np.r_[0, y], where="post", label=label,
-                    color=COLOURS.get(str(method)))  # fmt: skip
+                    color=methods.style(str(method)).colour)  # fmt: skip
     for ax, label in zip(axes, (f"position error ({unit})", "rotation error (deg)"), strict=True):
         ax.set_xscale("symlog", linthresh=1e-3 if "deg" not in label else 1e-2)
         ax.set_xlabel(label)
@@ -143,8 +134,8 @@ def _draw_estimates(
     from matplotlib.collections import LineCollection
 
     for k, (method, est) in enumerate(estimates.items()):
-        colour = COLOURS.get(method)
-        marker, size = MARKERS.get(method, ("o", 16))
+        look = methods.style(method)
+        colour, marker, size = look.colour, look.marker, look.size
         shown = [n for n in est if names is None or n in names]
         if gt is not None:
             pairs = [n for n in shown if n in gt]
@@ -156,7 +147,7 @@ def _draw_estimates(
             ax.add_collection(lines)
         c = _centres(est, shown, basis) - origin
         ax.scatter(c[:, 0], c[:, 1], s=size, color=colour, marker=marker, linewidths=0,
-                   zorder=4 + k, label=METHOD_LABELS.get(method, method))  # fmt: skip
+                   zorder=4 + k, label=methods.label(method))  # fmt: skip
 
 
 def _draw_ground_truth(
@@ -208,7 +199,7 @@ def top_view_figure(
     Drawn: the map points (grey, at most ``max_points`` of them, "map points (subsampled)"
     where that drops some), the ``train`` cameras (purple triangles) from ``train_poses``
     (default: ``gt``), each method's estimated centres of ``estimates`` (filled markers of the
-    method's colour and shape, labelled with :data:`descloc.paths.METHOD_LABELS`) and, where
+    method's colour and shape, labelled with its registry entry's label) and, where
     ``gt`` is given, the ground-truth query centres as open black circles drawn on top of
     everything, with a thin line of the method's colour from each ground truth to each
     estimate (the error in the top view). ``gt`` None (a dataset without ground truth): no
@@ -273,7 +264,7 @@ def top_view_figure(
         z.xaxis.set_major_locator(MaxNLocator(5))
         z.yaxis.set_major_locator(MaxNLocator(5))
         gap = [
-            f"{METHOD_LABELS.get(m, m)}: {_gap(gt[zoom], est[zoom], basis):.2g} {unit}"
+            f"{methods.label(m)}: {_gap(gt[zoom], est[zoom], basis):.2g} {unit}"
             for m, est in estimates.items()
             if zoom in est
         ]

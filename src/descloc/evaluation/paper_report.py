@@ -24,7 +24,7 @@ from descloc.evaluation.paper_numbers import (
     PAPER_TABLES,
     STAT_COLUMNS,
 )
-from descloc.paths import METHOD_LABELS, METHODS
+from descloc.localization import methods
 from descloc.utils.io import write_csv, write_text
 
 #: Display headers of STAT_COLUMNS.
@@ -32,6 +32,9 @@ STAT_HEADERS = ("Median", "P25", "P50", "P75", "P90", "P95")
 OURS_COLUMNS = ("method", "error", *STAT_COLUMNS, "registered", "queries", "unit")
 NOT_RUN = "not run"
 DASH = "\u2014"
+# the methods the paper's tables compare: the shipped ones, in their order (an installed one
+# has its own table.csv and table_all.csv, not a row here)
+SHIPPED = tuple(m.name for m in methods.BUILT_IN)
 
 
 # ---------------------------------------------------------------- reading our results
@@ -233,7 +236,7 @@ def paper_table_frame(dataset: str, ours: pd.DataFrame | None) -> pd.DataFrame:
                 **base,
                 "row": ROW_LABELS["paper"],
                 "source": "paper",
-                "method": "descriptor_matcher",
+                "method": methods.PAPER,
                 **paper_vals,
                 "registered": spec["registered"],
                 "queries": spec["queries"],
@@ -241,12 +244,9 @@ def paper_table_frame(dataset: str, ours: pd.DataFrame | None) -> pd.DataFrame:
                 "status": "all registered" if spec["all_registered"] else "",
             }
         )
-        mine: dict[str, dict[str, Any] | None] = {m: _our_row(ours, m, error) for m in METHODS}
-        for method, key in (
-            ("descriptor_matcher", "ours"),
-            ("descriptor_matcher_refined", "refined"),
-            ("sfm_baseline", "baseline"),
-        ):
+        mine: dict[str, dict[str, Any] | None] = {m: _our_row(ours, m, error) for m in SHIPPED}
+        for method, key in ((methods.PAPER, "ours"), (methods.REFINED, "refined"),
+                            (methods.BASELINE, "baseline")):  # fmt: skip
             r = mine[method]
             records.append(
                 {
@@ -262,7 +262,7 @@ def paper_table_frame(dataset: str, ours: pd.DataFrame | None) -> pd.DataFrame:
                     "status": _status(r),
                 }
             )
-        r = mine["descriptor_matcher"]
+        r = mine[methods.PAPER]
         diff = dict.fromkeys(STAT_COLUMNS, math.nan)
         if r is None:
             status = NOT_RUN
@@ -276,7 +276,7 @@ def paper_table_frame(dataset: str, ours: pd.DataFrame | None) -> pd.DataFrame:
                 **base,
                 "row": ROW_LABELS["difference"],
                 "source": "difference",
-                "method": "descriptor_matcher",
+                "method": methods.PAPER,
                 **diff,
                 "unit": paper_unit,
                 "status": status,
@@ -402,10 +402,8 @@ def table8_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
         records.append({**rec, "status": "as printed in the paper"})
     p = PAPER_TABLE8["paper"]
     records.append({**add(p["name"], "paper", p["type"], p["medians"]), "status": ""})
-    for method, label in (
-        ("descriptor_matcher", "Descriptor-Matcher (ours)"),
-        ("sfm_baseline", "SfM baseline (ours)"),
-    ):
+    for method in (methods.PAPER, methods.BASELINE):
+        label = f"{methods.label(method)} (ours)"
         medians: dict[str, tuple[float, float]] = {}
         missing, units = [], []
         for d in datasets:
@@ -419,7 +417,7 @@ def table8_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
                 units.append(f"{d} position in {pos['unit']}")
         notes = [f"{NOT_RUN}: {', '.join(missing)}"] if missing else []
         notes += units
-        kind = "2D to 3D descriptor matching" if method == "descriptor_matcher" else "SfM-based"
+        kind = methods.get(method).kind
         records.append({**add(label, "ours", kind, medians), "status": "; ".join(notes) or "ok"})
     columns = ["method", "source", "type"]
     for d in datasets:
@@ -484,7 +482,7 @@ def offline_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
     """Per offline dataset and method: position and angle median and P90, registered/queries."""
     records = []
     for d in OFFLINE_DATASETS:
-        for method in METHODS:
+        for method in SHIPPED:
             pos = _our_row(ours.get(d), method, "position")
             ang = _our_row(ours.get(d), method, "angle")
             rec: dict[str, Any] = {"dataset": d, "method": method}
@@ -541,7 +539,7 @@ def write_offline_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list
         rows.append(
             [
                 rec["dataset"],
-                METHOD_LABELS[rec["method"]],
+                methods.label(rec["method"]),
                 _fmt(rec["position_median"]),
                 _fmt(rec["position_p90"]),
                 rec["position_unit"] if isinstance(rec["position_unit"], str) else DASH,
@@ -566,5 +564,5 @@ def write_offline_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list
         header,
         rows,
         align="ll" + "rrlrrl" + "l",
-        rule_after=tuple(range(len(METHODS) - 1, len(rows), len(METHODS))),
+        rule_after=tuple(range(len(SHIPPED) - 1, len(rows), len(SHIPPED))),
     )

@@ -28,9 +28,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from descloc.datasets.base import Camera
-from descloc.evaluation.error_plots import COLOURS
 from descloc.evaluation.metrics import pose_errors
-from descloc.paths import METHOD_LABELS
+from descloc.localization import methods
 from descloc.pointcloud.filters import median_spacing
 from descloc.utils.frame import as_float32_local
 from descloc.utils.geometry import Pose
@@ -47,7 +46,7 @@ AnyCamera = Camera | Any  # a descloc Camera or a pycolmap.Camera
 
 TRAIN = "train cameras"
 GROUND_TRUTH = "ground truth"
-GROUP_COLOURS = {TRAIN: "#7f7f7f", GROUND_TRUTH: "#000000"}  # methods: error_plots.COLOURS
+GROUP_COLOURS = {TRAIN: "#7f7f7f", GROUND_TRUTH: "#000000"}  # methods: their Style
 MAX_POINTS = 100_000  # the map's points drawn at most (a seeded random subset)
 FRUSTUM_FRACTION = 0.6  # a frustum's depth as a share of the median train camera spacing
 # a polyline through the 8 edges of the pyramid of frustum_corners (apex 0, corners 1-4),
@@ -185,7 +184,7 @@ def _frusta_trace(
         y=xyz[:, 1],
         z=xyz[:, 2],
         mode="lines",
-        name=METHOD_LABELS.get(group, group),  # the legend's words; meta keeps the key
+        name=methods.label(group),  # the legend's words; meta keeps the key
         legendgroup=group,
         line={"color": GROUP_COLOURS.get(group) or _method_colour(group), "width": width},
         text=text,
@@ -198,7 +197,7 @@ def _frusta_trace(
 def _method_colour(method: str) -> str:
     from matplotlib.colors import to_hex
 
-    return to_hex(COLOURS.get(method, "tab:purple"))
+    return to_hex(methods.style(method).colour)
 
 
 def _map_trace(points: np.ndarray, colors: np.ndarray | None, index: np.ndarray) -> go.Scatter3d:

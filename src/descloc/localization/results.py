@@ -28,6 +28,8 @@ POSE_COLUMNS = ["image", "registered", "qw", "qx", "qy", "qz", "tx", "ty", "tz",
 CENTRE_COLUMNS = ["cx", "cy", "cz"]  # the camera centre, in poses.csv (the user's frame)
 # poses.csv's columns: a chunk's, with the camera centre after the translation
 OUTPUT_COLUMNS = [*POSE_COLUMNS[:9], *CENTRE_COLUMNS, *POSE_COLUMNS[9:]]
+# what a refiner reads of the chunk it refines: the poses and the time they took
+LOCATED_COLUMNS = [*POSE_COLUMNS[:9], "seconds"]
 USER_FLOAT_FORMAT = "%.15g"  # coordinates of the user's frame (10^7 m to 1e-8 m)
 
 

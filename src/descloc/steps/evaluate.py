@@ -20,13 +20,14 @@ from descloc.datasets.base import (
 )
 from descloc.errors import InputError
 from descloc.evaluation.metrics import localization_errors, percentile_table, rounded_table
+from descloc.localization import methods
 from descloc.localization.results import read_local_poses
 from descloc.utils.frame import offset_of
 from descloc.utils.io import write_csv
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
-MAIN_METHOD = "descriptor_matcher"  # table.csv: the paper's method
+MAIN_METHOD = methods.PAPER  # table.csv: the paper's method
 
 
 def main(

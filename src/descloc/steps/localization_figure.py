@@ -20,15 +20,15 @@ from descloc.errors import InputError
 from descloc.evaluation.error_plots import registered_poses
 from descloc.evaluation.metrics import position_error_column
 from descloc.evaluation.query_figure import localization_figure, render_points
+from descloc.localization import methods
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import is_registered, read_inliers
-from descloc.paths import REFINED
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.frame import offset_of
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
-METHOD = "descriptor_matcher"  # the figure shows the paper's method
+METHOD = methods.PAPER  # the figure shows the paper's method, and its refinement
 
 
 def _error_text(error: tuple[float, float] | None, unit: str) -> str:
@@ -104,7 +104,7 @@ def main(
                         cloud.points, colors, better[name], camera
                     )
                     item["caption_refined"] = "... from the refined pose" + _error_text(
-                        errs.get((REFINED, name)), unit
+                        errs.get((methods.REFINED, name)), unit
                     )
                 else:
                     item["render_refined"] = np.full_like(item["render"], 255)

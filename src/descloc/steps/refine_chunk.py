@@ -1,8 +1,9 @@
-"""Rule ``refine_chunk``: one chunk of the Descriptor-Matcher's poses refined against the
-coloured dense map by rendering and matching (:mod:`descloc.localization.render_match`), and
-verified: a pose the map's render does not support is reported unregistered, with the reason.
-The forest is not run again; a query's ``seconds`` is the Descriptor-Matcher's plus the
-refinement's."""
+"""Rule ``refine_chunk``: one chunk of another method's poses refined by a refiner of the
+method registry (:mod:`descloc.localization.methods`): the shipped one refines the
+Descriptor-Matcher's against the coloured dense map by rendering and matching
+(:mod:`descloc.localization.render_match`), and verifies them: a pose the map's render does
+not support is reported unregistered, with the reason. The localizer is not run again; a
+query's ``seconds`` is the localizer's plus the refinement's."""
 
 from __future__ import annotations
 
@@ -12,13 +13,18 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import cv2
 import pycolmap
 
 from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.localization import methods
 from descloc.localization.localizers import query_camera
-from descloc.localization.render_match import load_render_matcher, refine_located, refine_options
-from descloc.localization.results import QueryResult, read_poses, write_inliers, write_results
+from descloc.localization.results import (
+    LOCATED_COLUMNS,
+    QueryResult,
+    read_poses,
+    write_inliers,
+    write_results,
+)
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -29,8 +35,7 @@ def main(
     options: Mapping[str, Any],
     *,
     located: PathLike,
-    map: PathLike,  # noqa: A002  (the rule's input name)
-    map_report: PathLike,
+    split: PathLike,
     cameras: PathLike,
     meta: PathLike,
     images: PathLike,
@@ -39,23 +44,26 @@ def main(
     inliers: PathLike,
     threads: int = 1,
     log: PathLike | None = None,
+    **files: PathLike,
 ) -> list[QueryResult]:
-    """Refine every registered pose of ``located`` (a Descriptor-Matcher chunk) against
-    ``map`` (its spacing from ``map_report``); a query the Descriptor-Matcher did not
-    register stays unregistered with its reason. Intrinsics come from ``cameras`` where
-    ``meta`` says the dataset has them, else from the SfM ``model``. Writes ``chunk`` (same
-    columns as a localize chunk: poses, timings, reasons) and ``inliers`` (the refined
-    inlier matches). Options: ``dataset``, ``chunk``, ``seed``, ``refine`` (the section)."""
+    """Refine every registered pose of ``located`` (a chunk of the method that
+    ``options["method"]`` refines) with the refiner built from its own ``files`` (its
+    registry entry's: the shipped refiner's ``map`` and ``map_report``); a query the first
+    method did not register stays unregistered with its reason. Intrinsics come from
+    ``cameras`` where ``meta`` says the dataset has them, else from the SfM ``model``.
+    Writes ``chunk`` (same columns as a localize chunk: poses, timings, reasons) and
+    ``inliers`` (the refined inlier matches). Options:
+    :func:`~descloc.localization.methods.job_options` with ``chunk``."""
+    method = methods.get(options["method"])
+    if method.localizes:
+        raise ValueError(f"{method.name} refines no method: rule localize_chunk runs it")
     with job_logging(log, step=f"refine {options['chunk']}", dataset=options["dataset"]):
-        settings = refine_options(options["refine"], seed=int(options["seed"]))
-        cv2.setNumThreads(max(int(threads), 1))
-        rows = read_poses(Path(located), columns=["image", "registered", "qw", "qx", "qy",
-                                                  "qz", "tx", "ty", "tz", "seconds"])  # fmt: skip
-        matcher = load_render_matcher(map, map_report, settings)
+        rows = read_poses(Path(located), columns=LOCATED_COLUMNS)
+        common = {"split": split, "cameras": cameras, "meta": meta, "images": images}
+        refine = method.build({**common, "model": model, **files}, options, threads)
         known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
         sfm = pycolmap.Reconstruction(str(model)) if known is None else None
-        results = refine_located(
-            matcher,
+        results = refine(
             rows,
             image_of=lambda name: Path(images) / name,
             camera_of=lambda name: query_camera(name, known, sfm),

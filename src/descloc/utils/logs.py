@@ -54,6 +54,28 @@ def _stderr_to(path: Path) -> Iterator[TextIO]:
 
 
 @contextlib.contextmanager
+def libraries_to(path: str | os.PathLike[str]) -> Iterator[TextIO]:
+    """Outside a workflow job (the command line): what C++ libraries print on standard error
+    (COLMAP's glog lines) goes to ``path`` (appended), while Python's own messages (the
+    logging handlers on ``sys.stderr``) stay on the console; yields a stream to the console.
+    """
+    root = logging.getLogger()
+    ours = [h for h in root.handlers
+            if isinstance(h, logging.StreamHandler) and h.stream is sys.stderr]  # fmt: skip
+    saved = sys.stderr
+    with _stderr_to(Path(path)) as console:
+        for h in ours:
+            h.setStream(console)
+        sys.stderr = console
+        try:
+            yield console
+        finally:
+            sys.stderr = saved
+            for h in ours:
+                h.setStream(saved)
+
+
+@contextlib.contextmanager
 def step_logging(
     log_path: str | os.PathLike[str] | None, *, step: str, dataset: str
 ) -> Iterator[logging.Logger]:
