@@ -36,7 +36,7 @@ import pandas as pd
 import yaml
 from _outputs import load_outputs
 
-from descloc.datasets.base import read_gt_poses
+from descloc.data import read_gt_poses
 from descloc.evaluation.metrics import localization_errors, position_error_column
 from descloc.localization import methods
 from descloc.localization.localizers import (

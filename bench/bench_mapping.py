@@ -32,7 +32,7 @@ from pathlib import Path
 
 import pycolmap
 
-from descloc.datasets.base import read_gt_poses, read_split
+from descloc.data import read_gt_poses, read_split
 from descloc.sfm.align import AlignOptions, align_to_ground_truth
 from descloc.sfm.controller import COLMAP_DIRECT_SOLVER_MAX_IMAGES
 from descloc.sfm.incremental import SparseOptions, incremental_mapping_options, map_sparse

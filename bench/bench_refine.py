@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from descloc.datasets import base as dataset
+from descloc import data as dataset
 from descloc.evaluation.error_plots import registered_poses
 from descloc.localization import methods
 from descloc.localization.localizers import query_camera

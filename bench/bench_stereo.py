@@ -36,7 +36,8 @@ os.environ.setdefault("TQDM_DISABLE", "1")  # before tqdm is imported: no per-im
 
 import pycolmap  # noqa: E402
 
-from descloc.mvs.cpu_stereo import CpuStereoOptions, run_cpu_stereo  # noqa: E402
+from descloc.mvs.cpu_stereo import run_cpu_stereo  # noqa: E402
+from descloc.mvs.options import CpuStereoOptions  # noqa: E402
 from descloc.synthetic.scene import SceneOptions, generate_scene  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test scenes

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from descloc.datasets.base import images_in, read_gt_poses, read_meta, read_split, units_of
+from descloc.data import images_in, read_gt_poses, read_meta, read_split, units_of
 from descloc.evaluation.metrics import localization_errors, position_error_column
 from descloc.localization import methods
 from descloc.paths import DatasetPaths

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from descloc.datasets.base import read_cameras, read_gt_poses
+from descloc.data import read_cameras, read_gt_poses
 from descloc.keypoints3d.features import read_features3d
 from descloc.matching.zeta_pairs import read_pairs
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.pointcloud.formats import read_point_cloud
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test scenes

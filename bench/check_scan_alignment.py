@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 import pycolmap
 
-from descloc.datasets.base import images_in, read_gt_poses, read_meta, read_split
+from descloc.data import images_in, read_gt_poses, read_meta, read_split
 from descloc.localization.results import is_registered
 from descloc.paths import DatasetPaths
 from descloc.utils.frame import offset_of

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 from _outputs import REPO, load_outputs
 
-from descloc.datasets.base import read_gt_poses
+from descloc.data import read_gt_poses
 from descloc.evaluation.metrics import localization_errors, position_error_column
 from descloc.localization import methods
 from descloc.localization.localizers import DescriptorMatcherLocalizer, localize_queries

@@ -20,7 +20,7 @@ import yaml
 
 from descloc import cli_localize
 from descloc.config import load_config
-from descloc.datasets.base import units_of
+from descloc.data import units_of
 from descloc.errors import InputError
 from descloc.evaluation.metrics import TABLE_COLUMNS, round_significant
 from descloc.paths import DatasetPaths

@@ -228,7 +228,7 @@ def _dataset_camera(
         cam = query_camera(name, known, model() if known is None else None)
     except InputError:
         return None
-    from descloc.datasets.base import Camera
+    from descloc.data import Camera
 
     camera = Camera(
         model=cam.model.name,
@@ -255,7 +255,7 @@ def resolve_intrinsics(
     length is estimated from. An unreadable photo, or an impossible camera without
     ``focal_factor`` or ``estimate_focal`` to stand in, is an InputError naming it.
     ``sizes``: the photos' sizes where already read."""
-    from descloc.datasets.base import has_file, read_cameras, read_meta
+    from descloc.data import has_file, read_cameras, read_meta
 
     known: Any = None
     if d.meta.is_file() and has_file(read_meta(d.meta), "cameras"):
@@ -569,7 +569,7 @@ def run(args: argparse.Namespace) -> int:
             r = QueryResult(p.name, False, reason=p.intrinsics.source)
             print(_line(r), flush=True)
             results.append(r)
-    from descloc.datasets.base import read_meta
+    from descloc.data import read_meta
     from descloc.utils.frame import offset_of
 
     write_outputs(out, results, photos, offset_of(read_meta(d.meta)))

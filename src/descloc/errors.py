@@ -17,4 +17,8 @@ class MissingInputError(InputError, FileNotFoundError):
     """A file or folder a step needs does not exist (the message names the path)."""
 
 
-__all__ = ["InputError", "MissingInputError"]
+class DownloadError(InputError, RuntimeError):
+    """A download, checksum or extraction step failed."""
+
+
+__all__ = ["DownloadError", "InputError", "MissingInputError"]

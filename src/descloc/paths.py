@@ -41,7 +41,7 @@ class DatasetPaths:
     resources = _File(root="resources")
     # download and extract
     extracted = _File("extracted", root="resources")
-    # synthesize_scene and ingest (the normalised layout, see descloc.datasets.base)
+    # synthesize_scene and ingest (the normalised layout, see descloc.data)
     scene = _File("scene")
     dataset_dir = _File("dataset")
     split = _File("dataset", "split.csv")

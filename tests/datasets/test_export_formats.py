@@ -21,22 +21,22 @@ from fixtures.format_fixtures import look_at
 from fixtures.options import split_config
 from PIL import Image
 
-from descloc.datasets import get_reader
-from descloc.datasets.base import (
+from descloc.data import (
     Camera,
     DatasetRecords,
     ImageRecord,
     read_cameras,
     read_gt_poses,
     read_split,
-    write_normalized,
 )
+from descloc.datasets import get_reader
 from descloc.datasets.export_formats import (
     DEFAULT_ROOTS,
     export_dataset,
     general_params,
     main,
 )
+from descloc.datasets.normalized import write_normalized
 from descloc.datasets.split import assign_split
 from descloc.errors import InputError
 from descloc.steps import extract, ingest

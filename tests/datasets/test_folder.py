@@ -14,6 +14,7 @@ from PIL import Image
 
 from descloc.datasets import folder, photos
 from descloc.errors import InputError, MissingInputError
+from descloc.utils import images
 
 
 def _jpeg_bytes(size: tuple[int, int] = (64, 48)) -> bytes:
@@ -44,11 +45,11 @@ def test_a_truncated_photo_is_named(tmp_path: Path, cut: str, reader) -> None:
 
 def test_a_decompression_bomb_is_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = _write(tmp_path / "big.jpg", _jpeg_bytes((64, 48)))  # 3072 pixels
-    assert folder.decode_image(path) == (64, 48)
+    assert images.decode_image(path) == (64, 48)
     for limit in (2000, 1000):  # PIL warns over the limit and refuses over twice the limit
-        monkeypatch.setattr(folder, "MAX_PHOTO_PIXELS", limit)
+        monkeypatch.setattr(images, "MAX_PHOTO_PIXELS", limit)
         with pytest.raises(InputError, match=rf"^{path}: not an image .*3072 pixels"):
-            folder.decode_image(path)
+            images.decode_image(path)
 
 
 @pytest.mark.parametrize("name", ["a\nb.jpg", "tab\there.jpg", "bell\x07.png"])

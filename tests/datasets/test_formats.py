@@ -26,6 +26,7 @@ from fixtures.format_fixtures import (
     write_synthetic,
 )
 
+from descloc.data import Camera
 from descloc.datasets import (
     FORMATS,
     bundler,
@@ -38,7 +39,6 @@ from descloc.datasets import (
 )
 from descloc.datasets import strecha as strecha_mod
 from descloc.datasets import synthetic_scene as synthetic_mod
-from descloc.datasets.base import Camera
 from descloc.errors import InputError
 from descloc.utils.geometry import Pose
 

@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 import pytest
 
+from descloc.data import DatasetRecords, ImageRecord
 from descloc.datasets import middlebury, strecha
-from descloc.datasets.base import DatasetRecords, ImageRecord
 from descloc.utils.geometry import Pose, project
 
 REPO = Path(__file__).resolve().parents[2]

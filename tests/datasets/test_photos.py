@@ -9,9 +9,10 @@ import pandas as pd
 import pytest
 from PIL import Image
 
+from descloc.data import Camera, DatasetRecords, ImageRecord
 from descloc.datasets import photos
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, write_normalized
 from descloc.datasets.export_photos import export_photos, focal_exif, insert_exif
+from descloc.datasets.normalized import write_normalized
 from descloc.errors import InputError, MissingInputError
 from descloc.localization.intrinsics import exif_camera
 from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_point_cloud
@@ -218,7 +219,7 @@ def test_a_scan_in_survey_coordinates_is_kept_to_the_millimetre(tmp_path, suffix
     order = np.lexsort(pts.T)
     got = back[np.lexsort((back + offset).T)] + offset
     np.testing.assert_allclose(got, pts[order], rtol=0, atol=1e-3)
-    from descloc.datasets.base import read_gt_poses
+    from descloc.data import read_gt_poses
 
     gt = read_gt_poses(out / "gt_poses.csv")["queries/q.jpg"]
     np.testing.assert_allclose(gt.center + offset, centre, rtol=0, atol=1e-6)

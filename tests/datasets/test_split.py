@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.datasets.base import ImageRecord
+from descloc.data import ImageRecord
 from descloc.datasets.split import SplitOptions, assign_split
 from descloc.utils.geometry import Pose
 

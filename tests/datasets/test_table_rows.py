@@ -1,5 +1,5 @@
 """The normalised tables and the photos format's cameras.csv / ground_truth.csv (read by
-:func:`descloc.datasets.base.read_cameras` and :func:`~descloc.datasets.base.read_gt_poses`):
+:func:`descloc.data.read_cameras` and :func:`~descloc.data.read_gt_poses`):
 an image given twice is refused naming both lines, not read as the last one."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from descloc.datasets.base import read_cameras, read_gt_poses
+from descloc.data import read_cameras, read_gt_poses
 from descloc.errors import InputError
 
 CAMERAS = "image,model,width,height,params\n"

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fixtures.view_scene import CAMERA, view_scene, write_scene_files
 
-from descloc.datasets.base import Camera
+from descloc.data import Camera
 from descloc.evaluation import scene_view
 from descloc.evaluation.scene_view import (
     FRUSTUM_PATH,

@@ -117,7 +117,7 @@ def test_the_view_of_a_run_draws_its_cameras(dataset: str, tmp_path: Path) -> No
     estimates drawn in a WebGL scene."""
     import pandas as pd
 
-    from descloc.datasets.base import images_in, read_split
+    from descloc.data import images_in, read_split
     from descloc.localization.results import is_registered
 
     page = RESULTS / dataset / "plots" / "view.html"

@@ -126,7 +126,7 @@ def test_default_camera() -> None:
     ],
 )
 def test_check_camera_refuses_cameras_that_cannot_be(camera: tuple, match: str) -> None:
-    from descloc.datasets.base import Camera
+    from descloc.data import Camera
     from descloc.localization.intrinsics import check_camera
 
     model, w, h, params = camera
@@ -135,7 +135,7 @@ def test_check_camera_refuses_cameras_that_cannot_be(camera: tuple, match: str) 
 
 
 def test_check_camera_bounds_are_settings() -> None:
-    from descloc.datasets.base import Camera
+    from descloc.data import Camera
     from descloc.localization.intrinsics import FovBounds, check_camera
 
     cam = Camera(model="SIMPLE_PINHOLE", width=640, height=480, params=(525.0, 320.0, 240.0))

@@ -12,7 +12,7 @@ import pytest
 from scipy import sparse
 from scipy.spatial.transform import Rotation
 
-from descloc.datasets.base import Camera
+from descloc.data import Camera
 from descloc.errors import InputError
 from descloc.localization.localizers import (
     DescriptorMatcherLocalizer,

@@ -124,8 +124,8 @@ def test_refinement_on_the_synthetic_scene(scan_scene) -> None:
     5 degrees off is rejected by the verification, with the reason; the true pose passes."""
     from scipy.spatial.transform import Rotation
 
+    from descloc.data import records_in
     from descloc.datasets import get_reader
-    from descloc.datasets.base import records_in
     from descloc.localization.render_match import RenderMatcher, RenderMatchOptions, read_grey
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud

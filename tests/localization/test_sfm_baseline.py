@@ -12,7 +12,7 @@ import pycolmap
 import pytest
 from fixtures.mvs_scene import add_tracks
 
-from descloc.datasets.base import Camera, images_in
+from descloc.data import Camera, images_in
 from descloc.localization.sfm_baseline import (
     BaselineIndex,
     BaselineOptions,
@@ -314,7 +314,7 @@ def test_herzjesu25_queries() -> None:
     """Local check (CI has no results/): the 5 herzjesu25 queries from their database SIFT."""
     if not (HERZJESU / "sparse" / "model").is_dir():
         pytest.skip(f"no sparse model at {HERZJESU / 'sparse' / 'model'} (run the sparse stage)")
-    from descloc.datasets.base import read_cameras, read_gt_poses, read_split
+    from descloc.data import read_cameras, read_gt_poses, read_split
     from descloc.sfm.sift import read_database_features
 
     dataset = HERZJESU / "dataset"

@@ -11,7 +11,7 @@ import pycolmap
 import pytest
 from fixtures.options import step_options
 
-from descloc.datasets.base import images_in, read_cameras, read_gt_poses, read_split
+from descloc.data import images_in, read_cameras, read_gt_poses, read_split
 from descloc.keypoints3d.features import (
     Features3DOptions,
     compute_features3d,
@@ -181,7 +181,7 @@ def test_chain_localizes_queries_of_the_reduced_scene(
         localize_queries,
     )
     from descloc.localization.sfm_baseline import BaselineIndex, BaselineOptions
-    from descloc.sfm.incremental import SparseOptions
+    from descloc.sfm.sift import SiftOptions
 
     train_pairs.main(
         step_options(pairs=ABSOLUTE),
@@ -210,7 +210,7 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     # fresh SfM run registered 1 of 4 (inlier ratios 0.028, 0.029 < 0.03), at 800k 4 of 4;
     # that measurement was with every query feature and the whole forest on every pair
     options = LocalizeOptions(
-        sift=SparseOptions(max_num_features=4096),
+        sift=SiftOptions(max_num_features=4096),
         pair_budget=800_000,
         max_query_features=None,
         prefilter_trees=None,

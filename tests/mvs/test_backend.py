@@ -8,7 +8,7 @@ import pycolmap
 import pytest
 
 from descloc.mvs.backend import run_stereo
-from descloc.mvs.cpu_stereo import CpuStereoOptions
+from descloc.mvs.options import CpuStereoOptions
 
 
 def test_run_stereo_backends(tmp_path: Path) -> None:

@@ -41,7 +41,7 @@ class NearestTrainCamera:
 def build(files, options, threads: int) -> Localizing:
     import pycolmap
 
-    from descloc.datasets.base import images_in, read_split
+    from descloc.data import images_in, read_split
     from descloc.localization.localizers import baseline_localize_options
     from descloc.sfm.sift import read_database_features
 

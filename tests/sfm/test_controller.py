@@ -12,7 +12,7 @@ import pycolmap
 import pytest
 from fixtures.options import step_options
 
-from descloc.datasets.base import read_gt_poses, read_split
+from descloc.data import read_gt_poses, read_split
 from descloc.sfm.align import AlignOptions, align_to_ground_truth
 from descloc.sfm.controller import (
     COLMAP_DIRECT_SOLVER_MAX_IMAGES,

@@ -12,7 +12,7 @@ import pytest
 from fixtures.dataset_files import dataset_inputs, sparse_outputs
 from fixtures.options import step_options
 
-from descloc.datasets.base import read_gt_poses
+from descloc.data import read_gt_poses
 from descloc.sfm.incremental import incremental_mapping_options
 from descloc.steps import sparse
 

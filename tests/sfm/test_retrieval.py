@@ -11,7 +11,7 @@ import pytest
 from fixtures.dataset_files import dataset_inputs, sparse_outputs
 from fixtures.options import step_options
 
-from descloc.datasets.base import read_gt_poses
+from descloc.data import read_gt_poses
 from descloc.sfm.incremental import SparseOptions, imported_pairs
 from descloc.sfm.retrieval import retrieval_pairs, sequential_pairs, write_pairs
 from descloc.steps import sparse

@@ -8,11 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.sfm.incremental import SparseOptions
-from descloc.sfm.sift import Features2D, SiftExtractor
+from descloc.sfm.sift import Features2D, SiftExtractor, SiftOptions
 
 
-def _extract(image_dir: Path, names: list[str], options: SparseOptions) -> dict[str, Features2D]:
+def _extract(image_dir: Path, names: list[str], options: SiftOptions) -> dict[str, Features2D]:
     """What a query's localization does: read, then extract, with the sparse stage's settings."""
     extractor = SiftExtractor(options)
     return {n: extractor.extract(extractor.read(image_dir / n)) for n in names}
@@ -21,8 +20,7 @@ def _extract(image_dir: Path, names: list[str], options: SparseOptions) -> dict[
 def test_query_sift_equals_the_sparse_stage_features(
     small_synthetic: Path, small_sparse: Path
 ) -> None:
-    from descloc.datasets.base import images_in, read_split
-    from descloc.sfm.incremental import SparseOptions
+    from descloc.data import images_in, read_split
     from descloc.sfm.sift import read_database_features
 
     split = read_split(small_synthetic / "split.csv")
@@ -36,12 +34,12 @@ def test_query_sift_equals_the_sparse_stage_features(
     stored = read_database_features(small_sparse / "database.db", names)
     # reading must not write: a touched database.db would re-run every later step
     assert hashlib.sha256((small_sparse / "database.db").read_bytes()).hexdigest() == before
-    fresh = _extract(small_synthetic / "images", names, SparseOptions(max_num_features=4096))
+    fresh = _extract(small_synthetic / "images", names, SiftOptions(max_num_features=4096))
     for name in names:
         assert len(fresh[name]) == len(stored[name]) > 500
         np.testing.assert_array_equal(fresh[name].points2D, stored[name].points2D)
         np.testing.assert_array_equal(fresh[name].descriptors, stored[name].descriptors)
-    other = _extract(small_synthetic / "images", names[:1], SparseOptions(max_num_features=1024))
+    other = _extract(small_synthetic / "images", names[:1], SiftOptions(max_num_features=1024))
     assert len(other[names[0]]) < len(stored[names[0]])  # the setting matters: same one needed
 
 
@@ -52,13 +50,12 @@ def test_query_sift_equals_colmaps_extraction_when_downscaled(
     SIFT, keypoints scaled back, database) with a max_image_size below the image size."""
     import pycolmap
 
-    from descloc.datasets.base import read_split
-    from descloc.sfm.incremental import SparseOptions, sift_extraction_options
-    from descloc.sfm.sift import SiftExtractor, read_database_features
+    from descloc.data import read_split
+    from descloc.sfm.sift import SiftExtractor, read_database_features, sift_extraction_options
 
     split = read_split(small_synthetic / "split.csv")
     names = split.image.iloc[:2].tolist()
-    opts = SparseOptions(max_image_size=400, max_num_features=2048)
+    opts = SiftOptions(max_image_size=400, max_num_features=2048)
     pycolmap.extract_features(
         tmp_path / "db.db",
         small_synthetic / "images",
@@ -87,11 +84,11 @@ def test_a_later_first_octave_drops_only_the_finest_octaves(small_synthetic: Pat
     the sparse stage's pyramid from 0 up: no feature of the doubled image's scales (below
     1.6 px), the same coarsest octave (no larger features than the sparse stage's), and the
     features of the scales both have at the same places."""
-    from descloc.datasets.base import images_in, read_split
+    from descloc.data import images_in, read_split
 
     name = images_in(read_split(small_synthetic / "split.csv"), "query")[0]
-    full = _extract(small_synthetic / "images", [name], SparseOptions())[name]
-    later = _extract(small_synthetic / "images", [name], SparseOptions(first_octave=0))[name]
+    full = _extract(small_synthetic / "images", [name], SiftOptions())[name]
+    later = _extract(small_synthetic / "images", [name], SiftOptions(first_octave=0))[name]
     assert 100 < len(later) < 0.5 * len(full)
     assert later.scales.min() >= 1.6 - 1e-3 > np.quantile(full.scales, 0.5)
     assert later.scales.max() <= full.scales.max() * 1.05  # no octave beyond the sparse's
@@ -104,4 +101,4 @@ def test_a_later_first_octave_drops_only_the_finest_octaves(small_synthetic: Pat
     assert found.mean() > 0.9, found.mean()
     for bad in (-2, 3):
         with pytest.raises(ValueError, match="first_octave"):
-            SiftExtractor(SparseOptions(first_octave=bad))
+            SiftExtractor(SiftOptions(first_octave=bad))

@@ -12,7 +12,7 @@ import pytest
 from fixtures.dataset_files import normalized_outputs
 from fixtures.options import split_config
 
-from descloc.datasets.base import images_in, read_cameras, read_gt_poses, read_split
+from descloc.data import images_in, read_cameras, read_gt_poses, read_split
 from descloc.steps import ingest
 from descloc.utils.geometry import project
 

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
+from descloc.localization import methods
 from descloc.localization.results import QueryResult, read_inliers, write_results
 from descloc.utils.geometry import Pose
 
@@ -21,8 +22,8 @@ from descloc.utils.geometry import Pose
 def test_refine_chunk_refines_rejects_and_passes_failures_on(
     scan_scene: Path, tmp_path: Path
 ) -> None:
+    from descloc.data import records_in
     from descloc.datasets import get_reader
-    from descloc.datasets.base import records_in
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud
     from descloc.steps import refine_chunk
@@ -61,8 +62,15 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
         ],
     )
     results = refine_chunk.main(
-        {"dataset": "x", "chunk": 0, "seed": 0, "refine": {"max_rounds": 3}},
+        {
+            "dataset": "x",
+            "method": methods.REFINED,
+            "chunk": 0,
+            "seed": 0,
+            "refine": {"max_rounds": 3},
+        },
         located=tmp_path / "dm.csv",
+        split=tmp_path / "split.csv",  # not read: the chunk's queries are located's
         map=root / "scanner.ply",
         map_report=tmp_path / "map.json",
         cameras=tmp_path / "cameras.csv",
@@ -108,8 +116,8 @@ def test_a_map_without_colours_is_one_clear_error(tmp_path: Path) -> None:
     write_results(tmp_path / "dm.csv", [QueryResult("q.png", False, reason="x")])
     with pytest.raises(InputError, match=r"map\.ply: the map has no colours.*enabled: false"):
         refine_chunk.main(
-            {"dataset": "x", "chunk": 0, "seed": 0, "refine": {}},
-            located=tmp_path / "dm.csv", map=tmp_path / "map.ply",
+            {"dataset": "x", "method": methods.REFINED, "chunk": 0, "seed": 0, "refine": {}},
+            located=tmp_path / "dm.csv", split=tmp_path / "none.csv", map=tmp_path / "map.ply",
             map_report=tmp_path / "none.json", cameras=tmp_path / "none.csv",
             meta=tmp_path / "none.json", images=tmp_path, model=tmp_path,
             chunk=tmp_path / "chunk.csv", inliers=tmp_path / "chunk.npz",

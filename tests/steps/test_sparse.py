@@ -14,7 +14,7 @@ import pytest
 from fixtures.dataset_files import dataset_inputs, set_files, sparse_outputs
 from fixtures.options import step_options
 
-from descloc.datasets.base import read_gt_poses
+from descloc.data import read_gt_poses
 from descloc.steps import sparse
 
 pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fixtures.mvs_scene import cloud_metrics, mesh_distances, visible_scanner_mask
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.mvs.dense import DenseOptions, reconstruct_dense
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.pointcloud.map_cloud import MapOptions, build_map

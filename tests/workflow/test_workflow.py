@@ -22,7 +22,7 @@ from fixtures.workflow_helpers import (
     write_user_config,
 )
 
-from descloc.datasets.base import images_in
+from descloc.data import images_in
 from descloc.scheduling import planned_jobs
 
 pytestmark = pytest.mark.slow  # runs the workflow, a reconstruction or a rendering

@@ -11,7 +11,8 @@ import importlib
 from collections.abc import Callable
 from pathlib import Path
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, write_normalized
+from descloc.data import Camera, DatasetRecords, ImageRecord
+from descloc.datasets.normalized import write_normalized
 
 Reader = Callable[[Path], DatasetRecords]
 

@@ -9,7 +9,7 @@ inside (by their suffix) are extracted next to themselves, recursively. An archi
 sniffed from its content, not from its name. :func:`archive_problem` says what is wrong with a
 file that should be a complete zip or tar (gz/bz2/xz); :func:`descloc.datasets.fetch.download`
 checks downloads without a SHA-256 with it. Errors are
-:class:`~descloc.datasets.fetch.DownloadError` (one error type for getting a dataset onto disk).
+:class:`~descloc.errors.DownloadError` (one error type for getting a dataset onto disk).
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.fetch import TEMP_PART, DownloadError, remove_leftovers
+from descloc.errors import DownloadError
+from descloc.utils.io import TEMP_PART, remove_leftovers
 
 logger = logging.getLogger(__name__)
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pycolmap
 
-from descloc.datasets.base import CAMERA_MODELS, Camera, DatasetRecords, ImageRecord
+from descloc.data import CAMERA_MODELS, Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import list_images, require_dir, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose

@@ -102,8 +102,7 @@ from typing import BinaryIO
 import numpy as np
 import pandas as pd
 
-from descloc.datasets import bundler, cambridge, sevenscenes
-from descloc.datasets.base import (
+from descloc.data import (
     LAYOUT,
     Camera,
     Split,
@@ -113,6 +112,7 @@ from descloc.datasets.base import (
     read_meta,
     read_split,
 )
+from descloc.datasets import bundler, cambridge, sevenscenes
 from descloc.datasets.fetch import sha256_file
 from descloc.datasets.folder import image_size, is_image
 from descloc.errors import InputError, MissingInputError

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from descloc.datasets.base import (
+from descloc.data import (
     CAMERA_COLUMNS,
     LAYOUT,
     POSE_COLUMNS,

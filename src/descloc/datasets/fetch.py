@@ -13,7 +13,6 @@ import hashlib
 import logging
 import os
 import re
-import shutil
 import urllib.parse
 import urllib.request
 from pathlib import Path
@@ -21,44 +20,14 @@ from pathlib import Path
 import requests
 from tqdm import tqdm
 
-from descloc.errors import InputError
-from descloc.utils.io import atomic_path
+from descloc.datasets.archives import archive_problem, sniff_non_archive
+from descloc.errors import DownloadError
+from descloc.utils.io import TEMP_PART, atomic_path, remove_leftovers
 
 logger = logging.getLogger(__name__)
 
 _CHUNK = 1 << 20
 _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
-
-
-class DownloadError(InputError, RuntimeError):
-    """A download, checksum or extraction step failed."""
-
-
-#: The random part of a name made by tempfile.mkstemp / mkdtemp (its 8 characters).
-TEMP_PART = r"[a-z0-9_]{8}"
-
-
-def remove_leftovers(dest: Path, *patterns: str) -> list[Path]:
-    """Remove what a killed run writing ``dest`` left beside it: the hidden siblings named
-    ``.<dest's name>.`` and then one of the regular expressions ``patterns`` (whole names,
-    so another file's leftovers, ``.data.zip.x.zip.<random>.tmp`` beside ``data.zip``, stay).
-    A run that was not killed removes its own; only one run writes ``dest`` at a time
-    (Snakemake runs each job once and locks the working directory). Returns what it removed."""
-    dest = Path(dest)
-    if not dest.parent.is_dir():
-        return []
-    name = re.compile(rf"\.{re.escape(dest.name)}\.(?:{'|'.join(patterns)})")
-    removed = []
-    for path in sorted(dest.parent.iterdir()):
-        if not name.fullmatch(path.name):
-            continue
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
-        logger.info("removed %s, left by an earlier run that was killed", path)
-        removed.append(path)
-    return removed
 
 
 # --------------------------------------------------------------------------- download
@@ -78,9 +47,6 @@ def download(
     complete, readable zip or tar (gz/bz2/xz) archive
     (:func:`descloc.datasets.archives.archive_problem`); otherwise
     DownloadError says what the data looks like and nothing is left at ``dest``."""
-    # archives.py imports DownloadError from this module, so its checks are imported here
-    from descloc.datasets.archives import archive_problem, sniff_non_archive
-
     dest = Path(dest)
     expected = _normalize_digest(sha256) if sha256 is not None else None
     remove_leftovers(dest, rf"{TEMP_PART}\.tmp")  # a killed download's (utils.io.atomic_path)

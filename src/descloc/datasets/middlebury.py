@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord
+from descloc.data import Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import image_size, is_image, require_dir, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose, nearest_rotation

@@ -16,7 +16,7 @@ Layout of the dataset folder::
 
 Intrinsics are all or nothing: where some photos have neither a cameras.csv row nor an EXIF
 focal length, none are given and COLMAP estimates every camera (with a warning naming one).
-Every photo is decoded whole (:func:`descloc.datasets.folder.decode_image`), and every camera
+Every photo is decoded whole (:func:`descloc.utils.images.decode_image`), and every camera
 of cameras.csv or EXIF is checked against the photo's actual size and the field-of-view bounds
 (:func:`descloc.localization.intrinsics.check_camera`): a camera no photo can have stops the
 ingestion with one line naming the photo and the value.
@@ -28,10 +28,11 @@ import logging
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
-from descloc.datasets.base import DatasetRecords, ImageRecord, read_cameras, read_gt_poses
-from descloc.datasets.folder import decode_image, list_images, require_dir
+from descloc.data import DatasetRecords, ImageRecord, read_cameras, read_gt_poses
+from descloc.datasets.folder import list_images, require_dir
 from descloc.errors import InputError, MissingInputError
 from descloc.pointcloud.formats import SUPPORTED_SUFFIXES
+from descloc.utils.images import decode_image
 
 if TYPE_CHECKING:
     from descloc.localization.intrinsics import FovBounds

@@ -37,7 +37,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from descloc.datasets.base import Camera, DatasetRecords, ImageRecord, Split, split_summary
+from descloc.data import Camera, DatasetRecords, ImageRecord, Split, split_summary
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose

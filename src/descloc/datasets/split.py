@@ -9,7 +9,7 @@ from typing import Literal
 
 import numpy as np
 
-from descloc.datasets.base import SPLITS, ImageRecord, records_in
+from descloc.data import SPLITS, ImageRecord, records_in
 from descloc.errors import InputError, MissingInputError
 
 logger = logging.getLogger(__name__)

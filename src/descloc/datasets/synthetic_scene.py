@@ -14,7 +14,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import SPLITS, Camera, DatasetRecords, ImageRecord
+from descloc.data import SPLITS, Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import require_finite
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from descloc.datasets.base import Camera
+from descloc.data import Camera
 from descloc.evaluation.metrics import pose_errors
 from descloc.localization import methods
 from descloc.pointcloud.filters import median_spacing

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import CAMERA_MODELS, Camera
+from descloc.data import CAMERA_MODELS, Camera
 from descloc.errors import InputError
 
 EXIF_IFD = 0x8769  # the Exif sub-IFD, where the focal length tags are
@@ -332,9 +332,9 @@ def estimate_focal_pose(
 
 def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
     """(width, height) of the stored pixels, the photo decoded whole
-    (:func:`descloc.datasets.folder.decode_image`); an unreadable, truncated or oversized
+    (:func:`descloc.utils.images.decode_image`); an unreadable, truncated or oversized
     file is an InputError naming it."""
-    from descloc.datasets.folder import decode_image
+    from descloc.utils.images import decode_image
 
     return decode_image(Path(path))
 

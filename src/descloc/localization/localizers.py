@@ -17,12 +17,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import pycolmap
 
-from descloc.datasets.base import Camera
+from descloc.data import Camera
 from descloc.errors import InputError
 from descloc.localization.results import QueryResult
 from descloc.localization.robust import PoseOptions, estimate_pose
-from descloc.sfm.incremental import SparseOptions
-from descloc.sfm.sift import Features2D, SiftExtractor
+from descloc.sfm.sift import Features2D, SiftExtractor, SiftOptions
 
 if TYPE_CHECKING:
     from scipy import sparse
@@ -38,7 +37,7 @@ logger = logging.getLogger(__name__)
 class LocalizeOptions:
     """Options of the query step (both methods)."""
 
-    sift: SparseOptions = field(default_factory=SparseOptions)  # the sparse stage's SIFT
+    sift: SiftOptions = field(default_factory=SiftOptions)  # the sparse stage's SIFT
     max_query_features: int | None = 3000  # DM: use at most this many (largest-scale) features
     shortlist_length: int | None = None  # DM: candidates per 2D feature; None: from pair_budget
     pair_budget: int | None = 500_000  # DM: pairs the forest scores per query (spread evenly;
@@ -353,19 +352,16 @@ def localize_files(
     return out
 
 
-def sift_options(
-    params: Mapping[str, Any], *, threads: int, seed: int, first_octave: int = -1
-) -> SparseOptions:
+def sift_options(params: Mapping[str, Any], *, threads: int, first_octave: int = -1) -> SiftOptions:
     """The query SIFT settings (the sparse stage's) from ``params`` (section sparse); the
     Descriptor-Matcher's may start at a later octave (``first_octave``, its
     localize.sift_first_octave), the SfM baseline's is the sparse stage's own."""
     sp = params["sparse"]
-    return SparseOptions(
+    return SiftOptions(
         max_image_size=sp["max_image_size"],
         max_num_features=sp["max_num_features"],
         first_octave=first_octave,
         num_threads=threads,
-        seed=seed,
     )
 
 
@@ -378,7 +374,7 @@ def localize_options(params: Mapping[str, Any], *, threads: int, seed: int) -> L
     lo.pop("baseline", None)
     first_octave = lo.pop("sift_first_octave")
     return LocalizeOptions(
-        sift=sift_options(params, threads=threads, seed=seed, first_octave=first_octave),
+        sift=sift_options(params, threads=threads, first_octave=first_octave),
         pose=pose,
         num_threads=threads,
         **lo,
@@ -390,7 +386,7 @@ def baseline_localize_options(
 ) -> LocalizeOptions:
     """LocalizeOptions of the SfM baseline's queries: the sparse stage's own SIFT (the rest of
     LocalizeOptions is the Descriptor-Matcher's)."""
-    return LocalizeOptions(sift=sift_options(params, threads=threads, seed=seed))
+    return LocalizeOptions(sift=sift_options(params, threads=threads))
 
 
 def baseline_options(params: Mapping[str, Any], *, threads: int, seed: int) -> BaselineOptions:

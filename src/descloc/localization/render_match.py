@@ -45,8 +45,7 @@ from descloc.localization.localizers import pinhole_view
 from descloc.localization.results import QueryResult, is_registered
 from descloc.localization.robust import PoseOptions, estimate_pose
 from descloc.pointcloud.splat import render_splats
-from descloc.sfm.incremental import SparseOptions
-from descloc.sfm.sift import Features2D, SiftExtractor
+from descloc.sfm.sift import Features2D, SiftExtractor, SiftOptions
 from descloc.utils.geometry import Pose
 
 Extractor = Literal["opencv", "colmap"]
@@ -247,7 +246,7 @@ class _ColmapSift:
 
     def __init__(self, max_features: int, max_size: int) -> None:
         self._sift = SiftExtractor(
-            SparseOptions(max_image_size=max_size, max_num_features=max_features)
+            SiftOptions(max_image_size=max_size, max_num_features=max_features)
         )
 
     def __call__(self, grey: NDArray[np.uint8]) -> Features2D:

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import quat_from_rotmat
 from descloc.utils.io import write_csv, write_npz

@@ -1,10 +1,11 @@
 """Dense reconstruction: COLMAP's dense-map format, a CPU stereo backend, COLMAP's fusion.
 
 Modules: ``colmap_io`` (the depth and normal map files), ``cpu_stereo`` (the CPU backend's
-options and run; its steps in ``views``, ``ncc``, ``sweep``, ``refine``, ``photometric`` and
-``geometric``), ``cuda`` (whether COLMAP's CUDA PatchMatch runs), ``backend`` (CUDA PatchMatch
-or the CPU backend), ``fusion`` (COLMAP's fusion and its visibility file) and ``dense`` (the
-dense stage over a stamped workspace). The names below are re-exported for convenience,
+run; its options in ``options``, its steps in ``views``, ``ncc``, ``sweep``, ``refine``,
+``photometric`` and ``geometric``), ``cuda`` (whether COLMAP's CUDA PatchMatch runs),
+``backend`` (CUDA PatchMatch or the CPU backend), ``fusion`` (COLMAP's fusion and its
+visibility file) and ``dense`` (the dense stage over a stamped workspace). The names below
+are re-exported for convenience,
 imported on first use (the workflow imports ``descloc.mvs.cuda`` at parse time, which must not
 load the CPU stereo's numba kernels); code in the package imports them from their modules.
 """
@@ -15,7 +16,7 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "CpuStereoOptions": "cpu_stereo",
+    "CpuStereoOptions": "options",
     "fuse": "fusion",
     "read_array": "colmap_io",
     "read_fused_visibility": "fusion",

@@ -11,8 +11,9 @@ from typing import Literal
 
 import pycolmap
 
-from descloc.mvs.cpu_stereo import CpuStereoOptions, run_cpu_stereo
+from descloc.mvs.cpu_stereo import run_cpu_stereo
 from descloc.mvs.cuda import cuda_available, uses_cuda
+from descloc.mvs.options import CpuStereoOptions
 
 logger = logging.getLogger(__name__)
 

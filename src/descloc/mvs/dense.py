@@ -19,9 +19,9 @@ import pycolmap
 
 from descloc.errors import MissingInputError
 from descloc.mvs.backend import run_stereo
-from descloc.mvs.cpu_stereo import CpuStereoOptions
 from descloc.mvs.cuda import cuda_available, uses_cuda
 from descloc.mvs.fusion import fuse
+from descloc.mvs.options import CpuStereoOptions
 from descloc.utils.io import write_json, write_text
 
 logger = logging.getLogger(__name__)

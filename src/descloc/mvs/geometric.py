@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from descloc.mvs.views import View, relative
 
 if TYPE_CHECKING:
-    from descloc.mvs.cpu_stereo import CpuStereoOptions
+    from descloc.mvs.options import CpuStereoOptions
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]

@@ -20,7 +20,7 @@ from descloc.mvs.sweep import plane_sweep
 from descloc.mvs.views import ImageCache, Source, View, index_K, relative
 
 if TYPE_CHECKING:
-    from descloc.mvs.cpu_stereo import CpuStereoOptions
+    from descloc.mvs.options import CpuStereoOptions
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]

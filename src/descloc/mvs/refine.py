@@ -17,7 +17,7 @@ from descloc.mvs.ncc import RefStats, TopK, top_k
 from descloc.mvs.views import Source
 
 if TYPE_CHECKING:
-    from descloc.mvs.cpu_stereo import CpuStereoOptions
+    from descloc.mvs.options import CpuStereoOptions
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]

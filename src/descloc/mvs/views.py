@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 if TYPE_CHECKING:
-    from descloc.mvs.cpu_stereo import CpuStereoOptions
+    from descloc.mvs.options import CpuStereoOptions
 
 logger = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import has_file, read_meta
+from descloc.data import has_file, read_meta
 from descloc.errors import InputError, MissingInputError
 from descloc.mvs.fusion import read_fused_visibility
 from descloc.pointcloud.filters import (

@@ -12,13 +12,12 @@ from typing import Any, Literal
 
 import pycolmap
 
-from descloc.datasets.base import (
-    Camera,
-)
+from descloc.data import Camera
 from descloc.errors import InputError, MissingInputError
 from descloc.sfm.align import AlignOptions
 from descloc.sfm.controller import COLMAP_DIRECT_SOLVER_MAX_IMAGES, incremental_mapping
 from descloc.sfm.retrieval import retrieval_pairs, sequential_pairs, write_pairs
+from descloc.sfm.sift import SiftOptions, read_database_features, sift_extraction_options
 
 logger = logging.getLogger(__name__)
 
@@ -84,24 +83,15 @@ class SparseOptions:
         """Threads of COLMAP's extraction, matching and mapping."""
         return 1 if self.deterministic else self.num_threads
 
-
-def sift_extraction_options(options: SparseOptions) -> pycolmap.FeatureExtractionOptions:
-    """The one SIFT configuration of the project: SfM, training pairs and queries all use it."""
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.max_image_size = options.max_image_size
-    extraction.num_threads = options.sfm_threads
-    extraction.sift.max_num_features = options.max_num_features
-    default = extraction.sift.first_octave
-    if options.first_octave != default:  # octaves first_octave .. the default's coarsest
-        num = extraction.sift.num_octaves - (options.first_octave - default)
-        if options.first_octave < default or num < 1:
-            raise ValueError(
-                f"SIFT first_octave {options.first_octave}: must be {default} .. "
-                f"{default + extraction.sift.num_octaves - 1}"
-            )
-        extraction.sift.first_octave = options.first_octave
-        extraction.sift.num_octaves = num
-    return extraction
+    @property
+    def sift(self) -> SiftOptions:
+        """The SIFT of the train images (and, with the same settings, of the queries)."""
+        return SiftOptions(
+            max_image_size=self.max_image_size,
+            max_num_features=self.max_num_features,
+            first_octave=self.first_octave,
+            num_threads=self.sfm_threads,
+        )
 
 
 def _camera_groups(
@@ -222,7 +212,7 @@ def reconstruct_sparse(
     pycolmap.set_random_seed(options.seed)
     t0 = time.perf_counter()
 
-    extraction = sift_extraction_options(options)
+    extraction = sift_extraction_options(options.sift)
     # without intrinsics COLMAP estimates a camera per image; with them, one fixed camera per
     # group of images that share intrinsics
     groups: list[tuple[Camera | None, list[str]]] = [(None, image_names)]
@@ -260,8 +250,6 @@ def reconstruct_sparse(
             database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
         )
     elif matcher in ("retrieval", "sequential_retrieval"):
-        from descloc.sfm.sift import read_database_features  # sift imports this module
-
         features = read_database_features(database, image_names)
         pairs = imported_pairs(
             {name: f.descriptors for name, f in features.items()}, options, matcher=matcher

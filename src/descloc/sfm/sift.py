@@ -2,9 +2,10 @@
 
 The train images' keypoints are the ones in the sparse stage's ``database.db`` (the model's
 tracks index them); a query is extracted later by :class:`SiftExtractor` with the same
-:class:`~descloc.sfm.incremental.SparseOptions`: the steps of COLMAP's feature extraction controller
-(grey-scale read, ``Bitmap.thumbnail`` to ``max_image_size``, COLMAP's SIFT extractor, keypoints
-scaled back to the original image), in process, so a query's features are exactly what SfM
+:class:`SiftOptions` (the sparse stage's: :attr:`~descloc.sfm.incremental.SparseOptions.sift`):
+the steps of COLMAP's feature extraction controller (grey-scale read, ``Bitmap.thumbnail`` to
+``max_image_size``, COLMAP's SIFT extractor, keypoints scaled back to the original image), in
+process, so a query's features are exactly what SfM
 would have extracted from it (tested against the database) without a scratch database and a
 new extractor per image."""
 
@@ -18,7 +19,38 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from descloc.sfm.incremental import SparseOptions, sift_extraction_options
+
+@dataclass(kw_only=True)
+class SiftOptions:
+    """COLMAP's SIFT as the project runs it: the sparse stage's settings (config section
+    sparse) for the train images, the same for a query (the Descriptor-Matcher's may start at
+    a later octave)."""
+
+    max_image_size: int = 1200  # SIFT runs on images downscaled to at most this size
+    max_num_features: int = 8192  # features per image
+    # the pyramid's first octave: -1 (COLMAP's default, SfM's) starts from the image doubled;
+    # a later one drops the finest octaves and keeps the same coarsest one
+    first_octave: int = -1
+    num_threads: int = 2
+
+
+def sift_extraction_options(options: SiftOptions) -> pycolmap.FeatureExtractionOptions:
+    """The one SIFT configuration of the project: SfM, training pairs and queries all use it."""
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.max_image_size = options.max_image_size
+    extraction.num_threads = options.num_threads
+    extraction.sift.max_num_features = options.max_num_features
+    default = extraction.sift.first_octave
+    if options.first_octave != default:  # octaves first_octave .. the default's coarsest
+        num = extraction.sift.num_octaves - (options.first_octave - default)
+        if options.first_octave < default or num < 1:
+            raise ValueError(
+                f"SIFT first_octave {options.first_octave}: must be {default} .. "
+                f"{default + extraction.sift.num_octaves - 1}"
+            )
+        extraction.sift.first_octave = options.first_octave
+        extraction.sift.num_octaves = num
+    return extraction
 
 
 @dataclass
@@ -82,7 +114,7 @@ def read_database_features(database: Path, names: Iterable[str]) -> dict[str, Fe
 class SiftExtractor:
     """COLMAP's CPU SIFT with the project's one configuration, created once and reused."""
 
-    def __init__(self, options: SparseOptions) -> None:
+    def __init__(self, options: SiftOptions) -> None:
         self.options = options
         self._extractor = pycolmap.FeatureExtractor.create(
             sift_extraction_options(options), pycolmap.Device.cpu

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pycolmap
 
-from descloc.datasets.base import has_file, read_meta
+from descloc.data import has_file, read_meta
 from descloc.errors import InputError
 from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply
 from descloc.pointcloud.registration import (

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.localization.localizers import baseline_options
 from descloc.localization.sfm_baseline import BaselineIndex
 from descloc.utils.logs import job_logging

@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import read_meta, units_of
+from descloc.data import read_meta, units_of
 from descloc.evaluation.error_plots import plot_cumulative_errors
 from descloc.utils.logs import job_logging
 

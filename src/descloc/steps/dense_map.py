@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.mvs.dense import write_report
 from descloc.pointcloud.map_cloud import build_map, map_options, scanner_cloud
 from descloc.utils.logs import job_logging

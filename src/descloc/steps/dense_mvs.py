@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.mvs.dense import dense_options, reconstruct_dense, write_report
 from descloc.utils.logs import job_logging
 

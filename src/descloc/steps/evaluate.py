@@ -10,14 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import (
-    has_file,
-    images_in,
-    read_gt_poses,
-    read_meta,
-    read_split,
-    units_of,
-)
+from descloc.data import has_file, images_in, read_gt_poses, read_meta, read_split, units_of
 from descloc.errors import InputError
 from descloc.evaluation.metrics import localization_errors, percentile_table, rounded_table
 from descloc.localization import methods

@@ -1,5 +1,5 @@
 """Rule ``ingest``: any supported dataset format -> the normalised layout of
-``results/{dataset}/dataset/`` (see :mod:`descloc.datasets.base`)."""
+``results/{dataset}/dataset/`` (see :mod:`descloc.data`)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from descloc.data import LAYOUT
 from descloc.datasets import get_reader, write_normalized
-from descloc.datasets.base import LAYOUT
 from descloc.datasets.split import SplitOptions, assign_split
 from descloc.errors import MissingInputError
 from descloc.utils.logs import job_logging

@@ -15,7 +15,7 @@ import pandas as pd
 import pycolmap
 from PIL import Image
 
-from descloc.datasets.base import has_file, read_cameras, read_meta, units_of
+from descloc.data import has_file, read_cameras, read_meta, units_of
 from descloc.errors import InputError
 from descloc.evaluation.error_plots import registered_poses
 from descloc.evaluation.metrics import position_error_column

@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from descloc.datasets.base import read_meta
+from descloc.data import read_meta
 from descloc.localization.results import merge_chunks
 from descloc.utils.frame import offset_of
 from descloc.utils.logs import job_logging

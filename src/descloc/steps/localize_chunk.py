@@ -12,7 +12,7 @@ from typing import Any
 
 import pycolmap
 
-from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.data import has_file, read_cameras, read_meta
 from descloc.localization import localizers as loc
 from descloc.localization import methods
 from descloc.localization.results import QueryResult, chunk_queries, write_inliers, write_results

@@ -15,7 +15,7 @@ from typing import Any
 
 import pycolmap
 
-from descloc.datasets.base import has_file, read_cameras, read_meta
+from descloc.data import has_file, read_cameras, read_meta
 from descloc.localization import methods
 from descloc.localization.localizers import query_camera
 from descloc.localization.results import (

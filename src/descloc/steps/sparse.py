@@ -9,14 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import (
-    has_file,
-    images_in,
-    read_cameras,
-    read_gt_poses,
-    read_meta,
-    read_split,
-)
+from descloc.data import has_file, images_in, read_cameras, read_gt_poses, read_meta, read_split
 from descloc.sfm.align import align_to_ground_truth
 from descloc.sfm.incremental import reconstruct_sparse, stage_options
 from descloc.utils.io import write_json, write_model, write_text

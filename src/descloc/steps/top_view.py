@@ -12,14 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import (
-    has_file,
-    images_in,
-    read_gt_poses,
-    read_meta,
-    read_split,
-    units_of,
-)
+from descloc.data import has_file, images_in, read_gt_poses, read_meta, read_split, units_of
 from descloc.errors import InputError
 from descloc.evaluation.error_plots import plot_top_view, registered_poses, sfm_poses
 from descloc.pointcloud.formats import read_point_cloud

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.datasets.base import images_in, read_split
+from descloc.data import images_in, read_split
 from descloc.keypoints3d.features import read_features3d
 from descloc.matching.zeta_pairs import build_training_pairs, pairs_options, write_pairs
 from descloc.utils.logs import job_logging

@@ -10,7 +10,7 @@ from typing import Any
 
 import pycolmap
 
-from descloc.datasets.base import (
+from descloc.data import (
     has_file,
     images_in,
     read_cameras,

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
+import re
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
+
+logger = logging.getLogger(__name__)
 
 
 def _umask() -> int:
@@ -100,3 +105,30 @@ def write_model(rec: Any, model_dir: str | os.PathLike[str]) -> Path:
         shutil.rmtree(model_dir)
     tmp.rename(model_dir)
     return model_dir
+
+
+#: The random part of a name made by tempfile.mkstemp / mkdtemp (its 8 characters).
+TEMP_PART = r"[a-z0-9_]{8}"
+
+
+def remove_leftovers(dest: Path, *patterns: str) -> list[Path]:
+    """Remove what a killed run writing ``dest`` left beside it: the hidden siblings named
+    ``.<dest's name>.`` and then one of the regular expressions ``patterns`` (whole names,
+    so another file's leftovers, ``.data.zip.x.zip.<random>.tmp`` beside ``data.zip``, stay).
+    A run that was not killed removes its own; only one run writes ``dest`` at a time
+    (Snakemake runs each job once and locks the working directory). Returns what it removed."""
+    dest = Path(dest)
+    if not dest.parent.is_dir():
+        return []
+    name = re.compile(rf"\.{re.escape(dest.name)}\.(?:{'|'.join(patterns)})")
+    removed = []
+    for path in sorted(dest.parent.iterdir()):
+        if not name.fullmatch(path.name):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+        logger.info("removed %s, left by an earlier run that was killed", path)
+        removed.append(path)
+    return removed
