@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,12 @@ class Outputs:
     cameras: dict
     options: LocalizeOptions
     features: Any  # the 3D features (points3D, descriptors)
-    matcher: Matcher
+
+    @functools.cached_property
+    def matcher(self) -> Matcher:
+        """The trained matcher, loaded where a benchmark asks for it (bench_localize takes
+        the one its registry-built localizer loaded)."""
+        return load_matcher(self.paths.matcher, self.features.descriptors)
 
 
 def load_outputs(
@@ -61,5 +67,4 @@ def load_outputs(
         cameras=read_cameras(d.cameras),
         options=localize_options(params, threads=threads, seed=cfg.seed),
         features=f,
-        matcher=load_matcher(d.matcher, f.descriptors),
     )

@@ -72,10 +72,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     out = load_outputs(args.dataset, threads=args.threads, base=args.directory)
-    res, queries, cams, opts, f, matcher = (
-        out.paths, out.queries, out.cameras, out.options, out.features, out.matcher
-    )  # fmt: skip
-    matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
+    res, queries, cams, opts, f = out.paths, out.queries, out.cameras, out.options, out.features
     # every localizer of the registry, built as its chunk jobs build it, each with its own
     # LocalizeOptions: the query SIFT is the sparse stage's for the baseline, and may start at a
     # later octave for a Descriptor-Matcher (sift_first_octave)
@@ -85,6 +82,8 @@ def main() -> None:
         files = methods.job_inputs(name, res, out.params)
         built = methods.get(name).build(files, job, args.threads)
         localizers[name], options[name] = built.localizer, built.options
+    matcher = localizers[methods.PAPER].matcher  # loaded once, by the registry's build
+    matcher.forest.n_jobs = args.threads  # the scikit-learn baseline below
     for spec in args.candidate:  # one extra Descriptor-Matcher per --candidate
         params = copy.deepcopy(out.params)
         for item in spec.split(","):

@@ -374,13 +374,6 @@ def required_files(d: DatasetPaths, params: dict[str, Any], method: str, figure:
     return files
 
 
-def _inputs(name: str, d: DatasetPaths, params: dict[str, Any]) -> dict[str, Any]:
-    """The files a method's ``build`` is given, as its chunk job is given them."""
-    m = methods.get(name)
-    common = {"split": d.split, "cameras": d.cameras, "meta": d.meta, "images": d.images}
-    return {**common, "model": d.model, **m.files(d, params)}
-
-
 def _line(r: QueryResult) -> str:
     state = "registered" if r.registered else "NOT registered"
     text = f"{r.image}: {state}, {r.inliers} inliers / {r.matches} matches, {r.seconds:.2f} s"
@@ -476,7 +469,7 @@ def _localize(
     t0 = time.perf_counter()
     first, *refiners = methods.chain(method)
     options = methods.job_options(first.name, params, dataset=name, seed=seed)
-    built = first.build(_inputs(first.name, d, params), options, threads)
+    built = first.build(methods.job_inputs(first.name, d, params), options, threads)
     localizer, opts = built.localizer, built.options
     opts.fov_bounds = bounds
     print(
@@ -603,7 +596,7 @@ def _refine(
     table = write_results(out / f"{method.refines}.csv", located)
     rows = read_poses(table, columns=LOCATED_COLUMNS)
     options = methods.job_options(method.name, params, dataset=d.dataset, seed=seed)
-    refine = method.build(_inputs(method.name, d, params), options, threads)
+    refine = method.build(methods.job_inputs(method.name, d, params), options, threads)
     paths = {p.name: p.path for p in photos}
     results = refine(rows, image_of=paths.__getitem__, camera_of=cameras.__getitem__)
     for r in results:

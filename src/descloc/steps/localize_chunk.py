@@ -52,8 +52,11 @@ def main(
         if not names:
             logger.warning("chunk %d of %d has no queries (fewer queries than chunks)", k, n)
         known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
-        common = {"split": split, "cameras": cameras, "meta": meta, "images": images}
-        built = method.build({**common, "model": model, **files}, options, threads)
+        built = method.build(
+            dict(split=split, cameras=cameras, meta=meta, images=images, model=model, **files),
+            options,
+            threads,
+        )
         results = loc.localize_queries(
             built.localizer,
             image_dir=Path(images),

@@ -59,8 +59,11 @@ def main(
         raise ValueError(f"{method.name} refines no method: rule localize_chunk runs it")
     with job_logging(log, step=f"refine {options['chunk']}", dataset=options["dataset"]):
         rows = read_poses(Path(located), columns=LOCATED_COLUMNS)
-        common = {"split": split, "cameras": cameras, "meta": meta, "images": images}
-        refine = method.build({**common, "model": model, **files}, options, threads)
+        refine = method.build(
+            dict(split=split, cameras=cameras, meta=meta, images=images, model=model, **files),
+            options,
+            threads,
+        )
         known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
         sfm = pycolmap.Reconstruction(str(model)) if known is None else None
         results = refine(
