@@ -24,9 +24,11 @@ datasets:
     split: {method: official}
     overrides:
       synthetic: {n_train: 895, n_query: 182, blocks: 12}
-      # video frames in name order, as the oldhospital entry; global adjustments to
-      # convergence and by sparse Cholesky at any size; pairs need 30 verified matches
-      # (docs/performance.md: random matches between far photos)
-      sparse: {matcher: sequential_retrieval, global_ba_tolerance: 1.0e-6,
-               direct_solver_max_images: 2000, min_num_matches: 30}
-      localize: {sift_first_octave: 0}  # as the synthetic entry of config/datasets.yaml
+      # video frames in name order, as the oldhospital entry, with COLMAP's sequential
+      # overlap (10) and 10 retrieved photos each (at 20 and 20, matching was 31,557 pairs);
+      # global adjustments to convergence and by sparse Cholesky at any size; pairs need 30
+      # verified matches (docs/performance.md: random matches between far photos)
+      sparse: {matcher: sequential_retrieval, sequential_overlap: 10, retrieval_neighbours: 10,
+               global_ba_tolerance: 1.0e-6, direct_solver_max_images: 2000, min_num_matches: 30}
+      # the baseline's HNSW built at faiss's default beam (its one-thread build: 23.9 min at 80)
+      localize: {sift_first_octave: 0, baseline: {ef_construction: 40}}  # first octave: as synthetic

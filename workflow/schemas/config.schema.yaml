@@ -323,6 +323,7 @@ $defs:
               ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: Lowe's ratio test.}
               max_error_px: {type: number, exclusiveMinimum: 0, default: 12.0, description: RANSAC inlier threshold (pixels).}
               min_inliers: {type: integer, minimum: 3, default: 12, description: Registered with at least this many inliers.}
+              ef_construction: {type: integer, minimum: 1, default: 80, description: "The index's HNSW build beam width (rule baseline_index; faiss's own default is 40): the build, on one thread so that it is reproducible, takes about proportionally longer, and the search finds the true nearest descriptors a little more often."}
       refine:
         type: object
         default: {}
