@@ -273,31 +273,13 @@ def resolve_intrinsics(
     for name, path in photos:
         width, height = (sizes or {}).get(path) or image_size(path)
         if camera is not None:
-            if (camera.width, camera.height) == (width, height):
-                found = Intrinsics(
-                    check_camera(camera, width, height, "--camera", bounds), "--camera"
-                )
-            else:
-                found = Intrinsics(
-                    None,
-                    f"no intrinsics: the photo is {width}x{height}, "
-                    f"--camera {camera.width}x{camera.height}",
-                )
-            out.append(Photo(name, path, found))
+            out.append(Photo(name, path, _given_camera(camera, width, height, bounds)))
             continue
         found = _dataset_camera(name, path, d, known, model)
         if found is not None and found.camera is not None:
             check_camera(found.camera, width, height, f"{path} ({found.source})", bounds)
         else:
-            try:
-                found = exif_camera(path, bounds)
-            except ImpossibleCamera as err:
-                if focal_factor is None and not estimate_focal:
-                    raise ImpossibleCamera(
-                        f"{err}; give --camera, --default-focal-factor or --estimate-focal"
-                    ) from None
-                logger.warning("%s; not used", err)
-                found = Intrinsics(None, str(err).removeprefix(f"{path}: "))
+            found = _exif_camera(path, bounds, stand_in=focal_factor is not None or estimate_focal)
         if found.camera is None and estimate_focal:
             guess = default_camera(width, height, focal_factor or DEFAULT_FOCAL_FACTOR)
             f0 = guess.params[0]
@@ -306,22 +288,54 @@ def resolve_intrinsics(
             )
             out.append(Photo(name, path, found, estimate_focal=True))
             continue
-        if found.camera is None and focal_factor is not None:
-            logger.warning(
-                "%s: %s; guessing f = %g * max(width, height)", name, found.source, focal_factor
-            )
-            found = Intrinsics(
-                default_camera(width, height, focal_factor),
-                f"--default-focal-factor {focal_factor:g} ({found.source})",
-            )
-        elif found.camera is None:
-            found = Intrinsics(
-                None,
-                f"no intrinsics: {found.source}; give --camera, --default-focal-factor or "
-                "--estimate-focal",
-            )
+        if found.camera is None:
+            found = _guessed(name, found, width, height, focal_factor)
         out.append(Photo(name, path, found))
     return out
+
+
+def _given_camera(camera: Any, width: int, height: int, bounds: FovBounds | None) -> Intrinsics:
+    """``--camera``, checked, for a photo of its size; else none, saying why."""
+    if (camera.width, camera.height) == (width, height):
+        return Intrinsics(check_camera(camera, width, height, "--camera", bounds), "--camera")
+    return Intrinsics(
+        None,
+        f"no intrinsics: the photo is {width}x{height}, --camera {camera.width}x{camera.height}",
+    )
+
+
+def _exif_camera(path: Path, bounds: FovBounds | None, *, stand_in: bool) -> Intrinsics:
+    """The photo's EXIF camera (or none, saying why); an impossible one is an InputError
+    unless something can ``stand_in`` for it (a default focal factor or the focal's
+    estimate), when it is warned of and not used."""
+    try:
+        return exif_camera(path, bounds)
+    except ImpossibleCamera as err:
+        if not stand_in:
+            raise ImpossibleCamera(
+                f"{err}; give --camera, --default-focal-factor or --estimate-focal"
+            ) from None
+        logger.warning("%s; not used", err)
+        return Intrinsics(None, str(err).removeprefix(f"{path}: "))
+
+
+def _guessed(
+    name: str, found: Intrinsics, width: int, height: int, focal_factor: float | None
+) -> Intrinsics:
+    """For a photo without intrinsics (``found`` says why): the default camera of
+    ``focal_factor``, else none, saying what to give."""
+    if focal_factor is not None:
+        logger.warning(
+            "%s: %s; guessing f = %g * max(width, height)", name, found.source, focal_factor
+        )
+        return Intrinsics(
+            default_camera(width, height, focal_factor),
+            f"--default-focal-factor {focal_factor:g} ({found.source})",
+        )
+    return Intrinsics(
+        None,
+        f"no intrinsics: {found.source}; give --camera, --default-focal-factor or --estimate-focal",
+    )
 
 
 def figure_files(names: Sequence[str]) -> list[str]:

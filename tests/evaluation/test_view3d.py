@@ -138,8 +138,7 @@ def test_survey_coordinates_are_drawn_local_and_labelled_in_full() -> None:
 
 def test_written_page_is_self_contained_and_summarises_what_was_drawn(tmp_path: Path) -> None:
     scene = view_scene()
-    path = write_view(
-        tmp_path / "plots" / "view.html",
+    fig = view_figure(
         points=scene.points,
         colors=scene.colors,
         train=scene.train,
@@ -149,6 +148,7 @@ def test_written_page_is_self_contained_and_summarises_what_was_drawn(tmp_path: 
         unit="model units",
         title="tiny <view>",
     )
+    path = write_view(tmp_path / "plots" / "view.html", fig, title="tiny <view>")
     assert path == tmp_path / "plots" / "view.html"
     assert [p.name for p in path.parent.iterdir()] == ["view.html"]  # no temporary left
     page = path.read_text(encoding="utf-8")

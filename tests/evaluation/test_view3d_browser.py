@@ -18,7 +18,14 @@ import pytest
 from fixtures.view_scene import view_scene
 from PIL import Image
 
-from descloc.evaluation.scene_view import ERRORS_ID, GROUND_TRUTH, RENDERED_ID, TRAIN, write_view
+from descloc.evaluation.scene_view import (
+    ERRORS_ID,
+    GROUND_TRUTH,
+    RENDERED_ID,
+    TRAIN,
+    view_figure,
+    write_view,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -75,8 +82,7 @@ def _rendered(page: Path, profile: Path) -> dict:
 @pytest.fixture(scope="module")
 def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scene = view_scene(n_points=3000)
-    return write_view(
-        tmp_path_factory.mktemp("view") / "view.html",
+    fig = view_figure(
         points=scene.points * 2,
         colors=scene.colors,
         train=scene.train,
@@ -86,6 +92,7 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
         unit="m",
         title="tiny",
     )
+    return write_view(tmp_path_factory.mktemp("view") / "view.html", fig, title="tiny")
 
 
 def test_page_renders_every_group_without_javascript_errors(page: Path, tmp_path: Path) -> None:

@@ -11,14 +11,8 @@ import numpy as np
 import pytest
 from fixtures.descriptor_pairs import toy_pairs
 
-from descloc.matching.matcher import (
-    MATCHER_VERSION,
-    MatcherOptions,
-    _auto_length,
-    load_matcher,
-    save_matcher,
-    train_matcher,
-)
+from descloc.matching.matcher import MATCHER_VERSION, MatcherOptions, load_matcher, save_matcher
+from descloc.matching.training import _auto_length, train_matcher
 
 SMALL_GRID = {"n_estimators": [16], "max_depth": [8, 12], "min_samples_leaf": [2]}
 
@@ -189,7 +183,7 @@ def test_the_forest_is_chosen_by_what_it_visits_not_by_the_clock(monkeypatch) ->
     where a quiet one picked 24, and the same config gave another table)."""
     import time
 
-    import descloc.matching.matcher as m
+    import descloc.matching.training as m
 
     d3, pairs, _ = toy_pairs()
     grid = {"n_estimators": [8], "max_depth": [2, 4, 8], "min_samples_leaf": [2]}
@@ -246,7 +240,7 @@ def test_the_observation_shortlist_is_trained_saved_and_loaded(tmp_path: Path) -
 def test_keypoint_visibility_marks_the_photos_of_each_searched_keypoints_positives() -> None:
     """Row i holds the photos of the positives of keypoint searched[i], once each; negatives
     and keypoints not searched add nothing."""
-    from descloc.matching.matcher import keypoint_visibility
+    from descloc.matching.training import keypoint_visibility
 
     pairs = {
         "kp_index": np.array([0, 0, 2, 2, 2, 1, 0, 3]),

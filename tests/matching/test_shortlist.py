@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from fixtures.descriptor_pairs import toy_pairs
 
-from descloc.matching.matcher import MatcherOptions, train_matcher
+from descloc.matching.matcher import MatcherOptions
 from descloc.matching.shortlist import (
     CCA_MAX_ITER,
     CCASpace,
@@ -15,6 +15,7 @@ from descloc.matching.shortlist import (
     first_unique,
     root_sift,
 )
+from descloc.matching.training import train_matcher
 
 
 def test_exhaustive_shortlist_lists_every_keypoint() -> None:

@@ -41,6 +41,7 @@ import numpy as np
 
 from descloc.data import Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
+from descloc.datasets.text import content_lines, parse_floats
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose, nearest_rotation
 
@@ -70,24 +71,15 @@ def read_list(path: Path) -> list[tuple[str, int]]:
     """The image paths of a ``list.txt`` with their line numbers."""
     require_file(path, "Bundler image list")
     out = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, start=1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) not in (1, 3):
-                raise InputError(
-                    f"{path}:{lineno}: expected 'image [0 focal]', got {line.strip()!r}"
-                )
-            if len(tok) == 3:
-                try:
-                    vals = [float(tok[1]), float(tok[2])]
-                except ValueError:
-                    raise InputError(
-                        f"{path}:{lineno}: non-numeric focal in {line.strip()!r}"
-                    ) from None
-                require_finite(vals, f"{path}:{lineno}", "'0 focal' (focal length column)")
-            out.append((tok[0], lineno))
+    for lineno, line in content_lines(path):
+        tok = line.split()
+        if len(tok) not in (1, 3):
+            raise InputError(f"{path}:{lineno}: expected 'image [0 focal]', got {line!r}")
+        if len(tok) == 3:
+            where = f"{path}:{lineno}"
+            vals = parse_floats(tok[1:], where, "focal in", line)
+            require_finite(vals, where, "'0 focal' (focal length column)")
+        out.append((tok[0], lineno))
     return out
 
 

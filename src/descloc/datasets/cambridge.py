@@ -36,6 +36,7 @@ import numpy as np
 
 from descloc.data import Camera, DatasetRecords, ImageRecord, Split, split_summary
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
+from descloc.datasets.text import parse_floats
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose, rotmat_from_quat
 
@@ -85,10 +86,7 @@ def _read_split_file(path: Path) -> tuple[list[_Row], int]:
                     f"{path}:{lineno}: expected 'path X Y Z W P Q R' (8 fields), "
                     f"got {len(tok)}: {line.strip()!r}"
                 )
-            try:
-                vals = np.array([float(v) for v in tok[1:]])
-            except ValueError:
-                raise InputError(f"{path}:{lineno}: non-numeric pose {line.strip()!r}") from None
+            vals = parse_floats(tok[1:], f"{path}:{lineno}", "pose", line.strip())
             c = require_finite(vals[:3], f"{path}:{lineno}", "camera centre (X Y Z)")
             q = require_finite(vals[3:], f"{path}:{lineno}", "quaternion (W P Q R)")
             if np.linalg.norm(c) > MAX_ABS_POSITION:
@@ -154,11 +152,9 @@ def read_nvm_focals(path: Path) -> tuple[dict[str, float], float | None]:
         # <file> <focal> <qw qx qy qz> <cx cy cz> <radial> 0
         if len(tok) < 10:
             raise InputError(f"{path}:{lineno}: malformed NVM camera line {' '.join(tok)!r}")
-        try:
-            focal = float(tok[1])
-        except ValueError:
-            raise InputError(f"{path}:{lineno}: non-numeric focal length {tok[1]!r}") from None
-        require_finite(focal, f"{path}:{lineno}", "focal length")
+        where = f"{path}:{lineno}"
+        focal = float(require_finite(parse_floats(tok[1:2], where, "focal length"), where,
+                                     "focal length")[0])  # fmt: skip
         focals[_stem_key(tok[0])] = focal
     return focals, nvm_width
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from descloc.data import Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import image_size, is_image, require_dir, require_finite
+from descloc.datasets.text import parse_floats
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose, nearest_rotation
 
@@ -75,11 +76,8 @@ def read_par_file(path: Path) -> list[tuple[str, np.ndarray, Pose, int]]:
                 f"{path}:{lineno}: expected 'name k11..k33 r11..r33 t1 t2 t3' (22 fields), "
                 f"got {len(tok)}"
             )
-        try:
-            vals = np.array([float(v) for v in tok[1:]])
-        except ValueError:
-            raise InputError(f"{path}:{lineno}: non-numeric field in {line.strip()!r}") from None
         where = f"{path}:{lineno}"
+        vals = parse_floats(tok[1:], where, "field in", line.strip())
         K = require_finite(vals[0:9], where, "K (intrinsics, fields 2-10)").reshape(3, 3)
         R = require_finite(vals[9:18], where, "R (rotation, fields 11-19)").reshape(3, 3)
         t = require_finite(vals[18:21], where, "t (translation, fields 20-22)")

@@ -108,7 +108,6 @@ def write_normalized(
     out = Path(out_dir)
     images: Sequence[ImageRecord] = records.images
     _check_records(name, images, records.scanner)
-    names = [r.name for r in images]
 
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.with_name(f".{out.name}.partial")
@@ -123,46 +122,10 @@ def write_normalized(
 
     write_csv(
         staging / LAYOUT["split"],
-        pd.DataFrame({"image": names, "split": [r.split for r in images]}),
+        pd.DataFrame({"image": [r.name for r in images], "split": [r.split for r in images]}),
     )
-    cams = [r for r in images if r.camera is not None]
-    rows = [
-        {
-            "image": r.name,
-            "model": r.camera.model,
-            "width": r.camera.width,
-            "height": r.camera.height,
-            "params": " ".join(f"{p:.10g}" for p in r.camera.params),
-        }
-        for r in cams
-        if r.camera is not None
-    ]
-    write_csv(staging / LAYOUT["cameras"], pd.DataFrame(rows, columns=CAMERA_COLUMNS))
-    posed = [r for r in images if r.cam_from_world is not None]
-
-    from descloc.datasets.scan import read_scan
-    from descloc.pointcloud.formats import PointCloud, write_ply
-
-    # the local frame (descloc.utils.frame): the scan's rounded centre where its coordinates
-    # are too large for float32, else the ground truth's camera centres'; 0 where small
-    scan = read_scan(records.scanner, units=records.scan_units) if records.scanner else None
-    anchor = scan.points() if scan else [r.cam_from_world.center for r in posed]
-    offset = choose_offset(anchor)
-    if offset.any():
-        logger.info("dataset %s: local frame offset %s (frame_offset in dataset.json)", name,
-                    " ".join(f"{v:.10g}" for v in offset))  # fmt: skip
-    rows = [
-        {"image": r.name, **pose_to_local(r.cam_from_world, offset).as_row()}
-        for r in posed
-        if r.cam_from_world
-    ]
-    write_csv(staging / LAYOUT["gt_poses"], pd.DataFrame(rows, columns=POSE_COLUMNS))
-    if scan is None:  # a valid PLY without points: dataset.json says "no scanner"
-        (staging / LAYOUT["scanner"]).write_text(EMPTY_PLY)
-    else:  # any format -> PLY, in the local frame (float32 is exact enough there)
-        local = PointCloud(scan.local(offset), scan.cloud.colors)  # a LAS offset: exact
-        write_ply(staging / LAYOUT["scanner"], local)
-
+    cams = _write_cameras(staging, images)
+    scan, offset, posed = _write_frame(staging, name, records)
     n_train = len(records_in(images, "train"))
     meta: dict[str, Any] = {
         "name": name,
@@ -172,8 +135,8 @@ def write_normalized(
             "images": len(images),
             "train": n_train,
             "query": len(images) - n_train,
-            "with_ground_truth": len(posed),
-            "with_intrinsics": len(cams),
+            "with_ground_truth": posed,
+            "with_intrinsics": cams,
             "with_depth": sum(r.depth is not None for r in images),
         },
         "files": {
@@ -194,3 +157,50 @@ def write_normalized(
     _replace_dir(staging, out)
     logger.info("dataset %s: %d images (%d train) -> %s", name, len(images), n_train, out)
     return out
+
+
+def _write_cameras(staging: Path, images: Sequence[ImageRecord]) -> int:
+    """cameras.csv of the images with intrinsics (its header only where none has them); how
+    many have them."""
+    rows = [
+        {
+            "image": r.name,
+            "model": r.camera.model,
+            "width": r.camera.width,
+            "height": r.camera.height,
+            "params": " ".join(f"{p:.10g}" for p in r.camera.params),
+        }
+        for r in images
+        if r.camera is not None
+    ]
+    write_csv(staging / LAYOUT["cameras"], pd.DataFrame(rows, columns=CAMERA_COLUMNS))
+    return len(rows)
+
+
+def _write_frame(staging: Path, name: str, records: DatasetRecords) -> tuple[Any, Any, int]:
+    """gt_poses.csv and scanner.ply in the dataset's local frame (descloc.utils.frame): the
+    scan's rounded centre where its coordinates are too large for float32, else the ground
+    truth's camera centres'; 0 where small. Returns the scan read (None without one), the
+    frame's offset and how many images have ground truth."""
+    from descloc.datasets.scan import read_scan
+    from descloc.pointcloud.formats import PointCloud, write_ply
+
+    posed = [r for r in records.images if r.cam_from_world is not None]
+    scan = read_scan(records.scanner, units=records.scan_units) if records.scanner else None
+    anchor = scan.points() if scan else [r.cam_from_world.center for r in posed]
+    offset = choose_offset(anchor)
+    if offset.any():
+        logger.info("dataset %s: local frame offset %s (frame_offset in dataset.json)", name,
+                    " ".join(f"{v:.10g}" for v in offset))  # fmt: skip
+    rows = [
+        {"image": r.name, **pose_to_local(r.cam_from_world, offset).as_row()}
+        for r in posed
+        if r.cam_from_world
+    ]
+    write_csv(staging / LAYOUT["gt_poses"], pd.DataFrame(rows, columns=POSE_COLUMNS))
+    if scan is None:  # a valid PLY without points: dataset.json says "no scanner"
+        (staging / LAYOUT["scanner"]).write_text(EMPTY_PLY)
+    else:  # any format -> PLY, in the local frame (float32 is exact enough there)
+        local = PointCloud(scan.local(offset), scan.cloud.colors)  # a LAS offset: exact
+        write_ply(staging / LAYOUT["scanner"], local)
+    return scan, offset, len(posed)

@@ -39,6 +39,7 @@ import numpy as np
 
 from descloc.data import Camera, DatasetRecords, ImageRecord, Split, split_summary
 from descloc.datasets.folder import image_size, require_dir, require_file, require_finite
+from descloc.datasets.text import content_lines, parse_floats
 from descloc.errors import InputError, MissingInputError
 from descloc.utils.geometry import Pose
 
@@ -65,36 +66,25 @@ def read_split_file(path: Path) -> list[str]:
     """Sequence folder names (``seq-XX``) listed in a ``TrainSplit.txt``/``TestSplit.txt``."""
     require_file(path, "7-Scenes split file")
     seqs = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, start=1):
-            s = line.strip()
-            if not s:
-                continue
-            m = _SEQ_LINE.match(s)
-            if not m:
-                raise InputError(f"{path}:{lineno}: expected 'sequenceN', got {s!r}")
-            seqs.append(seq_folder(int(m.group(1))))
+    for lineno, line in content_lines(path):
+        m = _SEQ_LINE.match(line)
+        if not m:
+            raise InputError(f"{path}:{lineno}: expected 'sequenceN', got {line!r}")
+        seqs.append(seq_folder(int(m.group(1))))
     return seqs
 
 
 def read_pose_file(path: Path) -> np.ndarray:
     """The 4x4 camera-to-world matrix of a ``.pose.txt`` (every entry finite)."""
     rows = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, start=1):
-            if not line.strip():
-                continue
-            try:
-                vals = [float(v) for v in line.split()]
-            except ValueError:
-                raise InputError(
-                    f"{path}:{lineno}: non-numeric pose row {line.strip()!r}"
-                ) from None
-            if len(vals) != 4:
-                raise InputError(f"{path}:{lineno}: expected 4 numbers, got {len(vals)}")
-            what = f"pose row {len(rows) + 1} (camera-to-world matrix)"
-            require_finite(vals, f"{path}:{lineno}", what)
-            rows.append(vals)
+    for lineno, line in content_lines(path):
+        where = f"{path}:{lineno}"
+        vals = parse_floats(line.split(), where, "pose row", line)
+        if len(vals) != 4:
+            raise InputError(f"{where}: expected 4 numbers, got {len(vals)}")
+        rows.append(
+            require_finite(vals, where, f"pose row {len(rows) + 1} (camera-to-world matrix)")
+        )
     if len(rows) != 4:
         raise InputError(f"{path}: expected a 4x4 matrix, got {len(rows)} rows")
     return np.array(rows, dtype=np.float64)

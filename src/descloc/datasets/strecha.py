@@ -34,6 +34,7 @@ import numpy as np
 
 from descloc.data import Camera, DatasetRecords, ImageRecord
 from descloc.datasets.folder import image_size, list_images, require_dir, require_finite
+from descloc.datasets.text import content_lines, parse_floats
 from descloc.errors import InputError
 from descloc.utils.geometry import Pose, nearest_rotation
 
@@ -55,22 +56,15 @@ _CAMERA_ROWS = (
 def _numeric_lines(path: Path, rows_spec: tuple[tuple[int, str], ...]) -> list[list[float]]:
     """The non-blank lines of ``path``, each ``rows_spec[i][0]`` finite numbers."""
     rows: list[list[float]] = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, start=1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(rows) >= len(rows_spec):
-                raise InputError(f"{path}:{lineno}: unexpected extra line {line.strip()!r}")
-            size, what = rows_spec[len(rows)]
-            try:
-                vals = [float(v) for v in tok]
-            except ValueError:
-                raise InputError(f"{path}:{lineno}: non-numeric line {line.strip()!r}") from None
-            if len(vals) != size:
-                raise InputError(f"{path}:{lineno}: expected {size} numbers, got {len(vals)}")
-            require_finite(vals, f"{path}:{lineno}", what)
-            rows.append(vals)
+    for lineno, line in content_lines(path):
+        where = f"{path}:{lineno}"
+        if len(rows) >= len(rows_spec):
+            raise InputError(f"{where}: unexpected extra line {line!r}")
+        size, what = rows_spec[len(rows)]
+        vals = parse_floats(line.split(), where, "line", line)
+        if len(vals) != size:
+            raise InputError(f"{where}: expected {size} numbers, got {len(vals)}")
+        rows.append(require_finite(vals, where, what).tolist())
     if len(rows) != len(rows_spec):
         raise InputError(f"{path}: expected {len(rows_spec)} lines of numbers, got {len(rows)}")
     return rows

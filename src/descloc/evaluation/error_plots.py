@@ -3,7 +3,8 @@ of the map with the ground-truth and estimated camera centres joined by lines.""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import os
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -303,6 +304,14 @@ def registered_poses(poses_csv: Path, frame_offset: Any) -> dict[str, Pose]:
         if is_registered(r.registered):
             out[r.image] = Pose.from_quat_t([r.qw, r.qx, r.qy, r.qz], [r.tx, r.ty, r.tz])
     return out
+
+
+def registered_by_method(
+    methods: Sequence[str], poses: Sequence[str | os.PathLike[str]], frame_offset: Any
+) -> dict[str, dict[str, Pose]]:
+    """:func:`registered_poses` of each method of ``methods``, from its poses.csv (``poses``,
+    in the same order)."""
+    return {m: registered_poses(Path(p), frame_offset) for m, p in zip(methods, poses, strict=True)}
 
 
 def sfm_poses(model: Path) -> dict[str, Pose]:

@@ -157,6 +157,28 @@ PAPER_TABLES: dict[str, dict[str, Any]] = {
 # value rows 255 (Shop Facade), 257 (Old Hospital), 259 (Heads), 261 (Fire), 263 (Pumpkin).
 # Medians (position m, rotation deg) as printed ("4\degree" -> 4.0). The "Ours" column agrees
 # with the medians of tables 3-7 (1.6 here is table 3's 1.60).
+TABLE8_DATASETS = ("shopfacade", "oldhospital", "heads", "fire", "pumpkin")
+
+
+def _medians(*per_dataset: tuple[float, float]) -> dict[str, tuple[float, float]]:
+    """Table 8's (position, rotation) medians, one pair per dataset of TABLE8_DATASETS."""
+    return dict(zip(TABLE8_DATASETS, per_dataset, strict=True))
+
+
+# (method, venue, type, then the medians on Shop Facade, Old Hospital, Heads, Fire, Pumpkin)
+_TABLE8_ROWS = (
+    ("PoseNet", "ICCV'15", "Network-based",
+     (1.46, 4.04), (2.31, 2.69), (0.29, 6.0), (0.47, 7.33), (0.47, 4.21)),
+    ("Geom. Loss Net", "CVPR'17", "Network-based",
+     (1.05, 4.0), (2.17, 2.9), (0.17, 13.0), (0.27, 11.3), (0.26, 4.8)),
+    ("VLocNet", "ICRA'18", "Network-based",
+     (0.59, 3.529), (1.07, 2.411), (0.05, 6.64), (0.04, 5.34), (0.04, 2.28)),
+    ("DSAC", "CVPR'17", "Network + RANSAC",
+     (0.09, 0.4), (0.33, 0.6), (0.03, 2.7), (0.04, 1.5), (0.05, 2.0)),
+    ("Active Search", "TPAMI'17", "SfM-based",
+     (0.12, 0.4), (0.44, 1.0), (0.02, 1.5), (0.03, 1.5), (0.08, 3.1)),
+)  # fmt: skip
+
 PAPER_TABLE8: dict[str, Any] = {
     "table": 8,
     "caption": (
@@ -166,79 +188,16 @@ PAPER_TABLE8: dict[str, Any] = {
     "lines": {
         "table": (244, 268),
         "header": (249, 251),
-        "shopfacade": 255,
-        "oldhospital": 257,
-        "heads": 259,
-        "fire": 261,
-        "pumpkin": 263,
+        **dict(zip(TABLE8_DATASETS, (255, 257, 259, 261, 263), strict=True)),
     },
-    "datasets": ("shopfacade", "oldhospital", "heads", "fire", "pumpkin"),
+    "datasets": TABLE8_DATASETS,
     "methods": {
-        "PoseNet": {
-            "venue": "ICCV'15",
-            "type": "Network-based",
-            "medians": {
-                "shopfacade": (1.46, 4.04),
-                "oldhospital": (2.31, 2.69),
-                "heads": (0.29, 6.0),
-                "fire": (0.47, 7.33),
-                "pumpkin": (0.47, 4.21),
-            },
-        },
-        "Geom. Loss Net": {
-            "venue": "CVPR'17",
-            "type": "Network-based",
-            "medians": {
-                "shopfacade": (1.05, 4.0),
-                "oldhospital": (2.17, 2.9),
-                "heads": (0.17, 13.0),
-                "fire": (0.27, 11.3),
-                "pumpkin": (0.26, 4.8),
-            },
-        },
-        "VLocNet": {
-            "venue": "ICRA'18",
-            "type": "Network-based",
-            "medians": {
-                "shopfacade": (0.59, 3.529),
-                "oldhospital": (1.07, 2.411),
-                "heads": (0.05, 6.64),
-                "fire": (0.04, 5.34),
-                "pumpkin": (0.04, 2.28),
-            },
-        },
-        "DSAC": {
-            "venue": "CVPR'17",
-            "type": "Network + RANSAC",
-            "medians": {
-                "shopfacade": (0.09, 0.4),
-                "oldhospital": (0.33, 0.6),
-                "heads": (0.03, 2.7),
-                "fire": (0.04, 1.5),
-                "pumpkin": (0.05, 2.0),
-            },
-        },
-        "Active Search": {
-            "venue": "TPAMI'17",
-            "type": "SfM-based",
-            "medians": {
-                "shopfacade": (0.12, 0.4),
-                "oldhospital": (0.44, 1.0),
-                "heads": (0.02, 1.5),
-                "fire": (0.03, 1.5),
-                "pumpkin": (0.08, 3.1),
-            },
-        },
+        name: {"venue": venue, "type": kind, "medians": _medians(*medians)}
+        for name, venue, kind, *medians in _TABLE8_ROWS
     },
     "paper": {
         "name": "Descriptor-Matcher (paper)",
         "type": "2D to 3D Descriptors Matching",
-        "medians": {
-            "shopfacade": (0.23, 1.6),
-            "oldhospital": (0.65, 1.14),
-            "heads": (0.01, 1.82),
-            "fire": (0.02, 1.56),
-            "pumpkin": (0.01, 0.66),
-        },
+        "medians": _medians((0.23, 1.6), (0.65, 1.14), (0.01, 1.82), (0.02, 1.56), (0.01, 0.66)),
     },
 }

@@ -323,35 +323,9 @@ def view_html(fig: go.Figure, *, title: str = "") -> str:
     )
 
 
-def write_view(
-    path: PathLike,
-    *,
-    points: np.ndarray,
-    colors: np.ndarray | None,
-    train: Mapping[str, Pose],
-    gt: Mapping[str, Pose],
-    estimates: Mapping[str, Mapping[str, Pose]],
-    cameras: Mapping[str, AnyCamera],
-    unit: str,
-    title: str = "",
-    max_points: int = MAX_POINTS,
-    seed: int = 0,
-    frame_offset: Any = (0.0, 0.0, 0.0),
-) -> Path:
-    """The view (:func:`view_figure`, :func:`view_html`) written atomically to ``path``."""
-    fig = view_figure(
-        points=points,
-        colors=colors,
-        train=train,
-        gt=gt,
-        estimates=estimates,
-        cameras=cameras,
-        unit=unit,
-        title=title,
-        max_points=max_points,
-        seed=seed,
-        frame_offset=frame_offset,
-    )
+def write_view(path: PathLike, fig: go.Figure, *, title: str = "") -> Path:
+    """The view ``fig`` (:func:`view_figure`) as a self-contained page (:func:`view_html`,
+    with ``title``) written atomically to ``path``."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(view_html(fig, title=title).encode("utf-8"))  # as its <meta> says
     out = Path(path)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 import traceback
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -17,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import pycolmap
 
-from descloc.data import Camera
+from descloc.data import Camera, has_file, read_cameras, read_meta
 from descloc.errors import InputError
 from descloc.localization.results import QueryResult
 from descloc.localization.robust import PoseOptions, estimate_pose
@@ -90,6 +91,25 @@ def query_camera(
     raise InputError(f"No intrinsics for query {name!r}: not in cameras.csv nor in the SfM model")
 
 
+def query_cameras(
+    cameras: str | os.PathLike[str], meta: str | os.PathLike[str], model: str | os.PathLike[str]
+) -> Callable[[str], pycolmap.Camera]:
+    """:func:`query_camera` over a dataset's files: its ``cameras`` (cameras.csv) where
+    ``meta`` (dataset.json) says it has them, else the SfM ``model``, read on first need
+    (also for a query that cameras.csv lacks)."""
+    known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
+    sfm: list[pycolmap.Reconstruction] = []
+
+    def camera_of(name: str) -> pycolmap.Camera:
+        if known is not None and name in known:
+            return query_camera(name, known, None)
+        if not sfm:
+            sfm.append(pycolmap.Reconstruction(str(model)))
+        return query_camera(name, known, sfm[0])
+
+    return camera_of
+
+
 class Localizer(Protocol):
     """What :func:`localize_queries` drives: one query's SIFT and camera in, its result out."""
 
@@ -132,6 +152,28 @@ def covisible_matches(
     return np.asarray(seen[:, top].sum(axis=1)).ravel() > 0
 
 
+def best_matches(
+    scores: np.ndarray, cand: np.ndarray, min_score: float, max_per_keypoint: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The one-to-one selection of the scored candidates ``cand`` (N, L): the best-scored 3D
+    keypoint of each 2D feature, at least ``min_score``, and each 3D keypoint with at most
+    ``max_per_keypoint`` 2D features (best first). Returns each feature's best score and
+    keypoint (N,) and the features kept, best first."""
+    n = cand.shape[0]
+    best = np.argmax(scores, axis=1)
+    s = scores[np.arange(n), best]
+    kp = cand[np.arange(n), best]
+    keep = np.flatnonzero(s >= min_score)
+    keep = keep[np.argsort(-s[keep], kind="stable")]
+    # a stable sort by keypoint keeps the score order inside each keypoint's group
+    by_kp = np.argsort(kp[keep], kind="stable")
+    sk = kp[keep][by_kp]
+    start = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+    rank = np.empty(keep.size, dtype=np.int64)
+    rank[by_kp] = np.arange(sk.size) - np.repeat(start, np.diff(np.r_[start, sk.size]))
+    return s, kp, keep[rank < max_per_keypoint]
+
+
 class DescriptorMatcherLocalizer:
     """The paper's method: 2D SIFT against the map's 3D keypoints through the trained forest."""
 
@@ -159,14 +201,11 @@ class DescriptorMatcherLocalizer:
         o = self.options
         threads = o.num_threads
         first = o.prefilter_trees
-        if (
-            first is None
-            or o.prefilter_keep >= cand.shape[1]
-            or first >= self.matcher.compiled.num_trees
-        ):
-            return self.matcher.score_candidates(self.desc3d, d2, cand, threads=threads), cand
-        total = self.matcher.compiled.num_trees
-        part = self.matcher.score_candidates(
+        m = self.matcher
+        if first is None or o.prefilter_keep >= cand.shape[1] or first >= m.compiled.num_trees:
+            return m.score_candidates(self.desc3d, d2, cand, threads=threads), cand
+        total = m.compiled.num_trees
+        part = m.score_candidates(
             self.desc3d, d2, cand, threads=threads, trees=slice(0, first), early_exit=True
         )
         keep = o.prefilter_keep
@@ -174,9 +213,7 @@ class DescriptorMatcherLocalizer:
         # the kept candidates in their shortlist order (a stable, repeatable layout)
         top.sort(axis=1)
         kept = np.take_along_axis(cand, top, axis=1)
-        rest = self.matcher.score_candidates(
-            self.desc3d, d2, kept, threads=threads, trees=slice(first, None)
-        )
+        rest = m.score_candidates(self.desc3d, d2, kept, threads=threads, trees=slice(first, None))
         head = np.take_along_axis(part, top, axis=1).astype(np.float64)
         full = (head * first + rest.astype(np.float64) * (total - first)) / total
         return full.astype(np.float32), kept
@@ -209,21 +246,7 @@ class DescriptorMatcherLocalizer:
         t2 = time.perf_counter()
         timing["forest"] = t2 - t1
         pairs_scored = n * ell
-        n, ell = cand.shape
-        # one-to-one selection: the best-scored 3D keypoint of each 2D feature ...
-        best = np.argmax(scores, axis=1)
-        s = scores[np.arange(n), best]
-        kp = cand[np.arange(n), best]
-        keep = np.flatnonzero(s >= o.min_score)
-        keep = keep[np.argsort(-s[keep], kind="stable")]
-        # ... and each 3D keypoint with at most max_per_keypoint 2D features (best first):
-        # a stable sort by keypoint keeps the score order inside each keypoint's group
-        by_kp = np.argsort(kp[keep], kind="stable")
-        sk = kp[keep][by_kp]
-        start = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-        rank = np.empty(keep.size, dtype=np.int64)
-        rank[by_kp] = np.arange(sk.size) - np.repeat(start, np.diff(np.r_[start, sk.size]))
-        keep = keep[rank < o.max_per_keypoint]
+        s, kp, keep = best_matches(scores, cand, o.min_score, o.max_per_keypoint)
         if o.covisible_photos is not None:
             if self.matcher.visibility is None:
                 raise ValueError("localize.covisible_photos needs a matcher with visibility")

@@ -23,7 +23,7 @@ shared generator), on one the result is the same bit for bit.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -215,18 +215,21 @@ def register_similarity(
         return _register(source, target, options)
 
 
+def _checked(points: NDArray[np.floating], what: str) -> NDArray[np.float64]:
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 100:
+        raise RegistrationError(f"the {what} has {len(pts)} points; at least 100 needed")
+    if not np.isfinite(pts).all():
+        raise RegistrationError(f"the {what} has non-finite coordinates")
+    return pts
+
+
 def _register(
     source: NDArray[np.floating], target: NDArray[np.floating], options: RegistrationOptions
 ) -> Registration:
     import open3d as o3d
 
-    src_all = np.asarray(source, dtype=np.float64)
-    tgt_all = np.asarray(target, dtype=np.float64)
-    for what, pts in (("model cloud", src_all), ("scan", tgt_all)):
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 100:
-            raise RegistrationError(f"the {what} has {len(pts)} points; at least 100 needed")
-        if not np.isfinite(pts).all():
-            raise RegistrationError(f"the {what} has non-finite coordinates")
+    src_all, tgt_all = _checked(source, "model cloud"), _checked(target, "scan")
     reg = o3d.pipelines.registration
     rng = np.random.default_rng(options.seed)
     src = _thin(src_all, options.max_points, rng)
@@ -241,73 +244,9 @@ def _register(
     src_pc = _cloud(src)
     src_down_unit = src_pc.voxel_down_sample(0.5 * voxel / s0)  # half a voxel once scaled
     tgt_fine = tgt_pc.voxel_down_sample(fine)  # scores and the final ICP: the scan's detail
-    hypotheses: list[dict[str, Any]] = []
-    icp_steps = [3 * voxel, 1.5 * voxel, 0.75 * voxel]
-    if options.initial is not None:
-        T0 = _initial_transform(options.initial)
-        res = _icp_scaled(src_down_unit, tgt_down, T0, icp_steps)
-        hypotheses.append({"start": "initial", "scale_tried": _similarity(T0)[0], "icp": res})
-    else:
-        n = max(int(options.scale_steps), 1)
-        factors = (
-            np.exp(np.linspace(-np.log(options.scale_range), np.log(options.scale_range), n))
-            if n > 1
-            else np.ones(1)
-        )
-        for f in factors:
-            s = float(s0 * f)
-            scaled = _cloud(src * s)
-            down, fpfh = _features(scaled, voxel)
-            if len(down.points) < 10:
-                continue
-            ransac = reg.registration_ransac_based_on_feature_matching(
-                down, tgt_down, fpfh, tgt_fpfh, True, 1.5 * voxel,
-                reg.TransformationEstimationPointToPoint(with_scaling=True), 3,
-                [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-                 reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel)],
-                reg.RANSACConvergenceCriteria(options.ransac_iterations, options.ransac_confidence),
-            )  # fmt: skip
-            T = np.asarray(ransac.transformation) @ _matrix(s, np.eye(3), np.zeros(3))
-            res = _icp_scaled(src_down_unit, tgt_down, T, icp_steps)
-            hypotheses.append({"start": "search", "scale_tried": s, "icp": res})
-            logger.info(
-                "scale %.4g: RANSAC fitness %.3f, after ICP scale %.4g (fitness %.3f, rmse %.3g)",
-                s, ransac.fitness, _similarity(res.transformation)[0], res.fitness,
-                res.inlier_rmse,
-            )  # fmt: skip
-    for h in hypotheses:
-        # scored alike, at half a voxel: the share of the source on the scan and the share
-        # of the scan covered by the source, whose product does not reward a source shrunk
-        # onto a small patch of the scan (scaled ICP's degenerate solution)
-        moved = _cloud(_moved(src_down_unit.points, h["icp"].transformation))
-        h["fitness"] = float(reg.evaluate_registration(moved, tgt_fine, 0.5 * voxel).fitness)
-        h["overlap"] = float(reg.evaluate_registration(tgt_fine, moved, 0.5 * voxel).fitness)
-        h["score"] = float(np.sqrt(h["fitness"] * h["overlap"]))
-    if not hypotheses:
-        raise RegistrationError("no hypothesis: the model cloud is too sparse at the voxel size")
-    hypotheses.sort(key=lambda h: -h["score"])
-    best = hypotheses[0]
-    T_best = np.asarray(best["icp"].transformation)
-    moved_best = _moved(src_down_unit.points, T_best)
-    rival = None
-    for h in hypotheses[1:]:
-        moved = _moved(src_down_unit.points, h["icp"].transformation)
-        if np.median(np.linalg.norm(moved - moved_best, axis=1)) > options.distinct_voxels * voxel:
-            rival = h
-            break
-    # final: finer voxel, scaled point-to-point then point-to-plane (rigid)
-    src_fine = src_pc.voxel_down_sample(fine / _similarity(T_best)[0])
-    tgt_fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * fine, max_nn=30))
-    res = _icp_scaled(src_fine, tgt_fine, T_best, [1.5 * voxel, 4 * fine, 2 * fine])
-    res = reg.registration_icp(
-        src_fine, tgt_fine, 2 * fine, np.asarray(res.transformation),
-        reg.TransformationEstimationPointToPlane(), reg.ICPConvergenceCriteria(max_iteration=60),
-    )  # fmt: skip
-    T = np.asarray(res.transformation)
-    scale, R, t = _similarity(T)
-    # a proper rotation (the determinant's sign stays with the scale's cube root)
-    U, _, Vt = np.linalg.svd(R)
-    R = U @ Vt
+    hypotheses = _hypotheses(src, src_down_unit, tgt_down, tgt_fpfh, s0, voxel, options)
+    best, rival = _ranked(hypotheses, src_down_unit, tgt_fine, voxel, options)
+    scale, R, t = _final_icp(src_pc, tgt_fine, np.asarray(best["icp"].transformation), voxel, fine)
     threshold = 2 * fine
     eval_src = _cloud(src @ (scale * R).T + t)  # every thinned point, not the voxel grid
     fit = reg.evaluate_registration(eval_src, tgt_pc, threshold)
@@ -338,6 +277,135 @@ def _register(
         ],
         "rival_score": None if rival is None else rival["score"],
     }
+    final = float(reg.evaluate_registration(eval_src, tgt_fine, 0.5 * voxel).fitness)
+    report["fitness_half_voxel"] = final
+    report["problems"] = problems = _problems(best, rival, fit, back, final, report, options)
+    out = Registration(
+        scale=scale, rotation=R, translation=t, fitness=float(fit.fitness),
+        inlier_rmse=float(fit.inlier_rmse), overlap=float(back.fitness),
+        threshold=threshold, report=report,
+    )  # fmt: skip
+    if problems:
+        raise RegistrationError("; ".join(problems), report)
+    return out
+
+
+def _hypotheses(
+    src: NDArray[np.float64],
+    src_down_unit: Any,
+    tgt_down: Any,
+    tgt_fpfh: Any,
+    s0: float,
+    voxel: float,
+    options: RegistrationOptions,
+) -> list[dict[str, Any]]:
+    """The placements to score, each refined by scaled ICP: from ``options.initial``, or
+    from a RANSAC on FPFH features at each scale of the search around ``s0``."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    hypotheses: list[dict[str, Any]] = []
+    icp_steps = [3 * voxel, 1.5 * voxel, 0.75 * voxel]
+    if options.initial is not None:
+        T0 = _initial_transform(options.initial)
+        res = _icp_scaled(src_down_unit, tgt_down, T0, icp_steps)
+        return [{"start": "initial", "scale_tried": _similarity(T0)[0], "icp": res}]
+    n = max(int(options.scale_steps), 1)
+    factors = (
+        np.exp(np.linspace(-np.log(options.scale_range), np.log(options.scale_range), n))
+        if n > 1
+        else np.ones(1)
+    )
+    for f in factors:
+        s = float(s0 * f)
+        scaled = _cloud(src * s)
+        down, fpfh = _features(scaled, voxel)
+        if len(down.points) < 10:
+            continue
+        ransac = reg.registration_ransac_based_on_feature_matching(
+            down, tgt_down, fpfh, tgt_fpfh, True, 1.5 * voxel,
+            reg.TransformationEstimationPointToPoint(with_scaling=True), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+             reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel)],
+            reg.RANSACConvergenceCriteria(options.ransac_iterations, options.ransac_confidence),
+        )  # fmt: skip
+        T = np.asarray(ransac.transformation) @ _matrix(s, np.eye(3), np.zeros(3))
+        res = _icp_scaled(src_down_unit, tgt_down, T, icp_steps)
+        hypotheses.append({"start": "search", "scale_tried": s, "icp": res})
+        logger.info(
+            "scale %.4g: RANSAC fitness %.3f, after ICP scale %.4g (fitness %.3f, rmse %.3g)",
+            s, ransac.fitness, _similarity(res.transformation)[0], res.fitness,
+            res.inlier_rmse,
+        )  # fmt: skip
+    return hypotheses
+
+
+def _ranked(
+    hypotheses: list[dict[str, Any]],
+    src_down_unit: Any,
+    tgt_fine: Any,
+    voxel: float,
+    options: RegistrationOptions,
+) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """``hypotheses`` scored and sorted, best first, and the best's rival: the next best that
+    places the model distinctly elsewhere (None without one). Scored alike, at half a voxel:
+    the share of the source on the scan and the share of the scan covered by the source,
+    whose product does not reward a source shrunk onto a small patch of the scan (scaled
+    ICP's degenerate solution)."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    for h in hypotheses:
+        moved = _cloud(_moved(src_down_unit.points, h["icp"].transformation))
+        h["fitness"] = float(reg.evaluate_registration(moved, tgt_fine, 0.5 * voxel).fitness)
+        h["overlap"] = float(reg.evaluate_registration(tgt_fine, moved, 0.5 * voxel).fitness)
+        h["score"] = float(np.sqrt(h["fitness"] * h["overlap"]))
+    if not hypotheses:
+        raise RegistrationError("no hypothesis: the model cloud is too sparse at the voxel size")
+    hypotheses.sort(key=lambda h: -h["score"])
+    best = hypotheses[0]
+    moved_best = _moved(src_down_unit.points, np.asarray(best["icp"].transformation))
+    for h in hypotheses[1:]:
+        moved = _moved(src_down_unit.points, h["icp"].transformation)
+        if np.median(np.linalg.norm(moved - moved_best, axis=1)) > options.distinct_voxels * voxel:
+            return best, h
+    return best, None
+
+
+def _final_icp(
+    src_pc: Any, tgt_fine: Any, T_best: NDArray[np.float64], voxel: float, fine: float
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """The final registration from ``T_best``: at the finer voxel, scaled point-to-point then
+    point-to-plane (rigid) ICP; its scale, proper rotation (the determinant's sign stays with
+    the scale's cube root) and translation."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    src_fine = src_pc.voxel_down_sample(fine / _similarity(T_best)[0])
+    tgt_fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * fine, max_nn=30))
+    res = _icp_scaled(src_fine, tgt_fine, T_best, [1.5 * voxel, 4 * fine, 2 * fine])
+    res = reg.registration_icp(
+        src_fine, tgt_fine, 2 * fine, np.asarray(res.transformation),
+        reg.TransformationEstimationPointToPlane(), reg.ICPConvergenceCriteria(max_iteration=60),
+    )  # fmt: skip
+    scale, R, t = _similarity(np.asarray(res.transformation))
+    U, _, Vt = np.linalg.svd(R)
+    return scale, U @ Vt, t
+
+
+def _problems(
+    best: Mapping[str, Any],
+    rival: Mapping[str, Any] | None,
+    fit: Any,
+    back: Any,
+    final: float,
+    report: Mapping[str, Any],
+    options: RegistrationOptions,
+) -> list[str]:
+    """Why the registration is refused (none: accepted): too little of the model on the scan
+    (before and after the final ICP), too large an RMSE, too little of the scan covered, or a
+    rival placement that scores nearly as well."""
+    voxel, fine, threshold = report["voxel"], report["final_voxel"], report["threshold"]
     problems = []
     if best["fitness"] < options.min_fitness:
         problems.append(
@@ -349,8 +417,6 @@ def _register(
             f"inlier RMSE {fit.inlier_rmse:.3g} exceeds {options.max_rmse_voxels:g} final "
             f"voxels ({options.max_rmse_voxels * fine:.3g})"
         )
-    final = float(reg.evaluate_registration(eval_src, tgt_fine, 0.5 * voxel).fitness)
-    report["fitness_half_voxel"] = final
     if final < options.min_fitness:
         problems.append(
             f"after the final ICP only {final:.0%} of the model cloud lies within "
@@ -366,12 +432,4 @@ def _register(
             f"ambiguous: a different placement scores {rival['score']:.2f} against the best "
             f"one's {best['score']:.2f} (model on scan x scan covered, at half a voxel)"
         )
-    report["problems"] = problems
-    out = Registration(
-        scale=scale, rotation=R, translation=t, fitness=float(fit.fitness),
-        inlier_rmse=float(fit.inlier_rmse), overlap=float(back.fitness),
-        threshold=threshold, report=report,
-    )  # fmt: skip
-    if problems:
-        raise RegistrationError("; ".join(problems), report)
-    return out
+    return problems

@@ -182,6 +182,71 @@ def map_sparse(
     return pycolmap.hierarchical_mapping(database, image_dir, output_dir, options=hierarchical)
 
 
+def extract_features(
+    database: Path,
+    image_dir: Path,
+    image_names: list[str],
+    cameras: dict[str, Camera] | None,
+    options: SparseOptions,
+) -> None:
+    """COLMAP's SIFT of ``image_names`` into ``database``: without ``cameras`` COLMAP
+    estimates a camera per image; with them, one fixed camera per group of images that share
+    intrinsics."""
+    extraction = sift_extraction_options(options.sift)
+    groups: list[tuple[Camera | None, list[str]]] = [(None, image_names)]
+    if cameras is not None:
+        groups = list(_camera_groups(image_names, cameras))
+    for camera, names in groups:
+        extra: dict[str, Any] = {"camera_mode": pycolmap.CameraMode.AUTO}
+        if camera is not None:
+            reader = pycolmap.ImageReaderOptions()
+            reader.camera_model = camera.model
+            reader.camera_params = ",".join(f"{p:.17g}" for p in camera.params)
+            extra = {"camera_mode": pycolmap.CameraMode.SINGLE, "reader_options": reader}
+        pycolmap.extract_features(
+            database,
+            image_dir,
+            image_names=names,
+            extraction_options=extraction,
+            device=pycolmap.Device.cpu,
+            **extra,
+        )
+
+
+def match_features(
+    database: Path, work_dir: Path, image_names: list[str], options: SparseOptions
+) -> None:
+    """COLMAP's matching and geometric verification of the pairs of ``options.matcher`` (auto:
+    exhaustive up to ``exhaustive_max_images``, else retrieval); retrieval's pairs are
+    written to ``work_dir``/pairs.txt."""
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = options.sfm_threads
+    matcher = options.matcher
+    if matcher == "auto":
+        matcher = "exhaustive" if len(image_names) <= options.exhaustive_max_images else "retrieval"
+    if matcher == "exhaustive":
+        pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
+    elif matcher == "sequential":
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.num_threads = options.sfm_threads
+        pairing.overlap = options.sequential_overlap
+        pycolmap.match_sequential(
+            database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+        )
+    elif matcher in ("retrieval", "sequential_retrieval"):
+        features = read_database_features(database, image_names)
+        pairs = imported_pairs(
+            {name: f.descriptors for name, f in features.items()}, options, matcher=matcher
+        )
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = write_pairs(work_dir / "pairs.txt", pairs)
+        pycolmap.match_image_pairs(
+            database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+        )
+    else:
+        raise ValueError(f"Unknown matcher: {options.matcher!r}")
+
+
 def reconstruct_sparse(
     image_dir: Path,
     work_dir: Path,
@@ -212,55 +277,9 @@ def reconstruct_sparse(
     pycolmap.set_random_seed(options.seed)
     t0 = time.perf_counter()
 
-    extraction = sift_extraction_options(options.sift)
-    # without intrinsics COLMAP estimates a camera per image; with them, one fixed camera per
-    # group of images that share intrinsics
-    groups: list[tuple[Camera | None, list[str]]] = [(None, image_names)]
-    if cameras is not None:
-        groups = list(_camera_groups(image_names, cameras))
-    for camera, names in groups:
-        extra: dict[str, Any] = {"camera_mode": pycolmap.CameraMode.AUTO}
-        if camera is not None:
-            reader = pycolmap.ImageReaderOptions()
-            reader.camera_model = camera.model
-            reader.camera_params = ",".join(f"{p:.17g}" for p in camera.params)
-            extra = {"camera_mode": pycolmap.CameraMode.SINGLE, "reader_options": reader}
-        pycolmap.extract_features(
-            database,
-            image_dir,
-            image_names=names,
-            extraction_options=extraction,
-            device=pycolmap.Device.cpu,
-            **extra,
-        )
+    extract_features(database, image_dir, image_names, cameras, options)
     t1 = time.perf_counter()
-
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = options.sfm_threads
-    matcher = options.matcher
-    if matcher == "auto":
-        matcher = "exhaustive" if len(image_names) <= options.exhaustive_max_images else "retrieval"
-    if matcher == "exhaustive":
-        pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
-    elif matcher == "sequential":
-        pairing = pycolmap.SequentialPairingOptions()
-        pairing.num_threads = options.sfm_threads
-        pairing.overlap = options.sequential_overlap
-        pycolmap.match_sequential(
-            database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
-        )
-    elif matcher in ("retrieval", "sequential_retrieval"):
-        features = read_database_features(database, image_names)
-        pairs = imported_pairs(
-            {name: f.descriptors for name, f in features.items()}, options, matcher=matcher
-        )
-        pairing = pycolmap.ImportedPairingOptions()
-        pairing.match_list_path = write_pairs(work_dir / "pairs.txt", pairs)
-        pycolmap.match_image_pairs(
-            database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
-        )
-    else:
-        raise ValueError(f"Unknown matcher: {options.matcher!r}")
+    match_features(database, work_dir, image_names, options)
     t2 = time.perf_counter()
 
     fixed = cameras is not None and not refine_intrinsics  # known intrinsics: held fixed

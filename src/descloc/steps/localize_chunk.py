@@ -10,9 +10,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import pycolmap
-
-from descloc.data import has_file, read_cameras, read_meta
 from descloc.localization import localizers as loc
 from descloc.localization import methods
 from descloc.localization.results import QueryResult, chunk_queries, write_inliers, write_results
@@ -25,44 +22,34 @@ logger = logging.getLogger(__name__)
 def main(
     options: Mapping[str, Any],
     *,
-    split: PathLike,
-    cameras: PathLike,
-    meta: PathLike,
-    images: PathLike,
-    model: PathLike,
     chunk: PathLike,
     inliers: PathLike,
     threads: int = 1,
     log: PathLike | None = None,
-    **files: PathLike,
+    **inputs: PathLike,
 ) -> list[QueryResult]:
     """Localize the queries of chunk ``options["chunk"]`` of ``options["chunks"]`` by
-    ``options["method"]``, built from its own trained ``files`` (its registry entry's: the
-    Descriptor-Matcher's ``matcher`` and ``features``, the SfM baseline's ``index``) and the
-    common ones. Intrinsics come from ``cameras`` where ``meta`` says the dataset has them,
-    else from the SfM ``model``. Writes ``chunk`` (the poses with timings and reasons) and
-    ``inliers`` (the registered queries' inlier matches). Options:
+    ``options["method"]``, built from the job's ``inputs``
+    (:func:`~descloc.localization.methods.job_inputs`: the dataset's ``split``, ``cameras``,
+    ``meta``, ``images`` and the SfM ``model``, and the method's own trained files: the
+    Descriptor-Matcher's ``matcher`` and ``features``, the SfM baseline's ``index``).
+    Intrinsics come from ``cameras`` where ``meta`` says the dataset has them, else from the
+    SfM ``model``. Writes ``chunk`` (the poses with timings and reasons) and ``inliers`` (the
+    registered queries' inlier matches). Options:
     :func:`~descloc.localization.methods.job_options` with ``chunk`` and ``chunks``."""
     method = methods.get(options["method"])
     if not method.localizes:
         raise ValueError(f"{method.name} refines {method.refines}: rule refine_chunk runs it")
     k, n = int(options["chunk"]), int(options["chunks"])
     with job_logging(log, step=f"localize {method.name} {k}", dataset=options["dataset"]):
-        names = chunk_queries(Path(split), k, n)
+        names = chunk_queries(Path(inputs["split"]), k, n)
         if not names:
             logger.warning("chunk %d of %d has no queries (fewer queries than chunks)", k, n)
-        known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
-        built = method.build(
-            dict(split=split, cameras=cameras, meta=meta, images=images, model=model, **files),
-            options,
-            threads,
-        )
-        results = loc.localize_queries(
+        built = method.build(inputs, options, threads)
+        results = loc.localize_files(
             built.localizer,
-            image_dir=Path(images),
-            names=names,
-            cameras=known,
-            model=pycolmap.Reconstruction(str(model)),
+            [(name, Path(inputs["images"]) / name) for name in names],
+            camera_of=loc.query_cameras(inputs["cameras"], inputs["meta"], inputs["model"]),
             options=built.options,
         )
         write_results(Path(chunk), results)

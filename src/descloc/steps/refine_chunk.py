@@ -13,11 +13,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import pycolmap
-
-from descloc.data import has_file, read_cameras, read_meta
 from descloc.localization import methods
-from descloc.localization.localizers import query_camera
+from descloc.localization.localizers import query_cameras
 from descloc.localization.results import (
     LOCATED_COLUMNS,
     QueryResult,
@@ -34,42 +31,31 @@ logger = logging.getLogger(__name__)
 def main(
     options: Mapping[str, Any],
     *,
-    located: PathLike,
-    split: PathLike,
-    cameras: PathLike,
-    meta: PathLike,
-    images: PathLike,
-    model: PathLike,
     chunk: PathLike,
     inliers: PathLike,
     threads: int = 1,
     log: PathLike | None = None,
-    **files: PathLike,
+    **inputs: PathLike,
 ) -> list[QueryResult]:
-    """Refine every registered pose of ``located`` (a chunk of the method that
-    ``options["method"]`` refines) with the refiner built from its own ``files`` (its
-    registry entry's: the shipped refiner's ``map`` and ``map_report``); a query the first
-    method did not register stays unregistered with its reason. Intrinsics come from
-    ``cameras`` where ``meta`` says the dataset has them, else from the SfM ``model``.
-    Writes ``chunk`` (same columns as a localize chunk: poses, timings, reasons) and
-    ``inliers`` (the refined inlier matches). Options:
-    :func:`~descloc.localization.methods.job_options` with ``chunk``."""
+    """Refine every registered pose of ``inputs["located"]`` (a chunk of the method that
+    ``options["method"]`` refines) with the refiner built from the job's ``inputs``
+    (:func:`~descloc.localization.methods.job_inputs`: the dataset's ``split``, ``cameras``,
+    ``meta``, ``images`` and the SfM ``model``, and the refiner's own files: the shipped
+    refiner's ``map`` and ``map_report``); a query the first method did not register stays
+    unregistered with its reason. Intrinsics come from ``cameras`` where ``meta`` says the
+    dataset has them, else from the SfM ``model``. Writes ``chunk`` (same columns as a
+    localize chunk: poses, timings, reasons) and ``inliers`` (the refined inlier matches).
+    Options: :func:`~descloc.localization.methods.job_options` with ``chunk``."""
     method = methods.get(options["method"])
     if method.localizes:
         raise ValueError(f"{method.name} refines no method: rule localize_chunk runs it")
     with job_logging(log, step=f"refine {options['chunk']}", dataset=options["dataset"]):
-        rows = read_poses(Path(located), columns=LOCATED_COLUMNS)
-        refine = method.build(
-            dict(split=split, cameras=cameras, meta=meta, images=images, model=model, **files),
-            options,
-            threads,
-        )
-        known = read_cameras(cameras) if has_file(read_meta(meta), "cameras") else None
-        sfm = pycolmap.Reconstruction(str(model)) if known is None else None
+        rows = read_poses(Path(inputs["located"]), columns=LOCATED_COLUMNS)
+        refine = method.build(inputs, options, threads)
         results = refine(
             rows,
-            image_of=lambda name: Path(images) / name,
-            camera_of=lambda name: query_camera(name, known, sfm),
+            image_of=lambda name: Path(inputs["images"]) / name,
+            camera_of=query_cameras(inputs["cameras"], inputs["meta"], inputs["model"]),
         )
         write_results(Path(chunk), results)
         write_inliers(Path(inliers), results)

@@ -65,27 +65,7 @@ def main(
             refine_intrinsics=opts.known_intrinsics == "refine",
             options=opts.sfm,
         )
-        registered = {im.name for im in rec.images.values() if im.has_pose}
-        missing = [n for n in names if n not in registered]
-        write_text(unregistered, "".join(f"{n}\n" for n in missing))
-        n_train_reg = len(registered & train)
-        logger.info(
-            "%s: %d/%d images registered (%d/%d train); unregistered: %s",
-            dataset,
-            len(registered),
-            len(names),
-            n_train_reg,
-            len(train),
-            missing[:10] or "none",
-        )
-        summary = {
-            "registered": len(registered),
-            "images": len(names),
-            "train_registered": n_train_reg,
-            "query_registered": len(registered - train),
-            "points3D": rec.num_points3D(),
-            "mean_reprojection_error": rec.compute_mean_reprojection_error(),
-        }
+        summary = _registration(rec, names, train, unregistered, dataset)
         if options["align"]["method"] == "scan":
             report = {
                 "aligned": False,
@@ -111,3 +91,31 @@ def main(
         (work / "database.db").replace(database)  # same filesystem: an atomic move
         write_json(alignment, report)
     return report
+
+
+def _registration(
+    rec: Any, names: list[str], train: set[str], unregistered: PathLike, dataset: str
+) -> dict[str, Any]:
+    """What the SfM model ``rec`` registered of ``names``: the names it did not, one per line
+    in ``unregistered``, logged, and the counts (the alignment report's first keys)."""
+    registered = {im.name for im in rec.images.values() if im.has_pose}
+    missing = [n for n in names if n not in registered]
+    write_text(unregistered, "".join(f"{n}\n" for n in missing))
+    n_train_reg = len(registered & train)
+    logger.info(
+        "%s: %d/%d images registered (%d/%d train); unregistered: %s",
+        dataset,
+        len(registered),
+        len(names),
+        n_train_reg,
+        len(train),
+        missing[:10] or "none",
+    )
+    return {
+        "registered": len(registered),
+        "images": len(names),
+        "train_registered": n_train_reg,
+        "query_registered": len(registered - train),
+        "points3D": rec.num_points3D(),
+        "mean_reprojection_error": rec.compute_mean_reprojection_error(),
+    }

@@ -14,7 +14,7 @@ from typing import Any
 
 from descloc.data import has_file, images_in, read_gt_poses, read_meta, read_split, units_of
 from descloc.errors import InputError
-from descloc.evaluation.error_plots import plot_top_view, registered_poses, sfm_poses
+from descloc.evaluation.error_plots import plot_top_view, registered_by_method, sfm_poses
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.frame import offset_of
 from descloc.utils.logs import job_logging
@@ -42,10 +42,7 @@ def main(
     with job_logging(log, step="top_view", dataset=options["dataset"]):
         info = read_meta(meta)
         table = read_split(split)
-        est = {
-            m: registered_poses(Path(p), offset_of(info))
-            for m, p in zip(options["methods"], poses, strict=True)
-        }
+        est = registered_by_method(options["methods"], poses, offset_of(info))
         if has_file(info, "gt_poses"):
             if gt_poses is None:
                 raise InputError(

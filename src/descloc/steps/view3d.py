@@ -19,8 +19,8 @@ from descloc.data import (
     read_split,
     units_of,
 )
-from descloc.evaluation.error_plots import registered_poses
-from descloc.evaluation.scene_view import model_cameras, write_view
+from descloc.evaluation.error_plots import registered_by_method
+from descloc.evaluation.scene_view import model_cameras, view_figure, write_view
 from descloc.localization.localizers import query_camera
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.frame import offset_of
@@ -59,16 +59,13 @@ def main(
             truth = read_gt_poses(gt_poses)
             gt = {n: truth[n] for n in queries if n in truth}
         offset = offset_of(info)
-        est = {
-            m: registered_poses(Path(p), offset)
-            for m, p in zip(options["methods"], poses, strict=True)
-        }
+        est = registered_by_method(options["methods"], poses, offset)
         known = read_cameras(cameras) if has_file(info, "cameras") else None
         for name in sorted(set(gt).union(*est.values())):
             intrinsics[name] = query_camera(name, known, rec)
         cloud = read_point_cloud(Path(map))
-        return write_view(
-            view,
+        title = f"{info['name']}: map, train cameras, ground truth and estimates"
+        fig = view_figure(
             points=cloud.points,
             colors=cloud.colors,
             train=train,
@@ -77,5 +74,6 @@ def main(
             frame_offset=offset,
             cameras=intrinsics,
             unit=units_of(info),
-            title=f"{info['name']}: map, train cameras, ground truth and estimates",
+            title=title,
         )
+        return write_view(view, fig, title=title)

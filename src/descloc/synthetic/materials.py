@@ -31,6 +31,14 @@ from descloc.synthetic.textures import (
 )
 
 Image = NDArray[np.uint8]
+BRICK_PALETTE = np.array(
+    [[0.62, 0.28, 0.20], [0.70, 0.38, 0.26], [0.52, 0.26, 0.22], [0.75, 0.52, 0.36],
+     [0.45, 0.22, 0.18]],
+    np.float32,
+)  # fmt: skip
+STONE_PALETTE = np.array(
+    [[0.70, 0.68, 0.62], [0.62, 0.60, 0.56], [0.76, 0.72, 0.62], [0.55, 0.56, 0.58]], np.float32
+)
 
 
 def _tex_wall(rng: np.random.Generator, ch: Chart, tpm: float) -> Image:
@@ -39,48 +47,16 @@ def _tex_wall(rng: np.random.Generator, ch: Chart, tpm: float) -> Image:
     base = np.array([0.78, 0.70, 0.56]) * rng.uniform(0.85, 1.1, 3)
     img = shade_base(rng, h, w, tpm, base)
     street = int(round((ch.height_m - ch.params.get("street", 3.4)) * tpm))
-    if ch.params.get("style") == "brick":
-        pal = np.array(
-            [
-                [0.62, 0.28, 0.20],
-                [0.70, 0.38, 0.26],
-                [0.52, 0.26, 0.22],
-                [0.75, 0.52, 0.36],
-                [0.45, 0.22, 0.18],
-            ],
-            np.float32,
-        )
-        mas = blocks(
-            rng,
-            h - street,
-            w,
-            tpm,
-            (0.075, 0.075),
-            (0.24, 0.24),
-            0.012,
-            pal,
-            0.12,
-            (0.70, 0.68, 0.63),
-            bond=True,
-        )
+    # masonry, brick (bonded) or stone: row height and column width ranges (m), palette,
+    # colour spread, joint colour; joints of 12 mm
+    brick = ch.params.get("style") == "brick"
+    if brick:
+        masonry = ((0.075, 0.075), (0.24, 0.24), BRICK_PALETTE, 0.12, (0.70, 0.68, 0.63))
     else:
-        pal = np.array(
-            [[0.70, 0.68, 0.62], [0.62, 0.60, 0.56], [0.76, 0.72, 0.62], [0.55, 0.56, 0.58]],
-            np.float32,
-        )
-        mas = blocks(
-            rng,
-            h - street,
-            w,
-            tpm,
-            (0.3, 0.5),
-            (0.4, 0.9),
-            0.012,
-            pal,
-            0.08,
-            (0.45, 0.44, 0.42),
-            bond=False,
-        )
+        masonry = ((0.3, 0.5), (0.4, 0.9), STONE_PALETTE, 0.08, (0.45, 0.44, 0.42))
+    row_h, col_w, palette, spread, joint_colour = masonry
+    mas = blocks(rng, h - street, w, tpm, row_h, col_w, 0.012, palette, spread, joint_colour,
+                 bond=brick)  # fmt: skip
     mas *= 1.0 + fbm(rng, h - street, w, tpm, PLASTER_OCTAVES[:5])[..., None]
     img[street:] = mas
     u8 = to_u8(img)

@@ -107,6 +107,21 @@ def _region(img: Image, rows: tuple[int, int] | None) -> tuple[int, int]:
     return max(0, rows[0]), min(img.shape[0], rows[1])
 
 
+def _scatter(
+    rng: np.random.Generator,
+    img: Image,
+    tpm: float,
+    density: float,
+    rows: tuple[int, int] | None,
+) -> tuple[int, int, int, int]:
+    """The rows y0..y1 of ``img`` to scatter in (:func:`_region`), its width and how many
+    items (Poisson, ``density`` per square metre; 0 where the region is empty)."""
+    y0, y1 = _region(img, rows)
+    w = img.shape[1]
+    n = poisson_count(rng, (y1 - y0) * w / tpm**2, density)
+    return y0, y1, w, (n if y1 > y0 else 0)
+
+
 def speckles(
     rng: np.random.Generator,
     img: Image,
@@ -117,10 +132,8 @@ def speckles(
     rows: tuple[int, int] | None = None,
 ) -> None:
     """Ellipses tinted from the colour underneath (stains, pits, spots)."""
-    y0, y1 = _region(img, rows)
-    w = img.shape[1]
-    n = poisson_count(rng, (y1 - y0) * w / tpm**2, density)
-    if y1 <= y0 or n == 0:
+    y0, y1, w, n = _scatter(rng, img, tpm, density, rows)
+    if n == 0:
         return
     xs = rng.integers(0, w, n)
     ys = rng.integers(y0, y1, n)
@@ -146,10 +159,8 @@ def strokes(
     dark: bool = False,
 ) -> None:
     """Random polylines: glyph strokes, scribbles or cracks."""
-    y0, y1 = _region(img, rows)
-    w = img.shape[1]
-    n = poisson_count(rng, (y1 - y0) * w / tpm**2, density)
-    for _ in range(n if y1 > y0 else 0):
+    y0, y1, w, n = _scatter(rng, img, tpm, density, rows)
+    for _ in range(n):
         size = rng.uniform(*size_m) * tpm
         k = int(rng.integers(3, 7))
         c = np.array([rng.integers(0, w), rng.integers(y0, y1)], np.float64)
@@ -185,10 +196,8 @@ def texts(
     rows: tuple[int, int] | None = None,
 ) -> None:
     """Random strings (graffiti, signs, stickers) of random fonts, sizes and colours."""
-    y0, y1 = _region(img, rows)
-    w = img.shape[1]
-    n = poisson_count(rng, (y1 - y0) * w / tpm**2, density)
-    for _ in range(n if y1 > y0 else 0):
+    y0, y1, w, n = _scatter(rng, img, tpm, density, rows)
+    for _ in range(n):
         hp = np.exp(rng.uniform(np.log(height_m[0]), np.log(height_m[1]))) * tpm
         x = int(rng.integers(-int(hp), w))
         y = int(rng.integers(y0, y1))
@@ -204,10 +213,8 @@ def posters(
     rows: tuple[int, int] | None = None,
 ) -> None:
     """Rectangles (posters, signs, stickers) with a border, shapes and text inside."""
-    y0, y1 = _region(img, rows)
-    w = img.shape[1]
-    n = poisson_count(rng, (y1 - y0) * w / tpm**2, density)
-    for _ in range(n if y1 > y0 else 0):
+    y0, y1, w, n = _scatter(rng, img, tpm, density, rows)
+    for _ in range(n):
         pw, ph = (rng.uniform(*size_m, 2) * tpm).astype(int) + 2
         x, y = int(rng.integers(-pw // 2, w)), int(rng.integers(y0 - ph // 2, y1))
         cv2.rectangle(img, (x, y), (x + pw, y + ph), rand_colour(rng), -1)
