@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
-from descloc import cli, cli_localize
+from descloc import cli, cli_localize, cli_photos
 from descloc.errors import InputError
 from descloc.localization.intrinsics import EXIF_IFD, FOCAL_LENGTH_35MM
 from descloc.localization.results import OUTPUT_COLUMNS, QueryResult
@@ -157,12 +157,12 @@ def test_photo_names(tmp_path: Path) -> None:
     a, b = _photo(folder / "a.jpg"), _photo(folder / "sub" / "b.JPG")
     (folder / "notes.txt").write_text("not a photo")
     single = _photo(tmp_path / "elsewhere" / "c.png")
-    got = cli_localize.collect_photos([own, folder, single], d.images)
+    got = cli_photos.collect_photos([own, folder, single], d.images)
     assert got == [("query/0001.png", own), ("a.jpg", a), ("sub/b.JPG", b), ("c.png", single)]
     # a folder inside the dataset's images: the dataset's names
-    assert cli_localize.collect_photos([d.images / "query"], d.images) == [("query/0001.png", own)]
+    assert cli_photos.collect_photos([d.images / "query"], d.images) == [("query/0001.png", own)]
     with pytest.raises(InputError, match="would both be named 'a.jpg'"):
-        cli_localize.collect_photos([folder, _photo(tmp_path / "other" / "a.jpg")], d.images)
+        cli_photos.collect_photos([folder, _photo(tmp_path / "other" / "a.jpg")], d.images)
 
 
 def test_intrinsics_in_order(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
@@ -177,7 +177,7 @@ def test_intrinsics_in_order(tmp_path: Path, caplog: pytest.LogCaptureFixture) -
     shutil.copy(own, copy)
     impostor = _photo(tmp_path / "imp" / "query" / "0002.jpg", f35=28)  # same name, new bytes
     bare = _photo(tmp_path / "bare.png")
-    got = cli_localize.resolve_intrinsics(
+    got = cli_photos.resolve_intrinsics(
         [("query/0001.png", own), ("query/0001.png", copy), ("query/0002.jpg", impostor),
          ("bare.png", bare)], d,
     )  # fmt: skip
@@ -190,14 +190,14 @@ def test_intrinsics_in_order(tmp_path: Path, caplog: pytest.LogCaptureFixture) -
     assert got[3].intrinsics.camera is None
     assert got[3].intrinsics.source.startswith("no intrinsics: no EXIF focal length")
     photos = [("query/0001.png", own), ("bare.png", bare)]
-    guessed = cli_localize.resolve_intrinsics([photos[1]], d, focal_factor=1.2)[0].intrinsics
+    guessed = cli_photos.resolve_intrinsics([photos[1]], d, focal_factor=1.2)[0].intrinsics
     assert guessed.camera.params == (1.2 * 64, 32.0, 24.0)
     assert "guessing f = 1.2" in caplog.text
     given = parse_camera("SIMPLE_PINHOLE,64,48,70,32,24")
-    forced = cli_localize.resolve_intrinsics(photos[:1], d, camera=given)[0].intrinsics
+    forced = cli_photos.resolve_intrinsics(photos[:1], d, camera=given)[0].intrinsics
     assert forced.camera == given and forced.source == "--camera"
     other = parse_camera("SIMPLE_PINHOLE,640,480,70,32,24")
-    wrong = cli_localize.resolve_intrinsics(photos[:1], d, camera=other)[0].intrinsics
+    wrong = cli_photos.resolve_intrinsics(photos[:1], d, camera=other)[0].intrinsics
     assert wrong.camera is None and "the photo is 64x48, --camera 640x480" in wrong.source
 
 
@@ -209,7 +209,7 @@ def test_outputs(tmp_path: Path) -> None:
                     timing={"sift": 0.5}, pairs_scored=498_000),
         QueryResult("b.jpg", False, seconds=0.5, reason="too few inliers"),
     ]  # fmt: skip
-    photos = [cli_localize.Photo(n, tmp_path / n, cli_localize.Intrinsics(None, s))
+    photos = [cli_photos.Photo(n, tmp_path / n, cli_photos.Intrinsics(None, s))
               for n, s in (("a.jpg", "EXIF"), ("b.jpg", "--camera"))]  # fmt: skip
     offset = np.array([512_000.0, 5_401_000.0, 0.0])  # the user's frame: survey coordinates
     cli_localize.write_outputs(tmp_path / "out", results, photos, offset)
@@ -259,11 +259,11 @@ def test_exif_focal_that_cannot_be(tmp_path: Path, caplog: pytest.LogCaptureFixt
     bad = _photo(tmp_path / "wide.jpg", (640, 480), f35=1)  # f = 18.5 px: 173 degrees
     photos = [("wide.jpg", bad)]
     with pytest.raises(InputError, match=r"wide\.jpg: .*field of view 173 deg.*--estimate-focal"):
-        cli_localize.resolve_intrinsics(photos, d)
-    guessed = cli_localize.resolve_intrinsics(photos, d, focal_factor=1.2)[0]
+        cli_photos.resolve_intrinsics(photos, d)
+    guessed = cli_photos.resolve_intrinsics(photos, d, focal_factor=1.2)[0]
     assert guessed.intrinsics.camera.params == (768.0, 320.0, 240.0)
     assert "field of view 173 deg" in caplog.text
-    estimated = cli_localize.resolve_intrinsics(photos, d, estimate_focal=True)[0]
+    estimated = cli_photos.resolve_intrinsics(photos, d, estimate_focal=True)[0]
     assert estimated.estimate_focal and estimated.intrinsics.camera.params[0] == 768.0
     assert estimated.intrinsics.source.startswith("estimated with the pose from f = 768 px")
 
@@ -287,7 +287,7 @@ def test_a_dangling_link_in_a_folder_is_named(tmp_path: Path) -> None:
     _photo(folder / "a.jpg")
     (folder / "b.jpg").symlink_to(tmp_path / "gone.jpg")
     with pytest.raises(InputError, match=r"b\.jpg: a link to .*gone\.jpg, which does not exist"):
-        cli_localize.collect_photos([folder], tmp_path / "images")
+        cli_photos.collect_photos([folder], tmp_path / "images")
 
 
 def test_figures_and_out_are_checked_before_anything(

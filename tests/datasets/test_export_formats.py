@@ -30,12 +30,8 @@ from descloc.data import (
     read_split,
 )
 from descloc.datasets import get_reader
-from descloc.datasets.export_formats import (
-    DEFAULT_ROOTS,
-    export_dataset,
-    general_params,
-    main,
-)
+from descloc.datasets.export_formats import DEFAULT_ROOTS, export_dataset, main
+from descloc.datasets.export_writers import general_params
 from descloc.datasets.normalized import write_normalized
 from descloc.datasets.split import assign_split
 from descloc.errors import InputError

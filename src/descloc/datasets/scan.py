@@ -7,7 +7,7 @@ and a scan that cannot be a map refused with one line naming the file: fewer tha
 
 Units: the dataset's ``scan_units`` (:data:`SCAN_UNITS`) says what the scan's coordinates are
 in, and the scan is scaled to metres. Without it the scan must be in metres: one whose LAS
-header declares feet (GeoKey or WKT CRS, :func:`~descloc.pointcloud.formats.declared_units`)
+header declares feet (GeoKey or WKT CRS, :func:`~descloc.pointcloud.survey.declared_units`)
 or whose extent only millimetres explain (over :data:`MAX_EXTENT_M`) is refused, asking for
 ``scan_units``; given, ``scan_units`` is trusted over the file's declaration."""
 
@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from descloc.errors import InputError
-from descloc.pointcloud.formats import PointCloud, declared_units, read_point_cloud_from
+from descloc.pointcloud.formats import PointCloud, read_point_cloud_from
+from descloc.pointcloud.survey import declared_units
 
 logger = logging.getLogger(__name__)
 
