@@ -205,7 +205,12 @@ def top_view_figure(
     everything, with a thin line of the method's colour from each ground truth to each
     estimate (the error in the top view). ``gt`` None (a dataset without ground truth): no
     ground truth, no error lines and no zoom. ``queries``: the query names (default: every
-    ``gt`` name not in ``train``); ``unit`` labels the axes; ``dataset`` names the title."""
+    ``gt`` name not in ``train``); ``unit`` labels the axes; ``dataset`` names the title.
+
+    Long: one figure drawn layer by layer on the same axes (map, train cameras, each
+    method's estimates with their error lines, legend and frame); the layers share the axes,
+    the colours and the frame.
+    """
     plt = _figure()
     from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator

@@ -263,7 +263,12 @@ def estimate_focal_pose(
     ``bounds`` (:func:`check_camera`), and the pose is then estimated with that camera by the
     project's P3P + MLESAC with its verification (:func:`~descloc.localization.robust.
     estimate_pose`, ``options`` a PoseOptions). Returns that PoseResult and the camera, or an
-    unregistered PoseResult with the reason and None."""
+    unregistered PoseResult with the reason and None.
+
+    Long: one estimate in three steps that share the matches, the threshold and the best
+    candidate: P4Pf on each prefix, the focal length refined on the best one's inliers, the
+    camera checked and the pose estimated again.
+    """
     import numpy as np
     import pycolmap
 

@@ -41,6 +41,10 @@ def p3p_lambdatwist(bearings: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np
     ``bearings`` (B, 3, 3): unit viewing rays of the three points in each sample (rows);
     ``X`` (B, 3, 3): their world points. Returns ``R`` (B, 4, 3, 3) and ``t`` (B, 4, 3) with
     ``lambda * bearing = R @ X + t`` (lambda > 0); invalid solutions are NaN.
+
+    Long: Persson and Nordberg's solver (ECCV 2018) written out in their order and
+    vectorised over the batch; its steps pass a dozen (B, ...) arrays on, which split
+    functions would only hand back and forth.
     """
     y0, y1, y2 = bearings[:, 0], bearings[:, 1], bearings[:, 2]
     dX12, dX13, dX23 = X[:, 0] - X[:, 1], X[:, 0] - X[:, 2], X[:, 1] - X[:, 2]

@@ -274,11 +274,48 @@ class RenderMatcher:
             else _ColmapSift(options.max_features, options.max_image_size)
         )
 
+    def _render_matches(
+        self,
+        query: Features2D,
+        view: pycolmap.Camera,
+        current: Pose,
+        radius: float,
+        seconds: dict[str, float],
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """One round's correspondences: the map rendered from ``current``, its SIFT matched to
+        the ``query``'s within ``radius`` pixels, each match lifted to 3D by the render's
+        depth; the query keypoints matched, their scores and the 3D points. Adds the round's
+        render, SIFT and matching times to ``seconds``."""
+        o = self.options
+        t0 = time.perf_counter()
+        rgb, depth = render_splats(
+            self.points3D, self.colors, view, current, spacing=self.spacing,
+            scale=o.splat_scale, max_radius=o.max_splat_radius, fill=o.fill_px,
+        )  # fmt: skip
+        t1 = time.perf_counter()
+        rendered = self._sift(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+        t2 = time.perf_counter()
+        qi, ri, score = guided_matches(query, rendered, radius=radius, ratio=o.ratio)
+        z = depth_at(depth, rendered.points2D[ri], o.depth_tolerance, margin=o.edge_margin_px)
+        ok = np.isfinite(z)
+        qi, ri, score, z = qi[ok], ri[ok], score[ok], z[ok]
+        X = _lift(view, current, rendered.points2D[ri], z)
+        seconds["render"] += t1 - t0
+        seconds["sift"] += t2 - t1
+        seconds["match"] += time.perf_counter() - t2
+        return qi, score, X
+
     def refine(
         self, image: NDArray[np.uint8], camera: pycolmap.Camera, cam_from_world: Pose
     ) -> Refinement:
         """Refine ``cam_from_world`` (world-to-camera) of the query photo ``image`` (grey,
-        (H, W) uint8 at ``camera``'s size) taken by ``camera``."""
+        (H, W) uint8 at ``camera``'s size) taken by ``camera``.
+
+        Long: the render-match-estimate rounds share the current pose, the pooled
+        inliers, the timings and the stopping state; one round's correspondences
+        (:meth:`_render_matches`) and the pooled fit (:func:`_pooled_pose`) are their
+        own functions.
+        """
         o = self.options
         seconds = {"render": 0.0, "sift": 0.0, "match": 0.0, "pose": 0.0}
         if image.shape != (camera.height, camera.width):
@@ -312,29 +349,15 @@ class RenderMatcher:
         round_matches: list[int] = []
         K = np.eye(3)
         for rounds in range(1, o.max_rounds + 1):
-            t0 = time.perf_counter()
-            rgb, depth = render_splats(
-                self.points3D, self.colors, view, current, spacing=self.spacing,
-                scale=o.splat_scale, max_radius=o.max_splat_radius, fill=o.fill_px,
-            )  # fmt: skip
-            t1 = time.perf_counter()
-            rendered = self._sift(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
-            t2 = time.perf_counter()
-            qi, ri, score = guided_matches(
-                query, rendered, radius=radius if rounds == 1 else later, ratio=o.ratio
+            qi, score, X = self._render_matches(
+                query, view, current, radius if rounds == 1 else later, seconds
             )
-            z = depth_at(depth, rendered.points2D[ri], o.depth_tolerance, margin=o.edge_margin_px)
-            ok = np.isfinite(z)
-            qi, ri, score, z = qi[ok], ri[ok], score[ok], z[ok]
-            X = _lift(view, current, rendered.points2D[ri], z)
-            t3 = time.perf_counter()
+            t0 = time.perf_counter()
             uv, K = pinhole_view(view, query.points2D[qi])
             result = estimate_pose(
                 uv, X, K, (view.width, view.height), scores=score, options=pose_options
             )
-            t4 = time.perf_counter()
-            for key, dt in zip(seconds, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
-                seconds[key] += dt
+            seconds["pose"] += time.perf_counter() - t0
             inliers = result.num_inliers if result.registered else 0
             if rounds == 1:
                 first_inliers = inliers
@@ -357,18 +380,11 @@ class RenderMatcher:
                 break
         matches = round_matches[-1] if round_matches else 0
         if best is not None and o.pool_rounds and len(pooled) > 1:
-            # each round's render gives its own, independent correspondences (its keypoints,
-            # its depth): fitted together, the pose no longer follows one render's noise
             t0 = time.perf_counter()
-            uv, score, X, q = (np.concatenate(a) for a in zip(*pooled, strict=True))
-            result = estimate_pose(
-                uv, X, K, (view.width, view.height), scores=score, options=pose_options
-            )
+            together = _pooled_pose(pooled, K, (view.width, view.height), pose_options)
             seconds["pose"] += time.perf_counter() - t0
-            if result.registered:
-                best = Pose(result.cam_from_world_R, result.cam_from_world_t)
-                keep = result.inliers
-                pooled = [(uv[keep], score[keep], X[keep], q[keep])]
+            if together is not None:
+                best, pooled = together
                 matches = sum(round_matches)
         if best is None:
             return Refinement(
@@ -382,6 +398,25 @@ class RenderMatcher:
             rounds=rounds, first_inliers=first_inliers, seconds=seconds, moves=moves,
             inlier_points2D=q, inlier_points3D=X,
         )  # fmt: skip
+
+
+def _pooled_pose(
+    pooled: list[tuple[NDArray, NDArray, NDArray, NDArray]],
+    K: NDArray,
+    size: tuple[int, int],
+    options: PoseOptions,
+) -> tuple[Pose, list[tuple[NDArray, NDArray, NDArray, NDArray]]] | None:
+    """The pose from every round's inliers fitted together, and its inliers (None where it
+    fails): each round's render gives its own, independent correspondences (its keypoints,
+    its depth), so the pose no longer follows one render's noise."""
+    uv, score, X, q = (np.concatenate(a) for a in zip(*pooled, strict=True))
+    result = estimate_pose(uv, X, K, size, scores=score, options=options)
+    if not result.registered:
+        return None
+    keep = result.inliers
+    return Pose(result.cam_from_world_R, result.cam_from_world_t), [
+        (uv[keep], score[keep], X[keep], q[keep])
+    ]
 
 
 def read_grey(path: Path) -> NDArray[np.uint8]:

@@ -410,6 +410,10 @@ def estimate_pose(
     ``scores`` (N,) optional match qualities (higher is better) that order the sampling.
     The pose is world-to-camera. A pose that fails verification is returned with
     ``registered=False``, ``cam_from_world_*`` None and the reasons in ``reason``.
+
+    Long: one LO-MLESAC loop (PROSAC sampling, P3P, scoring, local optimisation, the
+    stopping rule) whose state every step updates, then the verification; the steps that
+    stand alone are the helpers above it.
     """
     uv, X, K, scores = _check_inputs(points2D, points3D, K, image_size, scores)
     N = uv.shape[0]

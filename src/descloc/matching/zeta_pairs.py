@@ -116,43 +116,30 @@ def _reprojection(
     return out
 
 
-def build_training_pairs(
-    *,
-    features: Features3D,
-    model_dir: Path,
-    database: Path,
-    train: set[str],
-    options: PairsOptions,
-) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """ζ-matching positives and β negatives: arrays for ``pairs.npz`` and the report."""
-    rec = pycolmap.Reconstruction(str(model_dir))
-    tracks = train_tracks(rec, train, min_observations=options.min_train_observations)
-    if tracks.points3D.shape[0] == 0:
-        raise ValueError(
-            f"{model_dir}: no sparse point has {options.min_train_observations} train observations"
-        )
-    h = float(features.meta["spacing"])
-    k = h if options.units == "spacing" else 1.0
-    alpha, beta = options.alpha * k, options.beta * k
-    kp = features.points3D.astype(np.float64)
-
-    # ζ (eq. 4): every (3D keypoint, sparse point) closer than α
+def _positives(
+    kp: np.ndarray, tracks: Any, alpha: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ζ (eq. 4): every (3D keypoint, sparse point) closer than ``alpha`` (the keypoint of
+    each), and through the point's track one positive per train observation: its keypoint
+    and observation."""
     sparse_tree = cKDTree(tracks.points3D)
     near = sparse_tree.query_ball_point(kp, alpha)
     zeta_kp = np.repeat(np.arange(kp.shape[0]), [len(n) for n in near])
     zeta_pt = np.concatenate([np.asarray(n, dtype=np.int64) for n in near] + [np.zeros(0, int)])
-    # through the track: one positive per train observation of the sparse point
     order = np.argsort(tracks.obs_point, kind="stable")
     starts = np.searchsorted(tracks.obs_point[order], np.arange(tracks.points3D.shape[0]))
     ends = np.searchsorted(tracks.obs_point[order], np.arange(tracks.points3D.shape[0]), "right")
     lens = ends[zeta_pt] - starts[zeta_pt]
     pos_kp = np.repeat(zeta_kp, lens)
     offs = np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens)
-    pos_obs = order[np.repeat(starts[zeta_pt], lens) + offs]
+    return zeta_kp, pos_kp, order[np.repeat(starts[zeta_pt], lens) + offs]
 
-    # negatives: random 3D keypoint x random train observation, farther apart than β
-    rng = np.random.default_rng(options.seed)
-    n_neg = int(round(options.negative_ratio * pos_kp.size))
+
+def _negatives(
+    kp: np.ndarray, tracks: Any, beta: float, n_neg: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n_neg`` negatives: a random 3D keypoint and a random train observation farther apart
+    than ``beta`` (fewer, warned of, where 100 draws do not find them)."""
     neg_kp_parts, neg_obs_parts, have = [], [], 0
     for _ in range(100):
         if have >= n_neg:
@@ -169,6 +156,36 @@ def build_training_pairs(
     neg_obs = np.concatenate(neg_obs_parts + [np.zeros(0, int)])[:n_neg]
     if neg_kp.size < n_neg:
         logger.warning("pairs: only %d of %d negatives are farther than beta", neg_kp.size, n_neg)
+    return neg_kp, neg_obs
+
+
+def build_training_pairs(
+    *,
+    features: Features3D,
+    model_dir: Path,
+    database: Path,
+    train: set[str],
+    options: PairsOptions,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """ζ-matching positives and β negatives: arrays for ``pairs.npz`` and the report.
+
+    Long: the arrays of pairs.npz and the report's diagnostics assembled from the positives
+    and negatives (:func:`_positives`, :func:`_negatives`), which share every index array.
+    """
+    rec = pycolmap.Reconstruction(str(model_dir))
+    tracks = train_tracks(rec, train, min_observations=options.min_train_observations)
+    if tracks.points3D.shape[0] == 0:
+        raise ValueError(
+            f"{model_dir}: no sparse point has {options.min_train_observations} train observations"
+        )
+    h = float(features.meta["spacing"])
+    k = h if options.units == "spacing" else 1.0
+    alpha, beta = options.alpha * k, options.beta * k
+    kp = features.points3D.astype(np.float64)
+
+    zeta_kp, pos_kp, pos_obs = _positives(kp, tracks, alpha)
+    n_neg = int(round(options.negative_ratio * pos_kp.size))
+    neg_kp, neg_obs = _negatives(kp, tracks, beta, n_neg, np.random.default_rng(options.seed))
 
     kp_index = np.concatenate([pos_kp, neg_kp]).astype(np.int64)
     obs = np.concatenate([pos_obs, neg_obs]).astype(np.int64)

@@ -94,6 +94,10 @@ def run_cpu_stereo(
     not matched again (each map is written atomically, so one that exists is whole; the caller
     makes sure they were made from this workspace with these options); the geometric filter
     always runs for every image.
+
+    Long: the stage's driver: the workspace read, each image's source views, matching and
+    writing in order, then the geometric filter over all of them; the work itself is the
+    functions it calls.
     """
     workspace = Path(workspace)
     t_start = time.perf_counter()

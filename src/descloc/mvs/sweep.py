@@ -34,7 +34,11 @@ def plane_sweep(
     z_range: tuple[float, float],
     options: CpuStereoOptions,
 ) -> tuple[F32, F32, F32]:
-    """Best plane per pixel over all sweep directions: (score, normals (H, W, 3), d)."""
+    """Best plane per pixel over all sweep directions: (score, normals (H, W, 3), d).
+
+    Long: the CPU stereo's inner loop (every sweep direction and depth, the best plane per
+    pixel updated in place), one function so that its per-pixel buffers stay local to it.
+    """
     h, w = ref_img.shape
     stats = RefStats(ref_img, options.coarse_window_radius, options.min_texture_std)
     Kinv = np.linalg.inv(K)

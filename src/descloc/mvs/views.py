@@ -148,6 +148,14 @@ def _dominant_directions(
 def sparse_info(
     rec: pycolmap.Reconstruction, views: list[View], options: CpuStereoOptions
 ) -> SparseInfo:
+    """What the sparse model says of each of the ``views``: its source views (the most
+    shared points seen at a wide enough angle, at most ``num_source_images``), its depth
+    range (percentiles of its points' depths, widened by the margin) and the planes of its
+    dominant directions to sweep.
+
+    Long: one pass over the views that shares the sparse points' arrays: each view's source
+    views, its depth range and its dominant planes.
+    """
     index_of = {v.image_id: v.index for v in views}
     xyz, obs_point, obs_view = [], [], []
     for k, point in enumerate(rec.points3D.values()):

@@ -50,7 +50,11 @@ def las_layout(path: Path) -> LasLayout:
     and lengths, walked within the space before the point data), point format and record
     length, and for an uncompressed file point count x record length within the file. A
     header laspy would trust into a 16 GB allocation or a loop over 4 billion VLRs (bytes
-    100-120 overwritten, say) is an :class:`InputError` naming the file and the value."""
+    100-120 overwritten, say) is an :class:`InputError` naming the file and the value.
+
+    Long: the header's fields checked in the file's order, each check with its own message
+    naming the value.
+    """
     path = Path(path)
     size = path.stat().st_size
     with open(path, "rb") as fh:

@@ -52,6 +52,9 @@ def align_to_ground_truth(
 
     Only the train images' centres enter the estimate; the query images' errors after the
     transform are reported beside them (they are what the SfM poses of the queries are worth).
+
+    Long: the robust similarity, its refit on the inliers, the transform applied and the
+    report of train and query errors share the centres and the inlier set.
     """
     names, src, tgt = _centres(rec, gt, train)
     if len(names) < max(3, options.min_inliers):

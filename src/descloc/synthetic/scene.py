@@ -23,9 +23,11 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -142,6 +144,82 @@ def _check(options: SceneOptions) -> None:
         raise ValueError(f"Invalid SceneOptions ({'; '.join(problems)}): {options}")
 
 
+def _shoot(scene: Scene, pose: Any, name: str, k: int, out: Path, options: SceneOptions) -> float:
+    """Render, encode and write image ``k`` (``name``, at ``pose``; its noise drawn from its
+    own seed, so the files do not depend on the order or the thread); returns its hit
+    fraction."""
+    rgb, depth = render(
+        scene, pose, options.width, options.height, options.focal, options.texels_per_m
+    )
+    rng = np.random.default_rng([options.seed, 6, k])
+    img = rgb * float(np.exp(rng.normal(0.0, 0.03)))
+    img += rng.normal(0.0, options.noise_sigma, img.shape).astype(np.float32)
+    u8 = np.clip(img + 0.5, 0, 255).astype(np.uint8)
+    ok, jpg = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(u8, cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)],
+    )
+    if not ok:
+        raise OSError(f"JPEG encoding failed for {name}.jpg")
+    _write_bytes(out / "images" / f"{name}.jpg", jpg.tobytes())
+    mm = np.where(depth > 0, np.clip(np.round(depth * 1000.0), 1, 65535), 0).astype(np.uint16)
+    ok, png = cv2.imencode(".png", mm)
+    if not ok:
+        raise OSError(f"PNG encoding failed for {name}")
+    _write_bytes(out / "depth" / f"{name}.png", png.tobytes())
+    return float((depth > 0).mean())
+
+
+def _scene_meta(
+    scene: Scene,
+    options: SceneOptions,
+    counters: Mapping[str, int],
+    images: int,
+    scanner_points: int,
+    hit_fractions: list[float],
+) -> dict[str, Any]:
+    """scene.json: the cameras, conventions, options, extent, facades and counts."""
+    w, h = options.width, options.height
+    return {
+        "name": "synthetic street corner",
+        "units": "m",
+        "width": w,
+        "height": h,
+        "fx": float(options.focal),
+        "fy": float(options.focal),
+        "cx": w / 2.0,
+        "cy": h / 2.0,
+        "camera_model": "PINHOLE",
+        "pixel_convention": "COLMAP: centre of the top-left pixel is (0.5, 0.5)",
+        "pose_convention": "world-to-camera x_cam = R x_world + t, quaternion w first",
+        "depth": {
+            "type": "z-depth along the optical axis",
+            "format": "uint16 PNG",
+            "scale_m": 0.001,
+            "no_hit": 0,
+        },
+        "world_frame": "metres, z up, ground plane z = 0",
+        "seed": options.seed,
+        "options": asdict(options),
+        "extent": {
+            "min": scene.vertices.min(axis=0).astype(float).tolist(),
+            "max": scene.vertices.max(axis=0).astype(float).tolist(),
+        },
+        "facades": scene.facades,
+        "sun_direction": SUN_DIR.tolist(),
+        "scanner_colours": "shaded texture (ambient occlusion, sun, cast shadows), no noise",
+        "counts": {
+            "train": counters["train"],
+            "query": counters["query"],
+            "images": images,
+            "scanner_points": scanner_points,
+            "triangles": len(scene.triangles),
+        },
+        "min_hit_fraction": min(hit_fractions) if hit_fractions else None,
+    }
+
+
 def generate_scene(out_dir: Path, options: SceneOptions, *, threads: int = 1) -> Path:
     """Render the synthetic street corner into ``out_dir`` with ``threads`` images rendered at a
     time (the files do not depend on it); returns ``out_dir``."""
@@ -174,30 +252,7 @@ def generate_scene(out_dir: Path, options: SceneOptions, *, threads: int = 1) ->
         counters[split] += 1
 
     def shoot(k: int) -> float:
-        """Render, encode and write image ``k`` (its noise drawn from its own seed, so the
-        files do not depend on the order or the thread); returns its hit fraction."""
-        name = names[k]
-        rgb, depth = render(
-            scene, jobs[k][1], options.width, options.height, options.focal, options.texels_per_m
-        )
-        rng = np.random.default_rng([options.seed, 6, k])
-        img = rgb * float(np.exp(rng.normal(0.0, 0.03)))
-        img += rng.normal(0.0, options.noise_sigma, img.shape).astype(np.float32)
-        u8 = np.clip(img + 0.5, 0, 255).astype(np.uint8)
-        ok, jpg = cv2.imencode(
-            ".jpg",
-            cv2.cvtColor(u8, cv2.COLOR_RGB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)],
-        )
-        if not ok:
-            raise OSError(f"JPEG encoding failed for {name}.jpg")
-        _write_bytes(out / "images" / f"{name}.jpg", jpg.tobytes())
-        mm = np.where(depth > 0, np.clip(np.round(depth * 1000.0), 1, 65535), 0).astype(np.uint16)
-        ok, png = cv2.imencode(".png", mm)
-        if not ok:
-            raise OSError(f"PNG encoding failed for {name}")
-        _write_bytes(out / "depth" / f"{name}.png", png.tobytes())
-        return float((depth > 0).mean())
+        return _shoot(scene, jobs[k][1], names[k], k, out, options)
 
     # images are independent: ``threads`` of them at a time (numpy and open3d's ray casting
     # release the GIL); the files are the same for any thread count
@@ -216,44 +271,7 @@ def generate_scene(out_dir: Path, options: SceneOptions, *, threads: int = 1) ->
             100 * min(hit_fractions),
         )
 
-    w, h = options.width, options.height
-    meta = {
-        "name": "synthetic street corner",
-        "units": "m",
-        "width": w,
-        "height": h,
-        "fx": float(options.focal),
-        "fy": float(options.focal),
-        "cx": w / 2.0,
-        "cy": h / 2.0,
-        "camera_model": "PINHOLE",
-        "pixel_convention": "COLMAP: centre of the top-left pixel is (0.5, 0.5)",
-        "pose_convention": "world-to-camera x_cam = R x_world + t, quaternion w first",
-        "depth": {
-            "type": "z-depth along the optical axis",
-            "format": "uint16 PNG",
-            "scale_m": 0.001,
-            "no_hit": 0,
-        },
-        "world_frame": "metres, z up, ground plane z = 0",
-        "seed": options.seed,
-        "options": asdict(options),
-        "extent": {
-            "min": scene.vertices.min(axis=0).astype(float).tolist(),
-            "max": scene.vertices.max(axis=0).astype(float).tolist(),
-        },
-        "facades": scene.facades,
-        "sun_direction": SUN_DIR.tolist(),
-        "scanner_colours": "shaded texture (ambient occlusion, sun, cast shadows), no noise",
-        "counts": {
-            "train": counters["train"],
-            "query": counters["query"],
-            "images": len(rows),
-            "scanner_points": len(pts),
-            "triangles": len(scene.triangles),
-        },
-        "min_hit_fraction": min(hit_fractions) if hit_fractions else None,
-    }
+    meta = _scene_meta(scene, options, counters, len(rows), len(pts), hit_fractions)
     write_json(out / "scene.json", meta)
     logger.info(
         "synthetic scene: %d images, %d scanner points -> %s (%.1f s)",
