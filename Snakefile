@@ -1,7 +1,8 @@
 # Camera localization in dense point clouds by direct 2D-3D descriptor matching
-# (Nadeem et al.). Stages, one rules file each, in DAG order:
-# download -> ingest -> sparse -> dense -> features (3D keypoints, training pairs)
-# -> matcher -> localize (Descriptor-Matcher and the SfM baseline) -> evaluate (tables).
+# (Nadeem et al.). Stages, one rules file each (named as its rule, its step and its config
+# section), in DAG order: download -> ingest -> sparse -> dense (-> align_scan where the
+# model is registered to a scan) -> features3d -> train_pairs -> matcher (rule
+# train_matcher) -> localize (the methods' chunks, their refinement) -> evaluate (tables).
 from snakemake.utils import min_version
 
 min_version("9.0")
@@ -15,7 +16,9 @@ include: "workflow/rules/download.smk"
 include: "workflow/rules/ingest.smk"
 include: "workflow/rules/sparse.smk"
 include: "workflow/rules/dense.smk"
-include: "workflow/rules/features.smk"
+include: "workflow/rules/align_scan.smk"
+include: "workflow/rules/features3d.smk"
+include: "workflow/rules/train_pairs.smk"
 include: "workflow/rules/matcher.smk"
 include: "workflow/rules/localize.smk"
 include: "workflow/rules/evaluate.smk"

@@ -11,7 +11,7 @@ import yaml
 
 from descloc.config import load_config, load_config_files
 from descloc.data import images_in, read_cameras, read_meta, read_split, units_of
-from descloc.keypoints3d.features import read_features3d
+from descloc.features3d.features import read_features3d
 from descloc.localization.localizers import LocalizeOptions, localize_options
 from descloc.matching.matcher import Matcher, load_matcher
 from descloc.paths import DatasetPaths

@@ -2,7 +2,7 @@
 
 The default cloud is the synthetic scene's laser-scanner cloud (``scanner.ply``, 1,000,000
 points; run the workflow's ``results/synthetic/dataset`` first, or pass ``--cloud``). Each
-repeat runs :func:`descloc.keypoints3d.features.compute_features3d`
+repeat runs :func:`descloc.features3d.features.compute_features3d`
 with the default options (lengths in
 units of the median spacing h: s0 2h, 4 octaves x 4 scales, gradient 3h, RIFT 8h) and reports
 the median seconds per part. The baseline in the same run is the same chain on a random 10%
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from descloc.keypoints3d.features import Features3DOptions, compute_features3d
+from descloc.features3d.features import Features3DOptions, compute_features3d
 from descloc.pointcloud.formats import read_point_cloud
 
 REPO = Path(__file__).resolve().parents[1]

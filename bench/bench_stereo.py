@@ -8,7 +8,7 @@ seconds per image, for
 
 - ``full``: the default :class:`CpuStereoOptions`;
 - ``baseline``: the same code reduced to a plain fronto-parallel plane sweep with ONE source
-  view (``num_source_images=1, max_plane_directions=0, refine_iterations=0,
+  view (``num_source_images=1, max_plane_directions=0, patch_match_iterations=0,
   normal_window_radius=0``): coarse sweep, one full-resolution NCC evaluation, filters.
 
 ``ratio`` = full / baseline, measured in the same run. Timings are wall-clock on whatever else
@@ -104,7 +104,7 @@ def main() -> None:
         full,
         num_source_images=1,
         max_plane_directions=0,
-        refine_iterations=0,
+        patch_match_iterations=0,
         normal_window_radius=0,
     )
     results = []

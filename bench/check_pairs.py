@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from descloc.data import read_cameras, read_gt_poses
-from descloc.keypoints3d.features import read_features3d
-from descloc.matching.zeta_pairs import read_pairs
+from descloc.features3d.features import read_features3d
+from descloc.matching.train_pairs import read_pairs
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -399,3 +399,35 @@ def test_a_source_root_inside_the_dataset_folder_is_accepted(shipped, root):
     shipped["datasets"]["shopfacade"]["source"]["root"] = root
     cfg = load_config(shipped, base_dir=REPO)
     assert cfg.dataset_root("shopfacade") == Path("resources/shopfacade/extracted") / root
+
+
+def test_the_old_name_of_a_renamed_section_is_read_with_a_warning(shipped):
+    """`pairs` is now `train_pairs` (the rule's, the step's and the module's name): a config
+    that still says `pairs`, in params or in a dataset's overrides, gets its values and a
+    warning naming where; one that says both is refused."""
+    cfg = copy.deepcopy(shipped)
+    cfg.setdefault("params", {})["pairs"] = {"alpha": 2.5}
+    cfg["datasets"]["synthetic"].setdefault("overrides", {})["pairs"] = {"beta": 40.0}
+    with pytest.warns(FutureWarning) as caught:
+        loaded = load_config(cfg, base_dir=REPO)
+    said = sorted(str(w.message).split(": ", 1)[1] for w in caught)
+    assert said == [
+        "datasets.synthetic.overrides.pairs is deprecated: the section is now "
+        "datasets.synthetic.overrides.train_pairs (the old name is read until the next release)",
+        "params.pairs is deprecated: the section is now params.train_pairs (the old name is "
+        "read until the next release)",
+    ]
+    assert loaded.params("synthetic")["train_pairs"]["alpha"] == 2.5
+    assert loaded.params("synthetic")["train_pairs"]["beta"] == 40.0
+    assert loaded.params("templering")["train_pairs"]["beta"] == 50.0  # the default
+    assert "pairs" not in loaded.params("synthetic")
+    both = copy.deepcopy(shipped)
+    both.setdefault("params", {})["pairs"] = {"alpha": 2.5}
+    both["params"]["train_pairs"] = {"alpha": 3.0}
+    with pytest.raises(ConfigError, match=r"params: both 'pairs' and 'train_pairs'"):
+        load_config(both, base_dir=REPO)
+
+
+def test_a_config_with_the_new_names_loads_without_a_warning(shipped, recwarn):
+    load_config(copy.deepcopy(shipped), base_dir=REPO)
+    assert not [w for w in recwarn if issubclass(w.category, FutureWarning)]

@@ -11,6 +11,7 @@ import hashlib
 import math
 import os
 import posixpath
+import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -297,6 +298,34 @@ class Config:
         return scene_dir
 
 
+#: config sections renamed so that a stage has one name (rule, step, package, section):
+#: the old name -> the new one. The old names are read, with a warning, for one release.
+RENAMED_SECTIONS: dict[str, str] = {"pairs": "train_pairs"}
+
+
+def _renamed(section_map: Any, where: str, source: str) -> None:
+    """Rename in place the RENAMED_SECTIONS of ``section_map`` (``params`` or a dataset's
+    ``overrides``), each with a FutureWarning naming where it was; both names given is a
+    ConfigError."""
+    if not isinstance(section_map, dict):
+        return  # the schema says what is wrong with it
+    for old, new in RENAMED_SECTIONS.items():
+        if old not in section_map:
+            continue
+        if new in section_map:
+            raise ConfigError(
+                f"Invalid configuration ({source}): {where}: both {old!r} and {new!r}; "
+                f"{old!r} is the old name of {new!r}: keep {new!r} only"
+            )
+        warnings.warn(
+            f"configuration ({source}): {where}.{old} is deprecated: the section is now "
+            f"{where}.{new} (the old name is read until the next release)",
+            FutureWarning,
+            stacklevel=3,
+        )
+        section_map[new] = section_map.pop(old)
+
+
 def load_config(
     config: Mapping[str, Any],
     *,
@@ -315,6 +344,10 @@ def load_config(
             f"Invalid configuration ({source}): {key}: {value} is not a finite number "
             "(.nan and .inf are not allowed; give a number)"
         )
+    _renamed(raw.get("params"), "params", source)
+    for name, entry in (raw.get("datasets") or {}).items():
+        if isinstance(entry, dict):
+            _renamed(entry.get("overrides"), f"datasets.{name}.overrides", source)
     _validate(_DefaultFilling(schema), raw, "", source)
     overrides_validator = Draft202012Validator(_strip_defaults(schema["$defs"]["params"]))
     for name, entry in raw["datasets"].items():

@@ -181,5 +181,5 @@ def test_schema_section_refine_is_render_match_options() -> None:
     ours = {f.name: getattr(RenderMatchOptions(), f.name) for f in fields(RenderMatchOptions)}
     ours.pop("pose")
     assert defaults == ours
-    built = refine_options({**defaults, "enabled": True, "max_rounds": 5}, seed=7)
+    built = refine_options({"refine": {**defaults, "enabled": True, "max_rounds": 5}}, seed=7)
     assert built.max_rounds == 5 and built.pose.seed == 7

@@ -179,11 +179,19 @@ def test_step_module_has_one_public_function(name: str) -> None:
 
 
 def test_no_two_modules_share_a_name() -> None:
+    """A name is one module's, but for a stage's one name (rule, step, config section and its
+    library, issue 32): a step and the one library module or package of its stage
+    (``descloc.steps.features3d`` and ``descloc.features3d``)."""
     names: dict[str, list[str]] = {}
     for m in pkgutil.walk_packages(descloc.__path__, "descloc."):
         names.setdefault(m.name.rsplit(".", 1)[-1], []).append(m.name)
-    shared = {k: v for k, v in names.items() if len(v) > 1 and k != "__init__"}
+    shared = {}
+    for k, v in names.items():
+        library = [m for m in v if m != f"descloc.steps.{k}"]
+        if k != "__init__" and len(library) > 1:
+            shared[k] = v
     assert not shared
+    assert names["features3d"] == ["descloc.features3d", "descloc.steps.features3d"]
 
 
 def test_the_paths_module_is_the_rules_layout() -> None:

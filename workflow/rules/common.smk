@@ -288,8 +288,9 @@ def localize_input(wildcards):
     )
 
 
-def localize_options(wildcards):
-    """What a chunk job reads of the configuration: its method's slice only."""
+def chunk_options(wildcards):
+    """What a chunk job (rules localize_chunk, refine_chunk) reads of the configuration: its
+    method's slice only (descloc.localization.methods.job_options)."""
     params = CFG.params(wildcards.dataset)
     return methods.job_options(
         wildcards.method,

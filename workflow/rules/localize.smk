@@ -34,7 +34,7 @@ rule localize_chunk:
     resources:
         **resources_of("localize_chunk"),
     params:
-        options=localize_options,
+        options=chunk_options,
     script:
         "../scripts/localize_chunk.py"
 
@@ -55,7 +55,7 @@ rule refine_chunk:
     resources:
         **resources_of("refine_chunk"),
     params:
-        options=localize_options,
+        options=chunk_options,
     script:
         "../scripts/refine_chunk.py"
 

@@ -200,7 +200,7 @@ $defs:
         default: {}
         additionalProperties: false
         description: >
-          3D keypoints and descriptors on the map (descloc.keypoints3d.features.Features3DOptions). Lengths
+          3D keypoints and descriptors on the map (descloc.features3d.features.Features3DOptions). Lengths
           are multiples of the map's median point spacing h unless units is absolute.
         properties:
           detector: {enum: [sift3d, harris3d], default: sift3d, description: The detector whose keypoints the training pairs and the matcher use.}
@@ -217,11 +217,11 @@ $defs:
           rift_radius: {type: number, exclusiveMinimum: 0, default: 8.0, description: RIFT support radius.}
           rift_distance_bins: {type: integer, minimum: 1, default: 4, description: RIFT distance bins.}
           rift_gradient_bins: {type: integer, minimum: 1, default: 8, description: RIFT gradient-orientation bins.}
-      pairs:
+      train_pairs:
         type: object
         default: {}
         additionalProperties: false
-        description: ζ-matching training pairs (descloc.matching.zeta_pairs.PairsOptions); lengths in units of h unless units is absolute.
+        description: ζ-matching training pairs, rule train_pairs (descloc.matching.train_pairs.PairsOptions; the section was called pairs before, a name still accepted with a warning); lengths in units of h unless units is absolute.
         properties:
           units: {enum: [spacing, absolute], default: spacing, description: spacing -> alpha and beta are multiples of h; absolute -> map units.}
           alpha: {type: number, exclusiveMinimum: 0, default: 3.0, description: A 3D keypoint pairs with every sparse point closer than alpha (paper eq. 4).}

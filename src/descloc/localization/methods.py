@@ -130,7 +130,7 @@ def _descriptor_matcher_files(d: DatasetPaths, params: Mapping[str, Any]) -> dic
 def _build_descriptor_matcher(
     files: Mapping[str, PathLike], options: Mapping[str, Any], threads: int
 ) -> Localizing:
-    from descloc.keypoints3d.features import read_features3d
+    from descloc.features3d.features import read_features3d
     from descloc.localization import localizers as loc
     from descloc.matching.matcher import load_matcher
 
@@ -167,7 +167,7 @@ def _build_refined(
         refine_options,
     )
 
-    settings = refine_options(options["refine"], seed=int(options["seed"]))
+    settings = refine_options(options, seed=int(options["seed"]))
     cv2.setNumThreads(max(int(threads), 1))
     return functools.partial(
         refine_located, load_render_matcher(files["map"], files["map_report"], settings)

@@ -92,11 +92,11 @@ class RenderMatchOptions:
             raise ValueError("search_radius_rel and depth_tolerance must be > 0")
 
 
-def refine_options(section: Mapping[str, Any], *, seed: int) -> RenderMatchOptions:
-    """RenderMatchOptions from the validated config section ``refine`` (its ``enabled``
-    switch is the workflow's, not the refinement's)."""
+def refine_options(params: Mapping[str, Any], *, seed: int) -> RenderMatchOptions:
+    """RenderMatchOptions from a dataset's validated ``params`` (section refine; its
+    ``enabled`` switch is the workflow's, not the refinement's)."""
     known = {f.name for f in fields(RenderMatchOptions)} - {"pose"}
-    values = {k: v for k, v in section.items() if k in known}
+    values = {k: v for k, v in params["refine"].items() if k in known}
     return RenderMatchOptions(**values, pose=PoseOptions(min_inliers=12, seed=seed))
 
 

@@ -325,7 +325,7 @@ def _coverage(points: np.ndarray, area: float, trim: float = 0.0) -> float:
         return 0.0
 
 
-def _refine(
+def _local_optimisation(
     scorer: _Scorer,
     R: np.ndarray,
     t: np.ndarray,
@@ -473,7 +473,7 @@ def estimate_pose(
             continue
         R, t, cost = Rs[h], ts[h], float(nll[h])
         if options.refine:
-            R, t, cost = _refine(scorer, R, t, cost, rounds=2)
+            R, t, cost = _local_optimisation(scorer, R, t, cost, rounds=2)
         best_R, best_t, best_nll = R, t, cost
         mask, _ = scorer.inliers(R, t)
         required, n_star = _required_iterations(
@@ -487,7 +487,7 @@ def estimate_pose(
     if best_R is None or best_t is None:
         return _failure(N, t_done, "no P3P solution from any sample (degenerate matches?)")
     if options.refine:
-        best_R, best_t, best_nll = _refine(
+        best_R, best_t, best_nll = _local_optimisation(
             scorer, best_R, best_t, best_nll, rounds=options.refine_iterations
         )
     nll, gamma, _ = scorer.score(best_R[None], best_t[None])

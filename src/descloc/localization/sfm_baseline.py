@@ -47,7 +47,7 @@ import faiss
 import numpy as np
 import pycolmap
 
-from descloc.matching.zeta_pairs import train_tracks
+from descloc.matching.train_pairs import train_tracks
 from descloc.sfm.sift import Features2D, read_database_features
 from descloc.utils.ann import faiss_threads, seeded_hnsw
 from descloc.utils.io import write_npz

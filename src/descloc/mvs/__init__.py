@@ -1,7 +1,7 @@
 """Dense reconstruction: COLMAP's dense-map format, a CPU stereo backend, COLMAP's fusion.
 
 Modules: ``colmap_io`` (the depth and normal map files), ``cpu_stereo`` (the CPU backend's
-run; its options in ``options``, its steps in ``views``, ``ncc``, ``sweep``, ``refine``,
+run; its options in ``options``, its steps in ``views``, ``ncc``, ``sweep``, ``patchmatch``,
 ``photometric`` and ``geometric``), ``cuda`` (whether COLMAP's CUDA PatchMatch runs),
 ``backend`` (CUDA PatchMatch or the CPU backend), ``fusion`` (COLMAP's fusion and its
 visibility file) and ``dense`` (the dense stage over a stamped workspace). The names below

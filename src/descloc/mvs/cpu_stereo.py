@@ -22,7 +22,7 @@ module per step:
    (``cv2.boxFilter`` sums) per source, aggregated as the mean of the best ``top_k`` sources
    (robust to occlusion); planes are sampled uniformly in inverse distance, the winner refined
    by a parabola through its neighbours' scores.
-3. Refinement (:mod:`descloc.mvs.refine`) at full resolution, a vectorised PatchMatch on
+3. PatchMatch (:mod:`descloc.mvs.patchmatch`) at full resolution, a vectorised PatchMatch on
    per-pixel planes: candidate plane fields (neighbours' planes propagated from a few pixels
    away, depth and normal perturbations of decreasing size) are scored with per-pixel source
    coordinates (``cv2.remap``) and the same robust NCC; each pixel keeps the best.

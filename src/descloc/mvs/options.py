@@ -24,7 +24,7 @@ class CpuStereoOptions:
     ncc_threshold: float = 0.45  # photometric acceptance of the aggregated NCC
     min_texture_std: float = 0.008  # reference windows with less grey std (0..1) are rejected
     normal_window_radius: int = 5  # output normals from plane fits to the depth map (0: off)
-    refine_iterations: int = 2  # full-resolution PatchMatch-style refinement rounds
+    patch_match_iterations: int = 2  # full-resolution PatchMatch rounds (mvs/patchmatch.py)
     max_plane_directions: int = 3  # dominant scene plane directions swept besides fronto-parallel
     geom_consistency_views: int = 2  # a depth survives if consistent with this many neighbours
     geom_max_reproj_px: float = 1.0  # forward-backward reprojection error bound (pixels)

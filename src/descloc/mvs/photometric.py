@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from descloc.mvs.geometric import fit_normals
-from descloc.mvs.refine import FieldScorer, refine
+from descloc.mvs.patchmatch import FieldScorer, patch_match
 from descloc.mvs.sweep import plane_sweep
 from descloc.mvs.views import ImageCache, Source, View, index_K, relative
 
@@ -81,8 +81,8 @@ def photometric_maps(
     baseline = float(np.median([np.linalg.norm(t) for _, t in rels]))
     z_typ = math.sqrt(z_range[0] * z_range[1])
     disparity = max(1.0, K[0, 0] * baseline / z_typ)
-    score, n, d = refine(scorer, n, d, options.refine_iterations, 1.0 / disparity)
-    timing["refine"] = time.perf_counter() - t1
+    score, n, d = patch_match(scorer, n, d, options.patch_match_iterations, 1.0 / disparity)
+    timing["patch_match"] = time.perf_counter() - t1
 
     valid = (score >= options.ncc_threshold) & scorer.stats.textured
     if options.normal_window_radius > 0:

@@ -206,6 +206,32 @@ def _open3d_threads(threads: int) -> Iterator[None]:
         o3d.utility.set_max_threads(before)
 
 
+def registration_options(
+    params: Mapping[str, Any], *, seed: int, threads: int
+) -> RegistrationOptions:
+    """RegistrationOptions from a dataset's validated ``params`` (section align, its
+    ``scan_*`` keys), open3d on ``threads`` CPU threads, on one where the section
+    ``deterministic`` says so (on several its RANSAC is not repeatable with the seed)."""
+    align, deterministic = params["align"], bool(params["deterministic"])
+    if threads < 1:
+        raise ValueError(f"align_scan: threads must be at least 1 (got {threads})")
+    return RegistrationOptions(
+        voxel_rel=float(align["scan_voxel_rel"]),
+        scale_range=float(align["scan_scale_range"]),
+        scale_steps=int(align["scan_scale_steps"]),
+        ransac_iterations=int(align["scan_ransac_iterations"]),
+        min_fitness=float(align["scan_min_fitness"]),
+        min_overlap=float(align["scan_min_overlap"]),
+        max_ambiguity=float(align["scan_max_ambiguity"]),
+        final_voxel_rel=float(align["scan_final_voxel_rel"]),
+        max_rmse_voxels=float(align["scan_max_rmse_voxels"]),
+        max_points=int(align["scan_max_points"]),
+        initial=align.get("scan_initial"),
+        seed=seed,
+        threads=1 if deterministic else int(threads),
+    )
+
+
 def register_similarity(
     source: NDArray[np.floating], target: NDArray[np.floating], options: RegistrationOptions
 ) -> Registration:

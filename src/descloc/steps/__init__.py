@@ -9,5 +9,5 @@ known input problem ends it with one line, a bug with its traceback in the log. 
 ``log`` (a direct call, as in the tests) exceptions reach the caller.
 
 The steps compose the library (``descloc.datasets``, ``sfm``, ``mvs``, ``pointcloud``,
-``keypoints3d``, ``matching``, ``localization``, ``evaluation``); they hold no algorithm.
+``features3d``, ``matching``, ``localization``, ``evaluation``); they hold no algorithm.
 """

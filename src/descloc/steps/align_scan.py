@@ -23,8 +23,8 @@ from descloc.errors import InputError
 from descloc.pointcloud.formats import PointCloud, read_point_cloud, write_ply
 from descloc.pointcloud.registration import (
     RegistrationError,
-    RegistrationOptions,
     register_similarity,
+    registration_options,
 )
 from descloc.utils.frame import offset_of, points_to_local, points_to_user
 from descloc.utils.io import write_json, write_model
@@ -32,31 +32,6 @@ from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
 logger = logging.getLogger(__name__)
-
-
-def _registration_options(
-    align: Mapping[str, Any], *, seed: int, threads: int, deterministic: bool
-) -> RegistrationOptions:
-    """RegistrationOptions from the config section ``align`` (its ``scan_*`` keys), open3d on
-    ``threads`` CPU threads, on one where ``deterministic`` (on several its RANSAC is not
-    repeatable with the seed)."""
-    if threads < 1:
-        raise ValueError(f"align_scan: threads must be at least 1 (got {threads})")
-    return RegistrationOptions(
-        voxel_rel=float(align["scan_voxel_rel"]),
-        scale_range=float(align["scan_scale_range"]),
-        scale_steps=int(align["scan_scale_steps"]),
-        ransac_iterations=int(align["scan_ransac_iterations"]),
-        min_fitness=float(align["scan_min_fitness"]),
-        min_overlap=float(align["scan_min_overlap"]),
-        max_ambiguity=float(align["scan_max_ambiguity"]),
-        final_voxel_rel=float(align["scan_final_voxel_rel"]),
-        max_rmse_voxels=float(align["scan_max_rmse_voxels"]),
-        max_points=int(align["scan_max_points"]),
-        initial=align.get("scan_initial"),
-        seed=seed,
-        threads=1 if deterministic else int(threads),
-    )
 
 
 def _initial_to_local(initial: Mapping[str, Any], offset: np.ndarray) -> dict[str, Any]:
@@ -85,7 +60,8 @@ def main(
 ) -> dict[str, Any]:
     """Register ``fused`` (the MVS cloud of the sparse ``model``) to ``scanner`` and write
     ``aligned_model``, ``aligned_fused`` and the report ``alignment``. ``meta`` must say the
-    dataset has a scan. Options: ``dataset``, ``seed``, ``align`` (the section)."""
+    dataset has a scan. Options: ``dataset``, ``seed``, the sections ``align`` and
+    ``deterministic``."""
     dataset = options["dataset"]
     with job_logging(log, step="align_scan", dataset=dataset):
         if not has_file(read_meta(meta), "scanner"):
@@ -93,12 +69,7 @@ def main(
                 f"Dataset {dataset!r}: align.method scan needs a scan, and {meta} says the "
                 "dataset has none (a scan.* file in the dataset folder, or its `scanner:` key)"
             )
-        settings = _registration_options(
-            options["align"],
-            seed=int(options["seed"]),
-            threads=threads,
-            deterministic=bool(options["deterministic"]),
-        )
+        settings = registration_options(options, seed=int(options["seed"]), threads=threads)
         offset = offset_of(read_meta(meta))
         if settings.initial is not None:  # given in the scan's own frame: into the local one
             settings = replace(settings, initial=_initial_to_local(settings.initial, offset))

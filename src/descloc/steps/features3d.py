@@ -7,8 +7,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from descloc.keypoints3d.features import compute_features3d, features3d_options, write_features3d
-from descloc.keypoints3d.neighbours import kdtree_workers
+from descloc.features3d.features import compute_features3d, features3d_options, write_features3d
+from descloc.features3d.neighbours import kdtree_workers
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.io import write_json
 from descloc.utils.logs import job_logging

@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from descloc.keypoints3d.features import read_features3d
+from descloc.features3d.features import read_features3d
 from descloc.matching.matcher import matcher_options, save_matcher
+from descloc.matching.train_pairs import read_pairs, read_pairs_report
 from descloc.matching.training import train_matcher
-from descloc.matching.zeta_pairs import read_pairs, read_pairs_report
 from descloc.utils.io import write_json
 from descloc.utils.logs import job_logging
 

@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from descloc.data import images_in, read_split
-from descloc.keypoints3d.features import read_features3d
-from descloc.matching.zeta_pairs import build_training_pairs, pairs_options, write_pairs
+from descloc.features3d.features import read_features3d
+from descloc.matching.train_pairs import build_training_pairs, pairs_options, write_pairs
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -29,7 +29,7 @@ def main(
 ) -> dict[str, Any]:
     """``pairs`` (train/pairs.npz) and ``report`` (train/pairs.json, with the α and β the
     pairs were made with) from the 3D ``features``, the SfM ``model`` and ``database`` and
-    the train images of ``split``. Options: ``dataset``, ``seed``, section ``pairs``."""
+    the train images of ``split``. Options: ``dataset``, ``seed``, section ``train_pairs``."""
     with job_logging(log, step="train_pairs", dataset=options["dataset"]):
         arrays, out = build_training_pairs(
             features=read_features3d(Path(features)),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from descloc.keypoints3d.rift import rift_descriptors
+from descloc.features3d.rift import rift_descriptors
 
 RIFT_EXPECTED_220 = np.array(
     [0.0052, 0.0349, 0.0647, 0.0881, 0.0042, 0.0131, 0.0346, 0.0030]

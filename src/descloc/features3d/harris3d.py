@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from descloc.keypoints3d.neighbours import (
+from descloc.features3d.neighbours import (
     Group,
     RadiusSearch,
     SelfNeighbourhoods,

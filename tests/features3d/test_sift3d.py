@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from descloc.keypoints3d.sift3d import Sift3DOptions, sift3d_keypoints
+from descloc.features3d.sift3d import Sift3DOptions, sift3d_keypoints
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -19,7 +19,7 @@ import pycolmap
 from scipy.spatial import cKDTree
 
 from descloc.errors import InputError, MissingInputError
-from descloc.keypoints3d.features import Features3D, Units
+from descloc.features3d.features import Features3D, Units
 from descloc.sfm.sift import read_database_features
 from descloc.utils.io import read_json, write_json, write_npz
 
@@ -44,9 +44,9 @@ class PairsOptions:
         if not 0 < self.alpha < self.beta:
             raise ValueError(f"pairs: need 0 < alpha < beta, got {self.alpha}, {self.beta}")
         if self.negative_ratio < 0:
-            raise ValueError(f"pairs.negative_ratio must be >= 0, got {self.negative_ratio}")
+            raise ValueError(f"train_pairs.negative_ratio must be >= 0, got {self.negative_ratio}")
         if self.min_train_observations < 1:
-            raise ValueError("pairs.min_train_observations must be >= 1")
+            raise ValueError("train_pairs.min_train_observations must be >= 1")
 
 
 @dataclass
@@ -256,8 +256,8 @@ def write_pairs(npz: Path, report_json: Path, arrays: dict[str, np.ndarray], rep
 
 
 def pairs_options(params: Mapping[str, Any], *, seed: int) -> PairsOptions:
-    """PairsOptions from a dataset's validated ``params`` (section pairs)."""
-    return PairsOptions(**params["pairs"], seed=seed)
+    """PairsOptions from a dataset's validated ``params`` (section train_pairs)."""
+    return PairsOptions(**params["train_pairs"], seed=seed)
 
 
 def read_pairs_report(path: Path) -> dict[str, Any]:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from fixtures.feature_clouds import textured_corner
 
-from descloc.keypoints3d.gradient import intensity_from_rgb, intensity_gradient
+from descloc.features3d.gradient import intensity_from_rgb, intensity_gradient
 from descloc.pointcloud.filters import median_spacing
 
 

@@ -11,13 +11,13 @@ import pytest
 from fixtures.feature_clouds import textured_corner
 from fixtures.options import step_options
 
-from descloc.keypoints3d.features import (
+from descloc.features3d.features import (
     Features3DOptions,
     compute_features3d,
     features3d_options,
     read_features3d,
 )
-from descloc.keypoints3d.neighbours import kdtree_workers, workers
+from descloc.features3d.neighbours import kdtree_workers, workers
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud, write_ply
 from descloc.steps import features3d

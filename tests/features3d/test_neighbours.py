@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from descloc.keypoints3d import neighbours
-from descloc.keypoints3d.neighbours import (
+from descloc.features3d import neighbours
+from descloc.features3d.neighbours import (
     RadiusSearch,
     ball_neighbourhoods,
     flann_radius_sq,

@@ -1,4 +1,4 @@
-"""Full-resolution refinement (step 3 of :mod:`descloc.mvs.cpu_stereo`): a vectorised
+"""The full-resolution PatchMatch (step 3 of :mod:`descloc.mvs.cpu_stereo`): a vectorised
 PatchMatch on per-pixel planes n . X = d in the reference camera frame. Candidate plane fields
 (neighbours' planes propagated from a few pixels away, depth and normal perturbations of
 decreasing size) are scored with per-pixel source coordinates (``cv2.remap``) and the robust
@@ -98,7 +98,7 @@ def _shift(a: np.ndarray, dy: int, dx: int) -> np.ndarray:
     return a[yi][:, xi]
 
 
-def refine(
+def patch_match(
     scorer: FieldScorer, n: F32, d: F32, iterations: int, rel_depth_step: float
 ) -> tuple[F32, F32, F32]:
     """Coordinate descent over candidate plane fields, each pixel keeping the best; per

@@ -12,13 +12,13 @@ import pytest
 from fixtures.options import step_options
 
 from descloc.data import images_in, read_cameras, read_gt_poses, read_split
-from descloc.keypoints3d.features import (
+from descloc.features3d.features import (
     Features3DOptions,
     compute_features3d,
     read_features3d,
     write_features3d,
 )
-from descloc.matching.zeta_pairs import (
+from descloc.matching.train_pairs import (
     PairsOptions,
     build_training_pairs,
     read_pairs,
@@ -267,7 +267,7 @@ def test_the_matcher_needs_the_pairs_report(tmp_path: Path) -> None:
     a missing report, or one without them, is an error, never a default of 0 (before: both
     silently 0, so hard negatives could be near-duplicates of the positive)."""
     from descloc.errors import InputError, MissingInputError
-    from descloc.matching.zeta_pairs import read_pairs_report
+    from descloc.matching.train_pairs import read_pairs_report
 
     with pytest.raises(MissingInputError, match="No training-pair report"):
         read_pairs_report(tmp_path / "pairs.json")

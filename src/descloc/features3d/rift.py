@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from descloc.keypoints3d.neighbours import ball_neighbourhoods
+from descloc.features3d.neighbours import ball_neighbourhoods
 
 
 def rift_descriptors(

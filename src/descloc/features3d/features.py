@@ -15,10 +15,10 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from descloc.keypoints3d.gradient import intensity_from_rgb, intensity_gradient
-from descloc.keypoints3d.neighbours import workers
-from descloc.keypoints3d.rift import rift_descriptors
-from descloc.keypoints3d.sift3d import Sift3DOptions, sift3d_keypoints
+from descloc.features3d.gradient import intensity_from_rgb, intensity_gradient
+from descloc.features3d.neighbours import workers
+from descloc.features3d.rift import rift_descriptors
+from descloc.features3d.sift3d import Sift3DOptions, sift3d_keypoints
 from descloc.pointcloud.filters import median_spacing
 from descloc.pointcloud.formats import PointCloud
 from descloc.utils.frame import as_float32_local
@@ -102,7 +102,7 @@ def _detect(
                 min_contrast=options.sift_min_contrast,
             ),
         )
-    from descloc.keypoints3d.harris3d import Harris3DOptions, harris3d_keypoints
+    from descloc.features3d.harris3d import Harris3DOptions, harris3d_keypoints
 
     pos, _response = harris3d_keypoints(
         cloud.points,

@@ -12,9 +12,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from descloc.keypoints3d import harris3d, neighbours
-from descloc.keypoints3d.harris3d import Harris3DOptions, harris3d_keypoints
-from descloc.keypoints3d.neighbours import RadiusSearch, SelfNeighbourhoods
+from descloc.features3d import harris3d, neighbours
+from descloc.features3d.harris3d import Harris3DOptions, harris3d_keypoints
+from descloc.features3d.neighbours import RadiusSearch, SelfNeighbourhoods
 
 F32 = np.float32
 CORNERS = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from descloc.keypoints3d.neighbours import PADDED_CHUNK_ENTRIES, sorted_neighbourhoods, workers
+from descloc.features3d.neighbours import PADDED_CHUNK_ENTRIES, sorted_neighbourhoods, workers
 
 F32 = np.float32
 SIFT_MIN_POINTS = 25
