@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fixtures.view_scene import CAMERA, view_scene, write_scene_files
+from fixtures.view_scene import CAMERA, scene_figure, view_scene, write_scene_files
 
 from descloc.data import Camera
 from descloc.evaluation import scene_view
@@ -88,15 +88,7 @@ def test_frustum_scale_follows_the_camera_spacing() -> None:
 
 def test_figure_has_one_frustum_trace_per_group_with_its_cameras() -> None:
     scene = view_scene()
-    fig = view_figure(
-        points=scene.points,
-        colors=scene.colors,
-        train=scene.train,
-        gt=scene.gt,
-        estimates=scene.estimates,
-        cameras=scene.cameras,
-        unit="m",
-    )
+    fig = scene_figure(scene, unit="m")
     groups = _groups(fig)
     assert list(groups) == ["map", TRAIN, GROUND_TRUTH, "descriptor_matcher", "sfm_baseline"]
     labels = [methods.label(g) for g in groups]  # the legend speaks words
@@ -138,16 +130,7 @@ def test_survey_coordinates_are_drawn_local_and_labelled_in_full() -> None:
 
 def test_written_page_is_self_contained_and_summarises_what_was_drawn(tmp_path: Path) -> None:
     scene = view_scene()
-    fig = view_figure(
-        points=scene.points,
-        colors=scene.colors,
-        train=scene.train,
-        gt=scene.gt,
-        estimates=scene.estimates,
-        cameras=scene.cameras,
-        unit="model units",
-        title="tiny <view>",
-    )
+    fig = scene_figure(scene, unit="model units", title="tiny <view>")
     path = write_view(tmp_path / "plots" / "view.html", fig, title="tiny <view>")
     assert path == tmp_path / "plots" / "view.html"
     assert [p.name for p in path.parent.iterdir()] == ["view.html"]  # no temporary left

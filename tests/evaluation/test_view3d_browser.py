@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fixtures.view_scene import view_scene
+from fixtures.view_scene import scene_figure, view_scene
 from PIL import Image
 
 from descloc.evaluation.scene_view import (
@@ -23,7 +23,6 @@ from descloc.evaluation.scene_view import (
     GROUND_TRUTH,
     RENDERED_ID,
     TRAIN,
-    view_figure,
     write_view,
 )
 
@@ -82,16 +81,7 @@ def _rendered(page: Path, profile: Path) -> dict:
 @pytest.fixture(scope="module")
 def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scene = view_scene(n_points=3000)
-    fig = view_figure(
-        points=scene.points * 2,
-        colors=scene.colors,
-        train=scene.train,
-        gt=scene.gt,
-        estimates=scene.estimates,
-        cameras=scene.cameras,
-        unit="m",
-        title="tiny",
-    )
+    fig = scene_figure(scene, scale_points=2, unit="m", title="tiny")
     return write_view(tmp_path_factory.mktemp("view") / "view.html", fig, title="tiny")
 
 
