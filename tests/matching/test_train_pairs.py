@@ -53,7 +53,7 @@ def test_pairs_stage_and_positives_project_onto_their_keypoints(
     report = train_pairs.main(
         # the reduced scene's 200k-point scanner cloud is ~2x sparser than the full scene's
         # MVS map (h 2.25 cm); alpha = 3 h of the full scene keeps the test at its geometry
-        step_options(pairs=ABSOLUTE),
+        step_options(train_pairs=ABSOLUTE),
         features=scene_features,
         model=small_sparse / "model",
         database=small_sparse / "database.db",
@@ -184,7 +184,7 @@ def test_chain_localizes_queries_of_the_reduced_scene(
     from descloc.sfm.sift import SiftOptions
 
     train_pairs.main(
-        step_options(pairs=ABSOLUTE),
+        step_options(train_pairs=ABSOLUTE),
         features=scene_features,
         model=small_sparse / "model",
         database=small_sparse / "database.db",
