@@ -101,11 +101,9 @@ def query_cameras(
     sfm: list[pycolmap.Reconstruction] = []
 
     def camera_of(name: str) -> pycolmap.Camera:
-        if known is not None and name in known:
-            return query_camera(name, known, None)
-        if not sfm:
+        if (known is None or name not in known) and not sfm:
             sfm.append(pycolmap.Reconstruction(str(model)))
-        return query_camera(name, known, sfm[0])
+        return query_camera(name, known, sfm[0] if sfm else None)
 
     return camera_of
 
