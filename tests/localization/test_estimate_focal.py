@@ -119,7 +119,7 @@ def test_the_descriptor_matcher_estimates_the_focal_length_it_is_asked_to() -> N
     d2 = np.zeros((ids.size, 128), np.uint8)
     d2[:, 0] = ids
     feats = Features2D(uv[ids].astype(np.float32), np.ones(ids.size, np.float32), d2)
-    options = LocalizeOptions(prefilter_trees=None)
+    options = LocalizeOptions(prefilter_trees=None, keypoint_positions="cloud")
     loc = DescriptorMatcherLocalizer(_Oracle(k), pts_cam, desc3d, options)
     guess = pycolmap.Camera(model="SIMPLE_PINHOLE", width=640, height=480, params=[768, 320, 240])
     r = loc.localize("q", feats, guess, estimate_focal=True)

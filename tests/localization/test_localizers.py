@@ -148,7 +148,10 @@ def test_descriptor_matcher_localizer_recovers_the_pose() -> None:
     feats = Features2D(uv[ids].astype(np.float32), np.ones(ids.size, np.float32), d2)
     pts3d = _world(pts_cam)
     loc = DescriptorMatcherLocalizer(
-        _OracleMatcher(ids, k), pts3d, desc3d, LocalizeOptions(prefilter_trees=None)
+        _OracleMatcher(ids, k),
+        pts3d,
+        desc3d,
+        LocalizeOptions(prefilter_trees=None, keypoint_positions="cloud"),
     )
     r = loc.localize("q", feats, cam)
     assert r.registered, r.reason
@@ -179,7 +182,9 @@ def test_max_per_keypoint_limits_features_per_3d_keypoint() -> None:
     pts2d = (uv[twice] + rng.normal(0, 0.3, (twice.size, 2))).astype(np.float32)
     feats = Features2D(pts2d, np.ones(twice.size, np.float32), d2)
     for limit, expected in ((1, ids.size), (2, twice.size)):
-        opts = LocalizeOptions(max_per_keypoint=limit, prefilter_trees=None)
+        opts = LocalizeOptions(
+            max_per_keypoint=limit, prefilter_trees=None, keypoint_positions="cloud"
+        )
         r = DescriptorMatcherLocalizer(_OracleMatcher(ids, k), pts3d, desc3d, opts).localize(
             "q", feats, cam
         )
@@ -238,10 +243,12 @@ def test_covisible_photos_leave_the_querys_own_matches_to_the_pose() -> None:
         10,
     )
     for photos, matches in ((2, n_right), (None, k)):
-        opts = LocalizeOptions(covisible_photos=photos, prefilter_trees=None)
+        opts = LocalizeOptions(
+            covisible_photos=photos, prefilter_trees=None, keypoint_positions="cloud"
+        )
         r = DescriptorMatcherLocalizer(matcher, pts3d, desc3d, opts).localize("q", feats, cam)
         assert r.matches == matches, photos
-    opts = LocalizeOptions(covisible_photos=2, prefilter_trees=None)
+    opts = LocalizeOptions(covisible_photos=2, prefilter_trees=None, keypoint_positions="cloud")
     r = DescriptorMatcherLocalizer(matcher, pts3d, desc3d, opts).localize("q", feats, cam)
     assert r.registered and r.inliers == n_right, r.reason
     assert np.linalg.norm(-r.R.T @ r.t - C_TRUE) < 0.02
@@ -263,3 +270,26 @@ def test_the_shortlist_grows_with_the_map_only_where_a_share_is_set() -> None:
     assert candidates_per_feature(share, 1400, 60_000) == 2400  # 4 % of the keypoints
     assert candidates_per_feature(LocalizeOptions(shortlist_length=50), 1400, 4650) == 50
     assert candidates_per_feature(LocalizeOptions(pair_budget=None), 1400, 4650) is None
+
+
+def test_keypoint_positions_need_what_the_matcher_has() -> None:
+    """triangulated and observations need a matcher with triangulated positions (and
+    observations its observation shortlist's points): refused with what to do, not run on
+    the cloud's points."""
+
+    class Bare:
+        positions = None
+        shortlist = object()
+
+    with pytest.raises(ValueError, match="keypoint_positions"):
+        LocalizeOptions(keypoint_positions="mesh")
+    for where in ("observations", "triangulated"):
+        with pytest.raises(InputError, match="rerun train_pairs"):
+            DescriptorMatcherLocalizer(Bare(), np.zeros((2, 3)), np.zeros((2, 32)),
+                                       LocalizeOptions(keypoint_positions=where))  # fmt: skip
+    Bare.positions = np.ones((2, 3))
+    with pytest.raises(InputError, match="observation shortlist"):
+        DescriptorMatcherLocalizer(Bare(), np.zeros((2, 3)), np.zeros((2, 32)), LocalizeOptions())
+    opts = LocalizeOptions(keypoint_positions="triangulated")
+    tri = DescriptorMatcherLocalizer(Bare(), np.zeros((2, 3)), np.zeros((2, 32)), opts)
+    np.testing.assert_array_equal(tri.points3D, np.ones((2, 3)))

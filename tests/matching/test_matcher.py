@@ -126,7 +126,7 @@ def test_queries_search_only_the_keypoints_it_was_trained_on(tmp_path: Path) -> 
     np.testing.assert_array_equal(back.searched, np.arange(100, 600))
     assert back.shortlist.candidates(d3[:5, :1].repeat(128, 1), 500).max() < 500
     points = np.arange(600 * 3, dtype=float).reshape(600, 3)
-    loc = DescriptorMatcherLocalizer(back, points, d3, LocalizeOptions())
+    loc = DescriptorMatcherLocalizer(back, points, d3, LocalizeOptions(keypoint_positions="cloud"))
     np.testing.assert_array_equal(loc.points3D, points[100:])
     np.testing.assert_array_equal(loc.desc3d, d3[100:].astype(np.float32))
     every, _ = train_matcher(
@@ -149,7 +149,9 @@ def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
     opts = MatcherOptions(grid=grid, seed=2, shortlist="cca")  # distinct candidates per row
     matcher, _ = train_matcher(desc3d=d3, pairs=pairs, options=opts)
     points = np.zeros((len(d3), 3))
-    off = DescriptorMatcherLocalizer(matcher, points, d3, LocalizeOptions(prefilter_trees=None))
+    off = DescriptorMatcherLocalizer(
+        matcher, points, d3, LocalizeOptions(prefilter_trees=None, keypoint_positions="cloud")
+    )
     cand = matcher.shortlist.candidates(d2, 30)
     full = matcher.score_candidates(off.desc3d, d2, cand)
     head = matcher.score_candidates(off.desc3d, d2, cand, trees=slice(0, 3))
@@ -157,7 +159,10 @@ def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
     np.testing.assert_array_equal(c0, cand)
     np.testing.assert_array_equal(s0, full)
     on = DescriptorMatcherLocalizer(
-        matcher, points, d3, LocalizeOptions(prefilter_trees=3, prefilter_keep=5)
+        matcher,
+        points,
+        d3,
+        LocalizeOptions(prefilter_trees=3, prefilter_keep=5, keypoint_positions="cloud"),
     )
     s1, c1 = on.score(d2, cand)
     assert c1.shape == (40, 5)
@@ -170,7 +175,10 @@ def test_cascade_scores_the_kept_candidates_with_the_whole_forest() -> None:
     same = c1[rows, np.argmax(s1, axis=1)] == cand[rows, np.argmax(full, axis=1)]
     assert same.mean() > 0.5  # mostly the full forest's choice
     wide = DescriptorMatcherLocalizer(
-        matcher, points, d3, LocalizeOptions(prefilter_trees=3, prefilter_keep=30)
+        matcher,
+        points,
+        d3,
+        LocalizeOptions(prefilter_trees=3, prefilter_keep=30, keypoint_positions="cloud"),
     )
     np.testing.assert_array_equal(wide.score(d2, cand)[0], full)
 

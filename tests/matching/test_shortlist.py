@@ -93,3 +93,36 @@ def test_the_observation_shortlist_finds_the_keypoints_that_were_seen_like_the_q
     fresh = sift(rows)
     np.testing.assert_array_equal(back.candidates(fresh), sl.candidates(fresh))
     np.testing.assert_array_equal(again.candidates(fresh), sl.candidates(fresh))
+
+
+def test_a_match_takes_the_point_of_its_keypoints_nearest_observation() -> None:
+    """Keypoint 0 was seen as two sparse points (observations 0-1 of point A, 2 of point B),
+    keypoint 1 as C: a query descriptor like observation 2 matched to keypoint 0 gets B, one
+    like observation 0 gets A; a keypoint none of the row's observations is of gets NaN, and
+    the localizer then uses the keypoint's own position. The points survive saving."""
+    from descloc.localization.localizers import DescriptorMatcherLocalizer, LocalizeOptions
+    from descloc.matching.matcher import Matcher
+
+    rng = np.random.default_rng(0)
+    d2 = rng.integers(0, 120, (4, 128)).astype(np.uint8)
+    A, B, C = [1e6, 2.0, 3.0], [1e6 + 0.04, 2.0, 3.0], [-5.0, 0.5, 7.0]
+    points = np.array([A, A, B, C])
+    sl = ObservationShortlist.build(d2, np.array([0, 0, 0, 1]), 2, num_keypoints=3, seed=0,
+                                    points=points)  # fmt: skip
+    query = np.stack([d2[2], d2[0], d2[3]])
+    cand, nn = sl.search(query, 2)
+    assert nn[0, 0] == 2 and nn[1, 0] == 0 and nn[2, 0] == 3  # nearest first
+    got = sl.nearest_points(nn, np.array([0, 0, 2]))
+    np.testing.assert_array_equal(got[:2], [B, A])
+    assert np.isnan(got[2]).all()  # keypoint 2: no observation of it
+    back = ObservationShortlist.from_dict(sl.to_dict())
+    np.testing.assert_array_equal(back.nearest_points(nn, np.array([1, 0, 0]))[0], C)
+    own = np.array([[9.0, 9.0, 9.0], [8.0, 8.0, 8.0], [7.0, 7.0, 7.0]])
+    matcher = Matcher(None, sl, 0.5, {}, np.arange(3), None, own)
+    loc = DescriptorMatcherLocalizer(matcher, np.zeros((3, 3)), np.zeros((3, 32)),
+                                     LocalizeOptions())  # fmt: skip
+    np.testing.assert_array_equal(loc.match_points(np.array([0, 0, 2]), nn), [B, A, own[2]])
+    np.testing.assert_array_equal(loc.match_points(np.array([0, 2]), None), own[[0, 2]])
+    cloud = DescriptorMatcherLocalizer(matcher, np.ones((3, 3)), np.zeros((3, 32)),
+                                       LocalizeOptions(keypoint_positions="cloud"))  # fmt: skip
+    np.testing.assert_array_equal(cloud.points3D, np.ones((3, 3)))

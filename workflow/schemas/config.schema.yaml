@@ -228,6 +228,9 @@ $defs:
           beta: {type: number, exclusiveMinimum: 0, default: 50.0, description: Negative pairs are farther apart than beta.}
           negative_ratio: {type: number, minimum: 0, default: 8.0, description: Negatives per positive.}
           min_train_observations: {type: integer, minimum: 1, default: 2, description: Sparse points need this many train observations.}
+          triangulation_max_error_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "A keypoint's position is triangulated from its positives (the train photos' observations of the sparse points it paired with; descloc.matching.positions); an observation within this reprojection error (pixels) is an inlier."}
+          triangulation_min_angle_deg: {type: number, minimum: 0, default: 2.0, description: The triangulated position is kept only where its inliers' rays span at least this angle (else the cloud's point).}
+          triangulation_min_photos: {type: integer, minimum: 2, default: 2, description: The triangulated position is kept only where its inliers lie in at least this many train photos.}
       matcher:
         type: object
         default: {}
@@ -300,6 +303,16 @@ $defs:
           covisible_photos: {type: [integer, "null"], minimum: 1, default: 20, description: "Covisibility filter: each match votes for the train photos that saw its 3D keypoint (its vote split evenly among them), and only the matches whose keypoints one of this many most-voted photos saw go to P3P + MLESAC (null - every match, the paper's recipe). The right matches of a query are seen together by the few train photos near it, wrong ones spread over the map (docs/method.md, step 9)."}
           prefilter_trees: {type: [integer, "null"], minimum: 1, default: 4, description: "A cascade for the forest's cost per query: every shortlist candidate is scored by the forest's first prefilter_trees trees, and only each query feature's prefilter_keep best by that partial score by the whole forest (null - every candidate by the whole forest)."}
           prefilter_keep: {type: integer, minimum: 1, default: 16, description: Candidates per query feature the cascade scores with the whole forest.}
+          keypoint_positions:
+            enum: [observations, triangulated, cloud]
+            default: observations
+            description: >
+              The 3D point each match gives P3P + MLESAC (docs/method.md, step 9). observations -
+              the sparse point (SfM-triangulated) of the matched 3D keypoint's training
+              observation whose SIFT is nearest to the query feature's (needs matcher.shortlist
+              observations); triangulated - the keypoint's position triangulated from all its
+              training observations (train_pairs.triangulation_*); cloud - the dense cloud's
+              point, the paper's recipe. The forest's match is the same in all three.
           inlier_threshold_rel: {type: number, exclusiveMinimum: 0, default: 0.006, description: Inlier reprojection threshold as a share of the image's larger side.}
           inlier_threshold_min_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: The threshold is at least this many pixels.}
           pose:

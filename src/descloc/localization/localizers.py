@@ -13,7 +13,7 @@ import traceback
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 import pycolmap
@@ -32,6 +32,9 @@ if TYPE_CHECKING:
     from descloc.matching.matcher import Matcher
 
 logger = logging.getLogger(__name__)
+
+
+KEYPOINT_POSITIONS = ("observations", "triangulated", "cloud")
 
 
 @dataclass(kw_only=True)
@@ -58,11 +61,23 @@ class LocalizeOptions:
     # (None: every candidate by the whole forest)
     prefilter_trees: int | None = 4
     prefilter_keep: int = 16
+    # DM: the 3D point a match gives P3P + MLESAC (docs/method.md, step 9): "observations",
+    # the sparse point of the matched keypoint's training observation nearest to the query's
+    # descriptor; "triangulated", the keypoint's position triangulated from its observations;
+    # "cloud", the dense cloud's point (the paper's recipe)
+    keypoint_positions: Literal["observations", "triangulated", "cloud"] = "observations"
     inlier_threshold_rel: float = 0.006  # inlier threshold as a share of the image's larger side
     inlier_threshold_min_px: float = 4.0  # ... but at least this many pixels
     pose: PoseOptions = field(default_factory=PoseOptions)  # DM: MLESAC and verification
     num_threads: int = 2  # DM: threads of the forest scoring
     fov_bounds: FovBounds | None = None  # DM, a focal length estimated with the pose: its bounds
+
+    def __post_init__(self) -> None:
+        if self.keypoint_positions not in KEYPOINT_POSITIONS:
+            raise ValueError(
+                f"Unknown localize.keypoint_positions: {self.keypoint_positions!r} "
+                f"(one of {', '.join(KEYPOINT_POSITIONS)})"
+            )
 
     def threshold_px(self, width: int, height: int) -> float:
         return max(self.inlier_threshold_min_px, self.inlier_threshold_rel * max(width, height))
@@ -180,9 +195,23 @@ class DescriptorMatcherLocalizer:
         self.matcher = matcher
         searched = getattr(matcher, "searched", None)  # what its shortlist holds
         keep = slice(None) if searched is None else searched
-        self.points3D = np.asarray(points3D, dtype=np.float64)[keep]
         self.desc3d = np.asarray(desc3d, dtype=np.float32)[keep]
         self.options = options
+        where = options.keypoint_positions
+        if where != "cloud" and getattr(matcher, "positions", None) is None:
+            raise InputError(
+                f"localize.keypoint_positions {where} needs a matcher with the keypoints' "
+                "triangulated positions (rerun train_pairs and train_matcher), or cloud"
+            )
+        if where == "observations" and getattr(matcher.shortlist, "points", None) is None:
+            raise InputError(
+                "localize.keypoint_positions observations needs the observation shortlist "
+                "(matcher.shortlist observations) with its points; triangulated or cloud "
+                "work with any shortlist"
+            )
+        # each keypoint's own position: the cloud's, or triangulated from its observations
+        cloud = np.asarray(points3D, dtype=np.float64)[keep]
+        self.points3D = cloud if where == "cloud" else np.asarray(matcher.positions, np.float64)
         # the cameras found by localize(..., estimate_focal=True), by query name
         self.estimated_cameras: dict[str, Camera] = {}
 
@@ -216,6 +245,18 @@ class DescriptorMatcherLocalizer:
         full = (head * first + rest.astype(np.float64) * (total - first)) / total
         return full.astype(np.float32), kept
 
+    def match_points(self, keypoints: np.ndarray, nearest: np.ndarray | None) -> np.ndarray:
+        """(M, 3) the 3D points of the matches to ``keypoints`` (indices into the searched
+        keypoints): with ``nearest`` (each match's row of the observation shortlist's
+        :meth:`~descloc.matching.shortlist.ObservationShortlist.search`) the sparse point of
+        its nearest observation of its keypoint, else (or where the row has none of it) the
+        keypoint's own position (:attr:`points3D`)."""
+        own = self.points3D[keypoints]
+        if nearest is None:
+            return own
+        seen = self.matcher.shortlist.nearest_points(nearest, keypoints)
+        return np.where(np.isfinite(seen).all(axis=1)[:, None], seen, own)
+
     def localize(
         self,
         name: str,
@@ -236,7 +277,10 @@ class DescriptorMatcherLocalizer:
             idx = np.sort(np.argsort(-features.scales, kind="stable")[: o.max_query_features])
         d2 = features.descriptors[idx]
         length = candidates_per_feature(o, len(d2), len(self.desc3d))
-        cand = self.matcher.shortlist.candidates(d2, length)
+        if o.keypoint_positions == "observations":
+            cand, nearest = self.matcher.shortlist.search(d2, length)
+        else:
+            cand, nearest = self.matcher.shortlist.candidates(d2, length), None
         n, ell = cand.shape
         t1 = time.perf_counter()
         timing["shortlist"] = t1 - t0
@@ -250,6 +294,7 @@ class DescriptorMatcherLocalizer:
                 raise ValueError("localize.covisible_photos needs a matcher with visibility")
             keep = keep[covisible_matches(self.matcher.visibility, kp[keep], o.covisible_photos)]
         keep = keep[: o.max_matches]
+        X = self.match_points(kp[keep], None if nearest is None else nearest[keep])
         pts2d, K = pinhole_view(camera, features.points2D[idx[keep]])
         pose_opts = replace(o.pose, inlier_threshold_px=o.threshold_px(camera.width, camera.height))
         if estimate_focal:
@@ -262,14 +307,14 @@ class DescriptorMatcherLocalizer:
                 params=tuple(map(float, camera.params)),
             )
             res, found = estimate_focal_pose(
-                pts2d, self.points3D[kp[keep]], guess, scores=s[keep], options=pose_opts,
+                pts2d, X, guess, scores=s[keep], options=pose_opts,
                 bounds=o.fov_bounds,
             )  # fmt: skip
             if found is not None:
                 self.estimated_cameras[name] = found
         else:
             res = estimate_pose(
-                pts2d, self.points3D[kp[keep]], K, (camera.width, camera.height),
+                pts2d, X, K, (camera.width, camera.height),
                 scores=s[keep], options=pose_opts,
             )  # fmt: skip
         timing["pose"] = time.perf_counter() - t2
@@ -281,7 +326,7 @@ class DescriptorMatcherLocalizer:
             timing=timing,
             pairs_scored=pairs_scored,
             inlier_points2D=features.points2D[idx[keep]][mask] if mask.size else None,
-            inlier_points3D=self.points3D[kp[keep]][mask] if mask.size else None,
+            inlier_points3D=X[mask] if mask.size else None,
         )
 
 

@@ -21,9 +21,10 @@ from descloc.utils.io import atomic_path
 
 logger = logging.getLogger(__name__)
 
-MATCHER_VERSION = 4  # 2: the shortlist's CCA space as arrays, not a CCA object; 3: the
+MATCHER_VERSION = 5  # 2: the shortlist's CCA space as arrays, not a CCA object; 3: the
 # indices of the 3D keypoints a query is matched against (``searched``); 4: which train
-# photos saw each of them (``visibility``)
+# photos saw each of them (``visibility``); 5: their triangulated positions (``positions``)
+# and the sparse point of each observation of the observation shortlist
 
 
 def _default_grid() -> dict[str, list[Any]]:
@@ -103,6 +104,10 @@ class Matcher:
     # (searched keypoints, train photos) 0/1 CSR matrix: which train photos saw each of them
     # (the training pairs' positives); None in a matcher built by hand
     visibility: sparse.csr_matrix | None = None
+    # (searched keypoints, 3) float64: their positions triangulated from the train photos'
+    # observations (descloc.matching.positions; the cloud's point where not well
+    # constrained); None: not known (pairs made without them, a matcher built by hand)
+    positions: np.ndarray | None = None
 
     def score(self, desc3d: np.ndarray, desc2d: np.ndarray) -> np.ndarray:
         """Forest probability that each (3D, 2D) pair is a match (scikit-learn, row by row)."""
@@ -160,6 +165,7 @@ def save_matcher(path: Path, matcher: Matcher) -> Path:
                     "indices": matcher.visibility.indices,
                     "shape": matcher.visibility.shape,
                 },  # fmt: skip
+                "positions": matcher.positions,
             },
             tmp,
             compress=3,
@@ -180,8 +186,8 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
     if version != MATCHER_VERSION:
         raise InputError(
             f"{path}: matcher format version {version}, but this code reads "
-            f"{MATCHER_VERSION} (version 4 stores which train photos saw each "
-            "3D keypoint); delete the file and rerun the train_matcher step"
+            f"{MATCHER_VERSION} (version 5 stores the 3D keypoints' triangulated "
+            "positions); delete the file and rerun the train_matcher step"
         )
     if desc3d.shape[1] + 128 != d["meta"]["layout"]["dims"]:
         raise InputError(
@@ -208,7 +214,15 @@ def load_matcher(path: Path, desc3d: np.ndarray) -> Matcher:
             (np.ones(v["indices"].size, dtype=np.float32), v["indices"], v["indptr"]),
             shape=tuple(v["shape"]),
         )
-    return Matcher(d["forest"], shortlist, d["threshold"], d["meta"], searched, visibility)
+    positions = d.get("positions")
+    if positions is not None and (
+        positions.shape != (len(desc3d) if searched is None else searched.size, 3)
+        or not np.isfinite(positions).all()
+    ):
+        raise InputError(f"{path}: its keypoint positions do not match its keypoints")
+    return Matcher(
+        d["forest"], shortlist, d["threshold"], d["meta"], searched, visibility, positions
+    )
 
 
 def matcher_options(params: Mapping[str, Any], *, seed: int, threads: int) -> MatcherOptions:

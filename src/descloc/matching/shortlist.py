@@ -167,45 +167,72 @@ class ObservationShortlist:
     the same index); the forest then decides among these candidates as among the CCA ones."""
 
     def __init__(self, index: Any, labels: np.ndarray, length: int, *, num_keypoints: int,
-                 neighbours_per_candidate: int = 4) -> None:  # fmt: skip
+                 neighbours_per_candidate: int = 4,
+                 points: np.ndarray | None = None) -> None:  # fmt: skip
         self.index = index
         self.labels = np.asarray(labels, dtype=np.int64)
         self.length = int(length)
         self.num_keypoints = int(num_keypoints)
         self.neighbours_per_candidate = int(neighbours_per_candidate)
+        # (M, 3) float64: the sparse point each observation is of (None: not known)
+        self.points = None if points is None else np.asarray(points, dtype=np.float64)
+        if self.points is not None and self.points.shape != (self.labels.size, 3):
+            raise ValueError(f"observation points {self.points.shape}, labels {self.labels.size}")
         self.space = None  # no CCA space (what save_matcher reads of a CCA shortlist)
 
     @classmethod
     def build(cls, desc2d: np.ndarray, labels: np.ndarray, length: int, *, num_keypoints: int,
-              seed: int, hnsw_m: int = 16, ef_construction: int = 64,
-              ef_search: int = 64) -> ObservationShortlist:  # fmt: skip
-        """The index over ``desc2d`` (M, 128) uint8 SIFT labelled ``labels`` (M,) keypoints."""
+              seed: int, hnsw_m: int = 16, ef_construction: int = 64, ef_search: int = 64,
+              points: np.ndarray | None = None) -> ObservationShortlist:  # fmt: skip
+        """The index over ``desc2d`` (M, 128) uint8 SIFT labelled ``labels`` (M,) keypoints
+        (``points``: the sparse point of each, (M, 3))."""
         index = seeded_hnsw(root_sift(desc2d), m=hnsw_m, ef_construction=ef_construction, seed=seed)
         index.hnsw.efSearch = ef_search
-        return cls(index, labels, length, num_keypoints=num_keypoints)
+        return cls(index, labels, length, num_keypoints=num_keypoints, points=points)
+
+    def search(
+        self, desc2d: np.ndarray, length: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`candidates` and the nearest observations they came from: (N, L) keypoint
+        indices and (N, k) observation indices, nearest first (-1: none)."""
+        ell = min(int(length or self.length), self.length, self.num_keypoints)
+        k = max(ell * self.neighbours_per_candidate, ell)
+        _, nn = self.index.search(np.ascontiguousarray(root_sift(desc2d), dtype=np.float32), k)
+        labels = np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1)
+        return first_unique(labels, ell), nn
 
     def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
         """(N, L) 3D keypoint indices per 2D descriptor, the keypoints of its nearest
         observations, nearest first; L is at most this shortlist's own length (more
         candidates than the observations separate add only pairs for the forest)."""
-        ell = min(int(length or self.length), self.length, self.num_keypoints)
-        k = max(ell * self.neighbours_per_candidate, ell)
-        _, nn = self.index.search(np.ascontiguousarray(root_sift(desc2d), dtype=np.float32), k)
-        labels = np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1)
-        return first_unique(labels, ell)
+        return self.search(desc2d, length)[0]
+
+    def nearest_points(self, nn: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
+        """(N, 3): for row j of ``nn`` (:meth:`search`'s observations of one 2D descriptor)
+        the sparse point of its nearest observation of keypoint ``keypoints[j]``; NaN where
+        none of the row's observations is of it."""
+        if self.points is None:
+            raise ValueError("this observation shortlist has no points (pairs made without them)")
+        of = np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1) == np.asarray(keypoints)[:, None]
+        hit = of.any(axis=1)
+        out = np.full((nn.shape[0], 3), np.nan)
+        out[hit] = self.points[nn[hit, np.argmax(of[hit], axis=1)]]
+        return out
 
     def to_dict(self) -> dict[str, Any]:
-        """What a saved matcher stores: the serialised index and the labels."""
+        """What a saved matcher stores: the serialised index, the labels and points."""
         return {"index": np.asarray(faiss.serialize_index(self.index), dtype=np.uint8),
                 "labels": self.labels, "length": self.length,
                 "num_keypoints": self.num_keypoints,
-                "neighbours_per_candidate": self.neighbours_per_candidate}  # fmt: skip
+                "neighbours_per_candidate": self.neighbours_per_candidate,
+                "points": self.points}  # fmt: skip
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ObservationShortlist:
         index = faiss.deserialize_index(np.ascontiguousarray(d["index"]))
         return cls(index, d["labels"], d["length"], num_keypoints=d["num_keypoints"],
-                   neighbours_per_candidate=d["neighbours_per_candidate"])  # fmt: skip
+                   neighbours_per_candidate=d["neighbours_per_candidate"],
+                   points=d.get("points"))  # fmt: skip
 
 
 __all__ = ["CCASpace", "ObservationShortlist", "Shortlist", "first_unique", "root_sift"]

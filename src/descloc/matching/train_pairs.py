@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from descloc.errors import InputError, MissingInputError
 from descloc.features3d.features import Features3D, Units
+from descloc.matching.positions import Observations, TriangulationOptions, triangulate_keypoints
 from descloc.sfm.sift import read_database_features
 from descloc.utils.io import read_json, write_json, write_npz
 
@@ -36,6 +37,10 @@ class PairsOptions:
     beta: float = 50.0  # negatives: 3D keypoint and 2D observation's point farther than β
     negative_ratio: float = 8.0  # negatives per positive
     min_train_observations: int = 2  # sparse points need this many train observations
+    # a keypoint's position triangulated from its positives (descloc.matching.positions)
+    triangulation_max_error_px: float = 2.0  # an observation's reprojection error, inliers
+    triangulation_min_angle_deg: float = 2.0  # the inliers' rays must span this angle
+    triangulation_min_photos: int = 2  # inliers from this many train photos
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -47,6 +52,14 @@ class PairsOptions:
             raise ValueError(f"train_pairs.negative_ratio must be >= 0, got {self.negative_ratio}")
         if self.min_train_observations < 1:
             raise ValueError("train_pairs.min_train_observations must be >= 1")
+        self.triangulation()  # its checks
+
+    def triangulation(self) -> TriangulationOptions:
+        return TriangulationOptions(
+            max_error_px=self.triangulation_max_error_px,
+            min_angle_deg=self.triangulation_min_angle_deg,
+            min_photos=self.triangulation_min_photos,
+        )
 
 
 @dataclass
@@ -200,7 +213,16 @@ def build_training_pairs(
         f = feats[name]
         desc2d[sel] = f.descriptors[point2d[sel]]
         xy[sel] = f.points2D[point2d[sel]]
-    distance = np.linalg.norm(kp[kp_index] - tracks.points3D[tracks.obs_point[obs]], axis=1)
+    sparse_xyz = tracks.points3D[tracks.obs_point[obs]]
+    distance = np.linalg.norm(kp[kp_index] - sparse_xyz, axis=1)
+    n_pos = pos_kp.size
+    positions, triangulated, tri_report = triangulate_keypoints(
+        rec,
+        Observations(pos_kp, image[:n_pos], xy[:n_pos].astype(np.float64),
+                     tracks.obs_point[pos_obs], tracks.points3D, tracks.image_names),
+        kp,
+        options.triangulation(),
+    )  # fmt: skip
 
     # diagnostics: where a positive's 3D keypoint lands in its image (model poses)
     uv = _reprojection(rec, tracks.image_names, image[: pos_kp.size], kp[pos_kp])
@@ -215,6 +237,9 @@ def build_training_pairs(
         "point2D_idx": point2d.astype(np.int64),
         "point3D_id": tracks.point_ids[tracks.obs_point[obs]],
         "distance": distance.astype(np.float32),
+        "point3D_xyz": sparse_xyz,  # float64: the pair's sparse point (the dataset's frame)
+        "keypoint_xyz": positions,  # float64 (K, 3): triangulated where well constrained
+        "keypoint_triangulated": triangulated,
         "image_names": np.array(tracks.image_names),
     }
     pct = {f"p{q}": float(np.percentile(err, q)) for q in (25, 50, 75, 90, 95)} if err.size else {}
@@ -231,6 +256,7 @@ def build_training_pairs(
         "alpha": alpha,
         "beta": beta,
         "options": asdict(options),
+        "triangulation": tri_report,
         "positive_reprojection_px": {
             **pct,
             "within_6px": float(np.mean(err <= 6.0)) if err.size else None,
@@ -238,9 +264,11 @@ def build_training_pairs(
         },
     }
     logger.info(
-        "pairs: %d/%d keypoints paired, %d positives, %d negatives (alpha %.4g, beta %.4g)",
+        "pairs: %d/%d keypoints paired (%d triangulated), %d positives, %d negatives "
+        "(alpha %.4g, beta %.4g)",
         report["keypoints_with_pairs"],
         len(features),
+        tri_report["triangulated"],
         report["positives"],
         report["negatives"],
         alpha,

@@ -405,9 +405,24 @@ def _assemble(
         shortlist, report["shortlist"]["observations"] = _observation_shortlist(
             pairs, searched, options
         )
+    positions = _positions(pairs, searched)
     matcher = Matcher(forest, shortlist, best["threshold"], meta, searched,
-                      keypoint_visibility(pairs, searched))  # fmt: skip
+                      keypoint_visibility(pairs, searched), positions)  # fmt: skip
     return matcher, report
+
+
+def _positions(pairs: Mapping[str, np.ndarray], searched: np.ndarray) -> np.ndarray | None:
+    """The searched keypoints' positions triangulated from their observations (float64,
+    pairs.npz ``keypoint_xyz``; the cloud's point where not well constrained); None for pairs
+    made without them (a matcher then localizes with the cloud's points only)."""
+    if "keypoint_xyz" not in pairs:
+        return None
+    xyz = np.asarray(pairs["keypoint_xyz"], dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or (searched.size and searched.max() >= len(xyz)):
+        raise ValueError(f"pairs: keypoint_xyz has shape {xyz.shape}, not (keypoints, 3)")
+    if not np.isfinite(xyz[searched]).all():
+        raise ValueError("pairs: keypoint_xyz holds non-finite positions")
+    return xyz[searched]
 
 
 def keypoint_visibility(pairs: Mapping[str, np.ndarray], searched: np.ndarray) -> sparse.csr_matrix:
@@ -447,9 +462,19 @@ def _observation_shortlist(
     where[searched] = np.arange(searched.size)
     ok = where[kp] >= 0
     kp, image, d2 = where[kp[ok]], image[ok], d2[ok]
-    sl = ObservationShortlist.build(
-        d2, kp, options.observation_length, num_keypoints=searched.size, seed=options.seed
+    # each observation's sparse point (float64, the dataset's frame): where a query feature
+    # matched to the keypoint is, when its nearest observation of the keypoint is this one
+    points = (
+        np.asarray(pairs["point3D_xyz"], dtype=np.float64)[label][ok]
+        if "point3D_xyz" in pairs
+        else None
     )
+    if points is not None and not np.isfinite(points).all():
+        raise ValueError("pairs: point3D_xyz holds non-finite positions")
+    sl = ObservationShortlist.build(
+        d2, kp, options.observation_length, num_keypoints=searched.size, seed=options.seed,
+        points=points,
+    )  # fmt: skip
     rng = np.random.default_rng([options.seed, 31])
     probe = _subset(rng, np.arange(kp.size), 2000)
     longest = max(OBSERVATION_RECALL_LENGTHS)
