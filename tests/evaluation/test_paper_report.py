@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import yaml
 
 from descloc.evaluation.paper_numbers import (
     OFFLINE_DATASETS,
@@ -226,3 +227,30 @@ def test_one_paper_table_needs_only_its_dataset(tmp_path: Path) -> None:
     assert ours["status"].startswith("not run: oldhospital, heads, fire, pumpkin")
     md = (tmp_path / "b" / "table8.md").read_text()
     assert "not run on oldhospital, heads, fire, pumpkin" in md
+
+
+def test_the_tables_say_which_recipe_made_them(tmp_path: Path) -> None:
+    """The Descriptor-Matcher's recipe (descloc.localization.methods.recipe) is in each
+    table's caption, marked as the paper's or not; one line per dataset where they differ."""
+    from descloc.config import load_config
+    from descloc.localization import methods
+
+    repo = Path(__file__).resolve().parents[2]
+    shipped = yaml.safe_load((repo / "config" / "datasets.yaml").read_text())
+    params = load_config(shipped, base_dir=repo).params("herzjesu25")  # the defaults
+    ours = methods.recipe(params)
+    assert ours == {"localize.keypoint_positions": "observations",
+                    "matcher.shortlist": "observations",
+                    "localize.covisible_photos": 20}  # fmt: skip
+    shop = _fake_table_all(tmp_path / "shop.csv")
+    write_paper_table("shopfacade", shop, tmp_path / "a", ours)
+    for ext in ("md", "tex"):
+        text = (tmp_path / "a" / f"table3.{ext}").read_text()
+        assert "keypoint" in text and "observations" in text and "the paper's: cloud, cca" in text
+    paper = dict(methods.PAPER_RECIPE)
+    write_table8({"shopfacade": shop}, tmp_path / "b", {"shopfacade": paper, "heads": ours})
+    md = (tmp_path / "b" / "table8.md").read_text()
+    assert "on shopfacade: localize.keypoint_positions cloud" in md and "(the paper's recipe)" in md
+    assert "on heads: localize.keypoint_positions observations" in md
+    write_offline_tables({"templering": shop}, tmp_path / "c", {"templering": paper})
+    assert "(the paper's recipe)" in (tmp_path / "c" / "offline.md").read_text()

@@ -80,7 +80,10 @@ rule paper_table:
     benchmark:
         "benchmarks/paper_table/table{n}.tsv"
     params:
-        options=lambda wc: {"dataset": paper_dataset(wc.n)},
+        options=lambda wc: {
+            "dataset": paper_dataset(wc.n),
+            "recipe": methods.recipe(CFG.params(paper_dataset(wc.n))),
+        },
     script:
         "../scripts/paper_table.py"
 
@@ -95,7 +98,10 @@ rule paper_table8:
     benchmark:
         "benchmarks/paper_table8/table8.tsv"
     params:
-        options={"datasets": TABLE8_DATASETS},
+        options={
+            "datasets": TABLE8_DATASETS,
+            "recipes": {d: methods.recipe(CFG.params(d)) for d in TABLE8_DATASETS},
+        },
     script:
         "../scripts/paper_table8.py"
 
@@ -110,7 +116,10 @@ rule offline_tables:
     benchmark:
         "benchmarks/offline_tables/offline.tsv"
     params:
-        options={"datasets": OFFLINE_DATASETS},
+        options={
+            "datasets": OFFLINE_DATASETS,
+            "recipes": {d: methods.recipe(CFG.params(d)) for d in OFFLINE_DATASETS},
+        },
     script:
         "../scripts/offline_tables.py"
 

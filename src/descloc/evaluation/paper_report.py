@@ -336,10 +336,28 @@ def _paper_caption(dataset: str, ours_path: Path | None, ours: pd.DataFrame | No
     return lines
 
 
-def write_paper_table(dataset: str, ours: Path | None, out_dir: Path) -> list[Path]:
+def _recipe_lines(recipes: Mapping[str, Mapping[str, Any]] | None) -> list[str]:
+    """The caption's line(s) saying which Descriptor-Matcher recipe made our rows, per
+    dataset (one line where they share it)."""
+    if not recipes:
+        return []
+    texts = {d: methods.recipe_text(r) for d, r in recipes.items()}
+    if len(set(texts.values())) == 1:
+        return [f"Our {methods.label(methods.PAPER)}: {next(iter(texts.values()))}."]
+    return [f"Our {methods.label(methods.PAPER)} on {d}: {t}." for d, t in texts.items()]
+
+
+def write_paper_table(
+    dataset: str,
+    ours: Path | None,
+    out_dir: Path,
+    recipe: Mapping[str, Any] | None = None,
+) -> list[Path]:
     """Write the paper's table of ``dataset`` (one of tables 1-7) with ours beside it as
     ``table{n}.csv``, ``.md`` and ``.tex`` in ``out_dir``. ``ours`` is the dataset's
-    ``table_all.csv`` (None or a missing file: not run). Returns the written paths."""
+    ``table_all.csv`` (None or a missing file: not run); ``recipe``
+    (:func:`~descloc.localization.methods.recipe`) goes in the caption. Returns the written
+    paths."""
     path = Path(ours) if ours is not None else None
     mine = read_ours(path)
     frame = paper_table_frame(dataset, mine)
@@ -348,7 +366,7 @@ def write_paper_table(dataset: str, ours: Path | None, out_dir: Path) -> list[Pa
         Path(out_dir),
         f"table{PAPER_TABLES[dataset]['table']}",
         frame,
-        _paper_caption(dataset, path, mine),
+        _paper_caption(dataset, path, mine) + _recipe_lines(recipe and {dataset: recipe}),
         header,
         rows,
         align="ll" + "r" * len(STAT_COLUMNS) + "lll",
@@ -356,16 +374,20 @@ def write_paper_table(dataset: str, ours: Path | None, out_dir: Path) -> list[Pa
     )
 
 
-def write_table8(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
+def write_table8(
+    ours: Mapping[str, Path | None],
+    out_dir: Path,
+    recipes: Mapping[str, Mapping[str, Any]] | None = None,
+) -> list[Path]:
     """Write table 8 (the paper's comparison with published methods, medians) with our rows
     as ``table8.csv``, ``.md`` and ``.tex`` in ``out_dir``. ``ours`` maps dataset -> its
     ``table_all.csv``; a dataset absent from it, or mapped to None or a missing file, is
-    rendered "not run"."""
+    rendered "not run". ``recipes`` (dataset -> its recipe) go in the caption."""
     frames = {}
     for dataset in PAPER_TABLE8["datasets"]:
         path = ours.get(dataset)
         frames[dataset] = read_ours(Path(path) if path is not None else None)
-    return _write_table8(frames, Path(out_dir))
+    return _write_table8(frames, Path(out_dir), _recipe_lines(recipes))
 
 
 def write_paper_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
@@ -425,7 +447,9 @@ def table8_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
     return pd.DataFrame.from_records(records, columns=[*columns, "status"])
 
 
-def _write_table8(ours: Mapping[str, pd.DataFrame | None], out_dir: Path) -> list[Path]:
+def _write_table8(
+    ours: Mapping[str, pd.DataFrame | None], out_dir: Path, recipe_lines: Sequence[str] = ()
+) -> list[Path]:
     frame = table8_frame(ours)
     datasets = PAPER_TABLE8["datasets"]
     header = ["Method", "Type"]
@@ -449,6 +473,7 @@ def _write_table8(ours: Mapping[str, pd.DataFrame | None], out_dir: Path) -> lis
     not_run = [d for d in datasets if ours.get(d) is None]
     if not_run:
         caption.append(f"Ours: {NOT_RUN} on {', '.join(not_run)}.")
+    caption += recipe_lines
     n_published = len(PAPER_TABLE8["methods"])
     return _write_all(
         out_dir,
@@ -515,9 +540,14 @@ def offline_frame(ours: Mapping[str, pd.DataFrame | None]) -> pd.DataFrame:
     return frame
 
 
-def write_offline_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list[Path]:
+def write_offline_tables(
+    ours: Mapping[str, Path | None],
+    out_dir: Path,
+    recipes: Mapping[str, Mapping[str, Any]] | None = None,
+) -> list[Path]:
     """Write ``offline.csv``, ``offline.md`` and ``offline.tex`` for the offline datasets
-    (synthetic, herzjesu25, templering): both methods' medians and P90, registered/queries."""
+    (synthetic, herzjesu25, templering): both methods' medians and P90, registered/queries;
+    ``recipes`` (dataset -> its recipe) go in the caption."""
     frames = {}
     for d in OFFLINE_DATASETS:
         path = ours.get(d)
@@ -556,6 +586,7 @@ def write_offline_tables(ours: Mapping[str, Path | None], out_dir: Path) -> list
     not_run = [d for d in OFFLINE_DATASETS if frames[d] is None]
     if not_run:
         caption.append(f"{NOT_RUN.capitalize()}: {', '.join(not_run)}.")
+    caption += _recipe_lines(recipes)
     return _write_all(
         out_dir,
         "offline",

@@ -46,6 +46,34 @@ COMMON_INPUTS = ("split", "cameras", "meta", "images", "model")
 SIFT_KEYS = ("max_image_size", "max_num_features")
 
 
+# the Descriptor-Matcher's settings where the project departs from the paper (docs/method.md,
+# "Decisions"), and the paper's own value of each: which recipe made a table
+RECIPE_KEYS = ("localize.keypoint_positions", "matcher.shortlist", "localize.covisible_photos")
+PAPER_RECIPE = {
+    "localize.keypoint_positions": "cloud",
+    "matcher.shortlist": "cca",
+    "localize.covisible_photos": None,
+}
+
+
+def recipe(params: Mapping[str, Any]) -> dict[str, Any]:
+    """The values of :data:`RECIPE_KEYS` in a dataset's validated ``params``."""
+    out = {}
+    for key in RECIPE_KEYS:
+        section, name = key.split(".")
+        out[key] = params[section][name]
+    return out
+
+
+def recipe_text(values: Mapping[str, Any]) -> str:
+    """One line: the recipe's settings, and whether they are the paper's."""
+    items = ", ".join(f"{k} {'null' if v is None else v}" for k, v in values.items())
+    if dict(values) == PAPER_RECIPE:
+        return f"{items} (the paper's recipe)"
+    theirs = ", ".join(f"{'null' if v is None else v}" for v in PAPER_RECIPE.values())
+    return f"{items} (the paper's: {theirs}; docs/method.md)"
+
+
 @dataclass(frozen=True)
 class Localizing:
     """What a localizer's ``build`` gives: the localizer and the options of its queries (the

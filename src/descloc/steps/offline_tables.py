@@ -23,7 +23,8 @@ def main(
 ) -> list[Path]:
     """``out`` (offline.csv, .md and .tex in one folder)
     from the ``table_all.csv`` of each dataset of ``options["datasets"]``, in that order
-    (a missing file: not run yet)."""
+    (a missing file: not run yet); ``options["recipes"]`` (dataset -> its Descriptor-Matcher
+    recipe) go in the caption."""
     with job_logging(log, step="offline_tables", dataset="paper"):
         ours = dict(zip(options["datasets"], map(Path, tables), strict=True))
-        return write_offline_tables(ours, Path(out[0]).parent)
+        return write_offline_tables(ours, Path(out[0]).parent, options.get("recipes"))

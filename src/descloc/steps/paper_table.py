@@ -22,6 +22,9 @@ def main(
     log: PathLike | None = None,
 ) -> list[Path]:
     """``out`` (table{n}.csv, .md and .tex, in one folder) of ``options["dataset"]`` from its
-    ``table_all.csv``."""
+    ``table_all.csv``; ``options["recipe"]`` (the Descriptor-Matcher's recipe,
+    :func:`~descloc.localization.methods.recipe`) goes in the caption."""
     with job_logging(log, step="paper_table", dataset=options["dataset"]):
-        return write_paper_table(options["dataset"], Path(table_all), Path(out[0]).parent)
+        return write_paper_table(
+            options["dataset"], Path(table_all), Path(out[0]).parent, options.get("recipe")
+        )

@@ -22,7 +22,8 @@ def main(
     log: PathLike | None = None,
 ) -> list[Path]:
     """``out`` (table8.csv, .md and .tex in one folder) from the ``table_all.csv`` of each
-    dataset of ``options["datasets"]``, in that order; table 8's other datasets: not run."""
+    dataset of ``options["datasets"]``, in that order; table 8's other datasets: not run.
+    ``options["recipes"]`` (dataset -> its Descriptor-Matcher recipe) go in the caption."""
     with job_logging(log, step="paper_table8", dataset="paper"):
         ours = dict(zip(options["datasets"], map(Path, tables), strict=True))
-        return write_table8(ours, Path(out[0]).parent)
+        return write_table8(ours, Path(out[0]).parent, options.get("recipes"))
