@@ -30,9 +30,10 @@ def corner() -> PointCloud:
 
 @pytest.mark.slow
 def test_lengths_follow_the_spacing_and_descriptors_are_scale_free(corner: PointCloud) -> None:
-    a = compute_features3d(corner, Features3DOptions(sift_min_contrast=0.002))
+    opts = Features3DOptions(units="spacing", sift_min_contrast=0.002)
+    a = compute_features3d(corner, opts)
     big = PointCloud(corner.points * 10.0, corner.colors)
-    b = compute_features3d(big, Features3DOptions(sift_min_contrast=0.002))
+    b = compute_features3d(big, opts)
     h = median_spacing(corner.points)
     assert a.meta["spacing"] == pytest.approx(h)
     assert a.meta["lengths"]["rift_radius"] == pytest.approx(8 * h)
@@ -52,7 +53,7 @@ def test_lengths_follow_the_spacing_and_descriptors_are_scale_free(corner: Point
 @pytest.mark.slow
 def test_absolute_units_and_a_smaller_scale_give_more_keypoints(corner: PointCloud) -> None:
     h = median_spacing(corner.points)
-    rel = compute_features3d(corner, Features3DOptions(sift_min_scale=2.0))
+    rel = compute_features3d(corner, Features3DOptions(units="spacing", sift_min_scale=2.0))
     absolute = compute_features3d(
         corner,
         Features3DOptions(
@@ -64,15 +65,19 @@ def test_absolute_units_and_a_smaller_scale_give_more_keypoints(corner: PointClo
         ),
     )
     np.testing.assert_array_equal(absolute.points3D, rel.points3D)
-    finer = compute_features3d(corner, Features3DOptions(sift_min_scale=1.0))
+    finer = compute_features3d(corner, Features3DOptions(units="spacing", sift_min_scale=1.0))
     assert len(finer) > len(rel)
 
 
 def test_stage_writes_npz_and_report_and_reads_back(corner: PointCloud, tmp_path: Path) -> None:
     map_path = write_ply(tmp_path / "map.ply", corner)
     out = tmp_path / "features3d" / "sift3d_rift.npz"
-    options = step_options(detector="sift3d", descriptor="rift")  # the defaults
-    report = features3d.main(options, map=map_path, features=out, report=out.with_suffix(".json"))
+    # lengths in h: the SfM model and split are not read (the footprint's: test_footprint.py)
+    options = step_options(features3d={"units": "spacing"}, detector="sift3d", descriptor="rift")
+    report = features3d.main(options, map=map_path, model=tmp_path / "no_model",
+                             split=tmp_path / "no_split.csv", features=out,
+                             report=out.with_suffix(".json"))  # fmt: skip
+    assert report["unit"] == report["spacing"] and report["footprint"] is None
     back = read_features3d(out)
     assert report["keypoints"] == len(back) > 0
     assert back.points3D.dtype == np.float32 and back.descriptors.shape == (len(back), 32)
@@ -90,7 +95,7 @@ def test_the_steps_threads_split_kdtree_queries_without_changing_a_bit(
     """Rule features3d's threads go to scipy's KD-tree queries (neighbours.kdtree_workers);
     the keypoints and descriptors are those of one thread, bit for bit."""
     map_path = write_ply(tmp_path / "map.ply", corner)
-    options = step_options(detector="sift3d", descriptor="rift")
+    options = step_options(features3d={"units": "spacing"}, detector="sift3d", descriptor="rift")
     seen: list[int] = []
     compute = features3d.compute_features3d
 
@@ -102,8 +107,9 @@ def test_the_steps_threads_split_kdtree_queries_without_changing_a_bit(
     outs = []
     for threads in (1, 2):
         out = tmp_path / f"t{threads}" / "sift3d_rift.npz"
-        features3d.main(options, map=map_path, features=out, report=out.with_suffix(".json"),
-                        threads=threads)  # fmt: skip
+        features3d.main(options, map=map_path, model=tmp_path / "no_model",
+                        split=tmp_path / "no_split.csv", features=out,
+                        report=out.with_suffix(".json"), threads=threads)  # fmt: skip
         outs.append(read_features3d(out))
     assert seen == [1, 2] and len(outs[0]) > 0
     assert np.array_equal(outs[0].points3D, outs[1].points3D)
@@ -116,7 +122,7 @@ def test_the_steps_threads_split_kdtree_queries_without_changing_a_bit(
 
 
 def test_harris_detector_runs_through_the_stage(corner: PointCloud) -> None:
-    f = compute_features3d(corner, Features3DOptions(detector="harris3d"))
+    f = compute_features3d(corner, Features3DOptions(units="spacing", detector="harris3d"))
     assert f.meta["options"]["detector"] == "harris3d"
     assert f.descriptors.shape == (len(f), 32)
     # the corner's edges are where normals vary: keypoints lie near x=0, y=0 or z=0 edges
@@ -130,6 +136,10 @@ def test_bad_options_and_inputs_are_named() -> None:
         Features3DOptions(detector="iss")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="rift_radius"):
         Features3DOptions(rift_radius=0)
+    with pytest.raises(ValueError, match="footprint_factor"):
+        Features3DOptions(footprint_factor=0)
+    with pytest.raises(ValueError, match="needs the SIFT pixel footprint"):
+        compute_features3d(textured_corner(), Features3DOptions())  # footprint not given
     with pytest.raises(ValueError, match="coloured"):
         compute_features3d(PointCloud(np.zeros((10, 3))), Features3DOptions())
     with pytest.raises(FileNotFoundError, match="nothere.npz"):

@@ -37,7 +37,8 @@ ABSOLUTE = {"units": "absolute", "alpha": 0.0675, "beta": 1.125}
 def scene_features(small_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """3D SIFT + RIFT on the reduced scene's scanner cloud (a metric map in the GT frame)."""
     cloud = read_point_cloud(small_synthetic / "scanner.ply")
-    features = compute_features3d(cloud, Features3DOptions())
+    # lengths in h (the scanner cloud's spacing): the geometry this module's tests were set at
+    features = compute_features3d(cloud, Features3DOptions(units="spacing"))
     return write_features3d(tmp_path_factory.mktemp("f3d") / "sift3d_rift.npz", features)
 
 
@@ -102,6 +103,31 @@ def test_pairs_stage_and_positives_project_onto_their_keypoints(
         f"p90 {np.percentile(err, 90):.2f} px, within 6 px {within:.3f}"
     )
     assert within >= 0.9
+
+    # each pair's sparse point, and the keypoints triangulated from their positives: with the
+    # ground-truth poses they reproject closer to the positives' SIFT keypoints than the
+    # cloud's points do (the SfM's precision, not the map's)
+    rec = pycolmap.Reconstruction(str(small_sparse / "model"))
+    for row in np.flatnonzero(pos)[:: max(1, pos.sum() // 50)]:
+        want = rec.points3D[int(pairs["point3D_id"][row])].xyz
+        np.testing.assert_array_equal(pairs["point3D_xyz"][row], want)
+    tri = pairs["keypoint_xyz"]
+    assert tri.dtype == np.float64 and tri.shape == kp.shape
+    moved = pairs["keypoint_triangulated"]
+    assert (
+        saved["triangulation"]["triangulated"]
+        == int(moved.sum())
+        > 0.8 * np.unique(pairs["kp_index"][pos]).size
+    )
+    np.testing.assert_array_equal(tri[~moved], kp[~moved])
+    err_tri = np.empty(int(pos.sum()))
+    for j, row in enumerate(np.flatnonzero(pos)):
+        name = names[pairs["image_index"][row]]
+        pose, cam = gt[name], cams[name].to_pycolmap()
+        x = pose.R @ tri[pairs["kp_index"][row]] + pose.t
+        err_tri[j] = np.linalg.norm(cam.img_from_cam(x[None])[0] - pairs["points2D"][row])
+    print(f"triangulated keypoints: reprojection with GT poses median {np.median(err_tri):.2f} px")
+    assert np.median(err_tri) < 0.5 * np.median(err)
 
 
 def test_tracks_lose_their_query_observations(small_synthetic: Path, small_sparse: Path) -> None:

@@ -1,6 +1,8 @@
 rule features3d:
     input:
         map="results/{dataset}/dense/map.ply",
+        model=model_input,
+        split="results/{dataset}/dataset/split.csv",
     output:
         features="results/{dataset}/features3d/{detector}_{descriptor}.npz",
         report="results/{dataset}/features3d/{detector}_{descriptor}.json",
@@ -14,6 +16,8 @@ rule features3d:
     params:
         options=step_options(
             "features3d",
+            "sparse",
+            keys={"sparse": ["max_image_size"]},
             extra=lambda wc: {"detector": wc.detector, "descriptor": wc.descriptor},
         ),
     script:

@@ -201,11 +201,13 @@ $defs:
         additionalProperties: false
         description: >
           3D keypoints and descriptors on the map (descloc.features3d.features.Features3DOptions). Lengths
-          are multiples of the map's median point spacing h unless units is absolute.
+          are multiples of a unit u, by default footprint_factor times the train photos' SIFT pixel
+          footprint (units footprint; docs/method.md, step 5).
         properties:
           detector: {enum: [sift3d, harris3d], default: sift3d, description: The detector whose keypoints the training pairs and the matcher use.}
           descriptor: {enum: [rift], default: rift, description: The 3D descriptor.}
-          units: {enum: [spacing, absolute], default: spacing, description: spacing -> lengths below are multiples of h; absolute -> map units.}
+          units: {enum: [footprint, spacing, absolute], default: footprint, description: "footprint -> lengths below are multiples of footprint_factor x the SIFT pixel footprint (the median depth / focal length of the train photos' observations of sparse points, SIFT at sparse.max_image_size), so they follow what the photos see whatever the map's density; spacing -> multiples of h, the map's median point spacing (the paper's and, until 2026-12-24, the project's); absolute -> map units."}
+          footprint_factor: {type: number, exclusiveMinimum: 0, default: 1.4, description: "units footprint: u is this many SIFT pixel footprints, about the spacing h of a map made at the SIFT images' resolution (measured in docs/method.md, step 5)."}
           spacing: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: h itself; null measures the map's median nearest-neighbour spacing.}
           sift_min_scale: {type: number, exclusiveMinimum: 0, default: 2.0, description: 3D SIFT smallest scale s0.}
           sift_octaves: {type: integer, minimum: 1, default: 4, description: 3D SIFT octaves.}
@@ -221,9 +223,9 @@ $defs:
         type: object
         default: {}
         additionalProperties: false
-        description: ζ-matching training pairs, rule train_pairs (descloc.matching.train_pairs.PairsOptions; the section was called pairs before, a name still accepted with a warning); lengths in units of h unless units is absolute.
+        description: ζ-matching training pairs, rule train_pairs (descloc.matching.train_pairs.PairsOptions; the section was called pairs before, a name still accepted with a warning); lengths in the 3D features' unit unless units says otherwise.
         properties:
-          units: {enum: [spacing, absolute], default: spacing, description: spacing -> alpha and beta are multiples of h; absolute -> map units.}
+          units: {enum: [features, spacing, absolute], default: features, description: "features -> alpha and beta are multiples of the 3D features' unit u (features3d.units); spacing -> multiples of h, the map's median point spacing; absolute -> map units."}
           alpha: {type: number, exclusiveMinimum: 0, default: 3.0, description: A 3D keypoint pairs with every sparse point closer than alpha (paper eq. 4).}
           beta: {type: number, exclusiveMinimum: 0, default: 50.0, description: Negative pairs are farther apart than beta.}
           negative_ratio: {type: number, minimum: 0, default: 8.0, description: Negatives per positive.}

@@ -1,7 +1,10 @@
 """The 3D feature stage: keypoints (3D SIFT or Harris 3D) and RIFT descriptors on the dense map.
 
-Scales and radii are multiples of the map's median nearest-neighbour spacing h by default
-(docs/conventions.md), or absolute values in the map's units with ``units="absolute"``."""
+Scales and radii are multiples of a unit u (docs/conventions.md): by default
+(``units="footprint"``) ``footprint_factor`` times the train photos' SIFT pixel footprint
+(:mod:`descloc.features3d.footprint`), the spacing a map made at the SIFT images' resolution
+has, so the lengths follow what the photos see and not the map's density; with ``"spacing"``
+the map's median nearest-neighbour spacing h; with ``"absolute"`` the map's units."""
 
 from __future__ import annotations
 
@@ -28,8 +31,10 @@ logger = logging.getLogger(__name__)
 
 Detector = Literal["sift3d", "harris3d"]
 Descriptor = Literal["rift"]
-Units = Literal["spacing", "absolute"]  # spacing: lengths are multiples of h
-FEATURES3D_VERSION = 1
+# footprint: lengths are multiples of footprint_factor x the SIFT pixel footprint; spacing:
+# multiples of h; absolute: map units
+Units = Literal["footprint", "spacing", "absolute"]
+FEATURES3D_VERSION = 2  # 2: the unit of the lengths (meta unit, footprint)
 
 
 @dataclass(kw_only=True)
@@ -38,7 +43,8 @@ class Features3DOptions:
 
     detector: Detector = "sift3d"
     descriptor: Descriptor = "rift"
-    units: Units = "spacing"  # spacing: lengths are multiples of h
+    units: Units = "footprint"  # the unit u of the lengths below (module docstring)
+    footprint_factor: float = 1.4  # footprint: u is this many SIFT pixel footprints
     spacing: float | None = None  # h itself; None: the map's median nearest-neighbour spacing
     sift_min_scale: float = 2.0  # 3D SIFT s0
     sift_octaves: int = 4
@@ -57,7 +63,9 @@ class Features3DOptions:
         if self.descriptor != "rift":
             raise ValueError(f"Unknown 3D descriptor: {self.descriptor!r}")
         if self.units not in get_args(Units):
-            raise ValueError(f"Unknown units: {self.units!r} (spacing or absolute)")
+            raise ValueError(f"Unknown units: {self.units!r} (footprint, spacing or absolute)")
+        if not self.footprint_factor > 0:
+            raise ValueError("features3d.footprint_factor must be positive")
         for name in ("sift_min_scale", "harris_radius", "gradient_radius", "rift_radius"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"features3d.{name} must be positive, got {getattr(self, name)}")
@@ -78,8 +86,20 @@ class Features3D:
         return int(self.points3D.shape[0])
 
 
-def _lengths(options: Features3DOptions, h: float) -> dict[str, float]:
-    k = h if options.units == "spacing" else 1.0
+def length_unit(options: Features3DOptions, h: float, footprint: float | None) -> float:
+    """u: what the options' lengths are multiples of (map units)."""
+    if options.units == "spacing":
+        return h
+    if options.units == "absolute":
+        return 1.0
+    if footprint is None or not (np.isfinite(footprint) and footprint > 0):
+        raise ValueError(
+            f"features3d.units footprint needs the SIFT pixel footprint, got {footprint}"
+        )
+    return options.footprint_factor * footprint
+
+
+def _lengths(options: Features3DOptions, k: float) -> dict[str, float]:
     return {
         "sift_min_scale": options.sift_min_scale * k,
         "harris_radius": options.harris_radius * k,
@@ -112,13 +132,17 @@ def _detect(
     return pos, np.full(pos.shape[0], lengths["harris_radius"], dtype=np.float32)
 
 
-def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Features3D:
-    """Keypoints and RIFT descriptors of a coloured cloud (intensity = PCL's RGB luma / 255)."""
+def compute_features3d(
+    cloud: PointCloud, options: Features3DOptions, *, footprint: float | None = None
+) -> Features3D:
+    """Keypoints and RIFT descriptors of a coloured cloud (intensity = PCL's RGB luma / 255);
+    ``footprint`` (map units per SIFT pixel) is needed with ``units="footprint"``."""
     if cloud.colors is None:
         raise ValueError("3D features need a coloured map (RIFT describes intensity)")
     t0 = time.perf_counter()
     h = options.spacing if options.spacing is not None else median_spacing(cloud.points)
-    lengths = _lengths(options, h)
+    unit = length_unit(options, h, footprint)
+    lengths = _lengths(options, unit)
     intensity = intensity_from_rgb(cloud.colors) / np.float32(255)
     pos, scales = _detect(cloud, intensity, options, lengths)
     # a keypoint found at several levels of one octave is one physical point: keep the first
@@ -151,6 +175,8 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
         "version": FEATURES3D_VERSION,
         "options": asdict(options),
         "spacing": float(h),
+        "footprint": None if footprint is None else float(footprint),
+        "unit": float(unit),  # what the options' lengths are multiples of (map units)
         "lengths": lengths,
         "map_points": len(cloud),
         "keypoints": int(pos.shape[0]),
@@ -159,12 +185,14 @@ def compute_features3d(cloud: PointCloud, options: Features3DOptions) -> Feature
         "seconds": {"detect": t1 - t0, "gradient": t2 - t1, "descriptor": t3 - t2},
     }
     logger.info(
-        "%s+%s: %d keypoints on %d points (h %.4g); detect %.1f s, gradient %.1f s, rift %.1f s",
+        "%s+%s: %d keypoints on %d points (h %.4g, unit %.4g); detect %.1f s, gradient %.1f s, "
+        "rift %.1f s",
         options.detector,
         options.descriptor,
         pos.shape[0],
         len(cloud),
         h,
+        unit,
         t1 - t0,
         t2 - t1,
         t3 - t2,
@@ -212,6 +240,7 @@ __all__ = [
     "Units",
     "compute_features3d",
     "features3d_options",
+    "length_unit",
     "read_features3d",
     "write_features3d",
 ]

@@ -12,14 +12,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 import pycolmap
 from scipy.spatial import cKDTree
 
 from descloc.errors import InputError, MissingInputError
-from descloc.features3d.features import Features3D, Units
+from descloc.features3d.features import Features3D
 from descloc.matching.positions import Observations, TriangulationOptions, triangulate_keypoints
 from descloc.sfm.sift import read_database_features
 from descloc.utils.io import read_json, write_json, write_npz
@@ -27,12 +27,16 @@ from descloc.utils.io import read_json, write_json, write_npz
 logger = logging.getLogger(__name__)
 
 
+PairsUnits = Literal["features", "spacing", "absolute"]
+
+
 @dataclass(kw_only=True)
 class PairsOptions:
-    """Options of :func:`build_training_pairs`; α and β in units of h unless ``units`` is
-    absolute (h: the spacing the 3D features were computed with)."""
+    """Options of :func:`build_training_pairs`; α and β are multiples of the 3D features' own
+    unit (``units`` features: the footprint unit or h, whichever they were computed in), of
+    the map's spacing h (spacing) or map units (absolute)."""
 
-    units: Units = "spacing"  # spacing: alpha and beta are multiples of h; or absolute
+    units: PairsUnits = "features"
     alpha: float = 3.0  # ζ: a 3D keypoint pairs with every sparse point closer than α
     beta: float = 50.0  # negatives: 3D keypoint and 2D observation's point farther than β
     negative_ratio: float = 8.0  # negatives per positive
@@ -44,8 +48,8 @@ class PairsOptions:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.units not in get_args(Units):
-            raise ValueError(f"Unknown units: {self.units!r} (spacing or absolute)")
+        if self.units not in get_args(PairsUnits):
+            raise ValueError(f"Unknown units: {self.units!r} (features, spacing or absolute)")
         if not 0 < self.alpha < self.beta:
             raise ValueError(f"pairs: need 0 < alpha < beta, got {self.alpha}, {self.beta}")
         if self.negative_ratio < 0:
@@ -192,7 +196,10 @@ def build_training_pairs(
             f"{model_dir}: no sparse point has {options.min_train_observations} train observations"
         )
     h = float(features.meta["spacing"])
-    k = h if options.units == "spacing" else 1.0
+    if options.units == "features" and "unit" not in features.meta:
+        raise InputError("the 3D features do not say their unit: rerun the features3d step")
+    k = {"features": features.meta.get("unit"), "spacing": h, "absolute": 1.0}[options.units]
+    k = float(k)
     alpha, beta = options.alpha * k, options.beta * k
     kp = features.points3D.astype(np.float64)
 
@@ -253,6 +260,7 @@ def build_training_pairs(
         "sparse_points": int(tracks.points3D.shape[0]),
         "train_images": len(tracks.image_names),
         "spacing": h,
+        "unit": k,
         "alpha": alpha,
         "beta": beta,
         "options": asdict(options),
