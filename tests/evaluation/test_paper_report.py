@@ -241,7 +241,8 @@ def test_the_tables_say_which_recipe_made_them(tmp_path: Path) -> None:
     ours = methods.recipe(params)
     assert ours == {"localize.keypoint_positions": "observations",
                     "matcher.shortlist": "observations",
-                    "localize.covisible_photos": 20}  # fmt: skip
+                    "localize.covisible_photos": 20,
+                    "localize.pose.final_loss_scale_px": 0.5}  # fmt: skip
     shop = _fake_table_all(tmp_path / "shop.csv")
     write_paper_table("shopfacade", shop, tmp_path / "a", ours)
     for ext in ("md", "tex"):

@@ -290,3 +290,28 @@ def test_options_and_inputs_are_checked():
         estimate_pose(uv, X, K, (W, H), scores=np.ones(3), options=PoseOptions())
     with pytest.raises(TypeError):
         PoseOptions(12.0)  # type: ignore[misc]  # keyword-only
+
+
+def test_the_final_cauchy_refinement_follows_the_precise_matches():
+    """Most correct matches are precise (0.3 px), a third are offset by 2-3.5 px in one
+    direction (a match to a neighbouring point, within the 4 px threshold): least squares
+    is pulled by the offset ones, COLMAP's Cauchy refinement (final_loss_scale_px) much less;
+    the pose and its inliers stay a registered, verified result."""
+    rng = np.random.default_rng(7)
+    n, n_off = 400, 130
+    uv, X, _, correct = scene(n, 0.8, rng, noise=0.3)
+    off = np.flatnonzero(correct)[:n_off]
+    uv[off] += rng.uniform(2.0, 3.5, (n_off, 1)) * np.array([0.8, 0.6])  # one direction
+    errs = {}
+    for scale in (None, 0.5):
+        options = PoseOptions(inlier_threshold_px=4.0, final_loss_scale_px=scale)
+        r = estimate_pose(uv, X, K, (W, H), options=options)
+        assert r.registered, r.reason
+        errs[scale] = pose_errors(r)
+    print(errs)
+    # an offset in one direction turns the least-squares camera (measured: 0.11 deg, Cauchy
+    # 0.02 deg); both centres stay within a few mm
+    assert errs[0.5][1] < 0.5 * errs[None][1]
+    assert errs[0.5][0] < 0.005
+    with pytest.raises(ValueError, match="final_loss_scale_px"):
+        PoseOptions(final_loss_scale_px=0.0)

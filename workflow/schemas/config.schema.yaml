@@ -329,6 +329,7 @@ $defs:
               min_inliers: {type: integer, minimum: 3, default: 12, description: A registered pose has at least this many inliers.}
               min_inlier_ratio: {type: number, minimum: 0, maximum: 1, default: 0.03, description: ... and at least this share of the matches as inliers.}
               min_coverage: {type: number, minimum: 0, maximum: 1, default: 0.02, description: ... and inliers whose convex hull covers this share of the image.}
+              final_loss_scale_px: {type: [number, "null"], exclusiveMinimum: 0, default: 0.5, description: "The final pose refined by COLMAP's absolute-pose refinement of its inliers, a Cauchy loss of this scale in pixels, so that matches just within the threshold (to a neighbouring point) pull less than the precise ones (docs/method.md, step 9; null - the least squares of the local optimisation stand, the paper's recipe)."}
           baseline:
             type: object
             default: {}

@@ -48,11 +48,17 @@ SIFT_KEYS = ("max_image_size", "max_num_features")
 
 # the Descriptor-Matcher's settings where the project departs from the paper (docs/method.md,
 # "Decisions"), and the paper's own value of each: which recipe made a table
-RECIPE_KEYS = ("localize.keypoint_positions", "matcher.shortlist", "localize.covisible_photos")
+RECIPE_KEYS = (
+    "localize.keypoint_positions",
+    "matcher.shortlist",
+    "localize.covisible_photos",
+    "localize.pose.final_loss_scale_px",
+)
 PAPER_RECIPE = {
     "localize.keypoint_positions": "cloud",
     "matcher.shortlist": "cca",
     "localize.covisible_photos": None,
+    "localize.pose.final_loss_scale_px": None,
 }
 
 
@@ -60,8 +66,10 @@ def recipe(params: Mapping[str, Any]) -> dict[str, Any]:
     """The values of :data:`RECIPE_KEYS` in a dataset's validated ``params``."""
     out = {}
     for key in RECIPE_KEYS:
-        section, name = key.split(".")
-        out[key] = params[section][name]
+        value: Any = params
+        for part in key.split("."):
+            value = value[part]
+        out[key] = value
     return out
 
 

@@ -86,6 +86,10 @@ class PoseOptions:
     coverage_trim: float = 0.2  # share of inliers farthest from their median left out of hull
     refine: bool = True  # local optimisation of new best hypotheses and of the final pose
     refine_iterations: int = 5  # LM + re-collect-inliers rounds on the final pose
+    # the final pose, after those rounds: COLMAP's refinement of its inliers (Levenberg-
+    # Marquardt with a Cauchy loss of this scale in pixels, pycolmap.refine_absolute_pose),
+    # its inliers then re-collected; None: none (the least squares of the rounds stand)
+    final_loss_scale_px: float | None = None
     solver: Solver = "lambdatwist"  # P3P: "lambdatwist" (vectorised numpy) or "opencv" (cv2 loop)
     seed: int = 0  # numpy Generator seed; the result is a function of the inputs and this
 
@@ -103,6 +107,10 @@ class PoseOptions:
             raise ValueError("batch_size and em_iterations must be >= 1")
         if not 0 <= self.coverage_trim < 1:
             raise ValueError(f"coverage_trim must lie in [0, 1), got {self.coverage_trim}")
+        if self.final_loss_scale_px is not None and not self.final_loss_scale_px > 0:
+            raise ValueError(
+                f"final_loss_scale_px must be > 0 or None, got {self.final_loss_scale_px}"
+            )
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
 
@@ -361,6 +369,42 @@ def _local_optimisation(
     return R, t, nll
 
 
+def _robust_refinement(
+    scorer: _Scorer, R: np.ndarray, t: np.ndarray, scale: float, size: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """COLMAP's absolute-pose refinement of the inliers of (R, t): Levenberg-Marquardt on
+    the reprojection errors with a Cauchy loss of ``scale`` pixels, so that the inliers just
+    within the threshold (a match to a neighbouring point) pull less than the precise ones.
+    The pose is kept where it fails or leaves fewer than 6 inliers."""
+    import pycolmap
+
+    mask, _ = scorer.inliers(R, t)
+    if mask.sum() < 6:
+        return R, t
+    K = scorer.K
+    camera = pycolmap.Camera(
+        model="PINHOLE",
+        width=int(round(size[0])),
+        height=int(round(size[1])),
+        params=[K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
+    )
+    options = pycolmap.AbsolutePoseRefinementOptions()
+    options.loss_function_scale = float(scale)
+    start = pycolmap.Rigid3d(pycolmap.Rotation3d(R), np.asarray(t, dtype=np.float64))
+    out = pycolmap.refine_absolute_pose(
+        start, scorer.uv.astype(np.float64), scorer.X.astype(np.float64), mask, camera, options
+    )
+    if out is None:
+        return R, t
+    pose = out["cam_from_world"]
+    R_new, t_new = pose.rotation.matrix(), np.asarray(pose.translation, dtype=np.float64)
+    if not (np.isfinite(R_new).all() and np.isfinite(t_new).all()):
+        return R, t
+    if scorer.inliers(R_new, t_new)[0].sum() < 6:
+        return R, t
+    return R_new, t_new
+
+
 def _check_inputs(
     points2D: np.ndarray,
     points3D: np.ndarray,
@@ -489,6 +533,10 @@ def estimate_pose(
     if options.refine:
         best_R, best_t, best_nll = _local_optimisation(
             scorer, best_R, best_t, best_nll, rounds=options.refine_iterations
+        )
+    if options.final_loss_scale_px is not None:
+        best_R, best_t = _robust_refinement(
+            scorer, best_R, best_t, options.final_loss_scale_px, (width, height)
         )
     nll, gamma, _ = scorer.score(best_R[None], best_t[None])
     best_nll, best_gamma = float(nll[0]), float(gamma[0])
