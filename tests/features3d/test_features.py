@@ -139,7 +139,7 @@ def test_bad_options_and_inputs_are_named() -> None:
     with pytest.raises(ValueError, match="footprint_factor"):
         Features3DOptions(footprint_factor=0)
     with pytest.raises(ValueError, match="needs the SIFT pixel footprint"):
-        compute_features3d(textured_corner(), Features3DOptions())  # footprint not given
+        compute_features3d(textured_corner(), Features3DOptions(units="footprint"))  # not given
     with pytest.raises(ValueError, match="coloured"):
         compute_features3d(PointCloud(np.zeros((10, 3))), Features3DOptions())
     with pytest.raises(FileNotFoundError, match="nothere.npz"):

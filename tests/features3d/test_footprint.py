@@ -65,7 +65,7 @@ def test_the_footprint_is_the_median_depth_over_the_sift_images_focal_length() -
 
 
 def test_the_steps_lengths_follow_the_footprint_not_the_maps_spacing(tmp_path: Path) -> None:
-    """units footprint (the default): u = footprint_factor x footprint; the same map gives
+    """units footprint: u = footprint_factor x footprint; the same map gives
     twice the lengths where the photos saw it from twice as far, whatever its spacing."""
     corner = textured_corner()
     map_path = write_ply(tmp_path / "map.ply", corner)
@@ -77,7 +77,7 @@ def test_the_steps_lengths_follow_the_footprint_not_the_maps_spacing(tmp_path: P
         _model(model, {"a.jpg": [2.0 * far, 3.0 * far], "b.jpg": [2.5 * far]})
         out = tmp_path / f"f{far:g}" / "sift3d_rift.npz"
         report = features3d.main(
-            step_options(detector="sift3d", descriptor="rift"),
+            step_options(features3d={"units": "footprint"}, detector="sift3d", descriptor="rift"),
             map=map_path, model=model, split=split, features=out,
             report=out.with_suffix(".json"),
         )  # fmt: skip

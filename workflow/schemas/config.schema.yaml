@@ -201,12 +201,12 @@ $defs:
         additionalProperties: false
         description: >
           3D keypoints and descriptors on the map (descloc.features3d.features.Features3DOptions). Lengths
-          are multiples of a unit u, by default footprint_factor times the train photos' SIFT pixel
-          footprint (units footprint; docs/method.md, step 5).
+          are multiples of a unit u, by default the map's median point spacing h (units; docs/method.md,
+          step 5).
         properties:
           detector: {enum: [sift3d, harris3d], default: sift3d, description: The detector whose keypoints the training pairs and the matcher use.}
           descriptor: {enum: [rift], default: rift, description: The 3D descriptor.}
-          units: {enum: [footprint, spacing, absolute], default: footprint, description: "footprint -> lengths below are multiples of footprint_factor x the SIFT pixel footprint (the median depth / focal length of the train photos' observations of sparse points, SIFT at sparse.max_image_size), so they follow what the photos see whatever the map's density; spacing -> multiples of h, the map's median point spacing (the paper's and, until 2026-12-24, the project's); absolute -> map units."}
+          units: {enum: [spacing, footprint, absolute], default: spacing, description: "spacing -> lengths below are multiples of h, the map's median point spacing; footprint -> multiples of footprint_factor x the SIFT pixel footprint (the median depth / focal length of the train photos' observations of sparse points, SIFT at sparse.max_image_size), so they follow what the photos see whatever the map's density (measured against spacing in docs/method.md, step 5); absolute -> map units."}
           footprint_factor: {type: number, exclusiveMinimum: 0, default: 1.4, description: "units footprint: u is this many SIFT pixel footprints, about the spacing h of a map made at the SIFT images' resolution (measured in docs/method.md, step 5)."}
           spacing: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: h itself; null measures the map's median nearest-neighbour spacing.}
           sift_min_scale: {type: number, exclusiveMinimum: 0, default: 2.0, description: 3D SIFT smallest scale s0.}

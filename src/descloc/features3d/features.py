@@ -1,10 +1,11 @@
 """The 3D feature stage: keypoints (3D SIFT or Harris 3D) and RIFT descriptors on the dense map.
 
 Scales and radii are multiples of a unit u (docs/conventions.md): by default
-(``units="footprint"``) ``footprint_factor`` times the train photos' SIFT pixel footprint
-(:mod:`descloc.features3d.footprint`), the spacing a map made at the SIFT images' resolution
-has, so the lengths follow what the photos see and not the map's density; with ``"spacing"``
-the map's median nearest-neighbour spacing h; with ``"absolute"`` the map's units."""
+(``units="spacing"``) the map's median nearest-neighbour spacing h; with ``"footprint"``
+``footprint_factor`` times the train photos' SIFT pixel footprint
+(:mod:`descloc.features3d.footprint`), about the spacing a map made at the SIFT images'
+resolution has, so the lengths follow what the photos see and not the map's density; with
+``"absolute"`` the map's units."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ class Features3DOptions:
 
     detector: Detector = "sift3d"
     descriptor: Descriptor = "rift"
-    units: Units = "footprint"  # the unit u of the lengths below (module docstring)
+    units: Units = "spacing"  # the unit u of the lengths below (module docstring)
     footprint_factor: float = 1.4  # footprint: u is this many SIFT pixel footprints
     spacing: float | None = None  # h itself; None: the map's median nearest-neighbour spacing
     sift_min_scale: float = 2.0  # 3D SIFT s0
