@@ -431,3 +431,17 @@ def test_the_old_name_of_a_renamed_section_is_read_with_a_warning(shipped):
 def test_a_config_with_the_new_names_loads_without_a_warning(shipped, recwarn):
     load_config(copy.deepcopy(shipped), base_dir=REPO)
     assert not [w for w in recwarn if issubclass(w.category, FutureWarning)]
+
+
+def test_observation_points_need_the_observation_shortlist(shipped):
+    """localize.keypoint_positions observations reads the observation shortlist's points: a
+    dataset that trains the CCA shortlist with it is refused at parse time, naming both keys;
+    with the paper's points (cloud) the CCA shortlist loads."""
+    shipped["datasets"]["templering"]["overrides"] = {"matcher": {"shortlist": "cca"}}
+    with pytest.raises(ConfigError) as err:
+        load_config(shipped, base_dir=REPO)
+    msg = str(err.value)
+    assert "datasets.templering" in msg and "matcher.shortlist observations, not cca" in msg
+    shipped["datasets"]["templering"]["overrides"]["localize"] = {"keypoint_positions": "cloud"}
+    cfg = load_config(shipped, base_dir=REPO)
+    assert cfg.params("templering")["matcher"]["shortlist"] == "cca"

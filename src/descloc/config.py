@@ -382,6 +382,17 @@ def load_config(
                 cfg.downloads(name)  # unique, safe file names, checked at parse time
             except ConfigError as exc:
                 raise ConfigError(f"Invalid configuration ({source}): {exc}") from None
+    for name in raw["datasets"]:
+        p = cfg.params(name)
+        if p["localize"]["keypoint_positions"] == "observations" and (
+            p["matcher"]["shortlist"] != "observations"
+        ):
+            raise ConfigError(
+                f"Invalid configuration ({source}): datasets.{name}: "
+                "localize.keypoint_positions observations needs matcher.shortlist "
+                f"observations, not {p['matcher']['shortlist']} (or set "
+                "localize.keypoint_positions to triangulated or cloud, the paper's)"
+            )
     return cfg
 
 
