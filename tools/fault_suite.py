@@ -81,7 +81,7 @@ def run(work: Path, *args: str, extra_config: Path | None = None) -> subprocess.
     return subprocess.run(cmd, capture_output=True, text=True, check=False)
 
 
-def override(path: Path, section: str, key: str, value: float) -> None:
+def override(path: Path, section: str, key: str, value: float | str) -> None:
     """A configuration file that sets one stage parameter of the dataset."""
     path.write_text(json.dumps({"datasets": {DATASET: {"overrides": {section: {key: value}}}}}))
 
@@ -185,12 +185,15 @@ def main() -> int:
             "cumulative_errors": 1, "view3d": 1,
             "localization_figure": 1}  # fmt: skip
     check(jobs == want, f"dense.sor_std_ratio re-runs dense_map and what follows: {jobs}")
-    override(over, "localize", "inlier_threshold_min_px", 2.5)  # the 640-px images: 4 px
+    # the paper's points instead of the observations': a setting of the DM's chunks only, that
+    # changes its poses for sure (the inlier threshold, tried before, no longer did on this
+    # scene once the final Cauchy refinement came: the same poses to the last digit)
+    override(over, "localize", "keypoint_positions", "cloud")
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=over)).stdout + p.stderr)
     want = {"localize_chunk": 2, "refine_chunk": 2, "localize": 2, "evaluate": 1, "top_view": 1,
             "cumulative_errors": 1, "view3d": 1,
             "localization_figure": 1}  # fmt: skip
-    check(jobs == want, f"localize.inlier_threshold_min_px re-runs the DM's chunks on: {jobs}")
+    check(jobs == want, f"localize.keypoint_positions re-runs the DM's chunks on: {jobs}")
     refine = work / "refine.yaml"
     override(refine, "refine", "min_inliers", 40)
     jobs = jobs_of_dry_run((p := run(work, "-n", extra_config=refine)).stdout + p.stderr)
