@@ -159,7 +159,8 @@ def triangulate_keypoints(
     ray /= np.linalg.norm(ray, axis=1, keepdims=True)
     first = np.full(count, -1)
     rows = np.flatnonzero(inl)
-    first[kp[rows[::-1]]] = rows[::-1]
+    have, at = np.unique(kp[rows], return_index=True)  # each keypoint's first inlier
+    first[have] = rows[at]
     cos = np.einsum("pi,pi->p", ray, ray[np.maximum(first[kp], 0)])
     spread = np.zeros(count)
     np.maximum.at(spread, kp[inl], np.degrees(np.arccos(np.clip(cos[inl], -1.0, 1.0))))

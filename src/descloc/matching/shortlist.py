@@ -198,8 +198,11 @@ class ObservationShortlist:
         ell = min(int(length or self.length), self.length, self.num_keypoints)
         k = max(ell * self.neighbours_per_candidate, ell)
         _, nn = self.index.search(np.ascontiguousarray(root_sift(desc2d), dtype=np.float32), k)
-        labels = np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1)
-        return first_unique(labels, ell), nn
+        return first_unique(self._labels(nn), ell), nn
+
+    def _labels(self, nn: np.ndarray) -> np.ndarray:
+        """The keypoint of each observation index of ``nn`` (-1 where none was found)."""
+        return np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1)
 
     def candidates(self, desc2d: np.ndarray, length: int | None = None) -> np.ndarray:
         """(N, L) 3D keypoint indices per 2D descriptor, the keypoints of its nearest
@@ -213,7 +216,7 @@ class ObservationShortlist:
         none of the row's observations is of it."""
         if self.points is None:
             raise ValueError("this observation shortlist has no points (pairs made without them)")
-        of = np.where(nn >= 0, self.labels[np.maximum(nn, 0)], -1) == np.asarray(keypoints)[:, None]
+        of = self._labels(nn) == np.asarray(keypoints)[:, None]
         hit = of.any(axis=1)
         out = np.full((nn.shape[0], 3), np.nan)
         out[hit] = self.points[nn[hit, np.argmax(of[hit], axis=1)]]
