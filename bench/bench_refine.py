@@ -22,15 +22,18 @@ import pandas as pd
 import yaml
 
 from descloc import data as dataset
+from descloc.config import load_config
 from descloc.evaluation.error_plots import registered_poses
 from descloc.localization import methods
-from descloc.localization.localizers import query_camera
+from descloc.localization.guided import IndexedPoints
+from descloc.localization.localizers import query_camera, sift_options
 from descloc.localization.render_match import (
     RenderMatcher,
     RenderMatchOptions,
     map_spacing,
     read_grey,
 )
+from descloc.localization.sfm_baseline import BaselineIndex
 from descloc.paths import DatasetPaths
 from descloc.pointcloud.formats import read_point_cloud
 from descloc.utils.frame import offset_of
@@ -77,7 +80,16 @@ def main() -> None:
         extractor=args.extractor,
         **extra,
     )
-    matcher = RenderMatcher(cloud.points, cloud.colors, spacing, options)
+    indexed = sift = None
+    if options.points == "sfm":  # as the step: the SfM baseline's index and query SIFT
+        with open(REPO / "config" / "datasets.yaml") as fh:
+            params = load_config(yaml.safe_load(fh), base_dir=REPO).params(d.dataset)
+        index = BaselineIndex.load(d.baseline_index)
+        indexed = IndexedPoints(index.points3D, index.obs_point, index.descriptors())
+        sift = sift_options(params, threads=2)
+    matcher = RenderMatcher(
+        cloud.points, cloud.colors, spacing, options, indexed=indexed, sift=sift
+    )
     print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
     rows = []
     queries = dataset.images_in(dataset.read_split(d.split), "query")

@@ -189,6 +189,15 @@ def scan_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return generate_scene(root, SceneOptions(n_train=2, n_query=3), threads=2)
 
 
+@pytest.fixture(scope="session")
+def scan_index(scan_scene: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A baseline index of the scan scene's train photos, their SIFT lifted by the scan's
+    rendered depth (fixtures/scan_index.py): the SfM points the refinement fits to."""
+    from fixtures.scan_index import lifted_index
+
+    return lifted_index(scan_scene, tmp_path_factory.mktemp("scan_index") / "index.npz")
+
+
 @pytest.hookimpl(tryfirst=True)  # before -m selects on the markers
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     plan_items(config, items)  # fixtures/suite_plan.py: the slow marker, xdist's groups

@@ -83,7 +83,7 @@ def _first_round(monkeypatch, inliers: int, matches: int):
     monkeypatch.setattr(rm, "guided_matches", lambda *a, **k: (every, every, np.ones(matches)))
     monkeypatch.setattr(rm, "estimate_pose", estimate)
     matcher = rm.RenderMatcher(np.zeros((10, 3)), np.zeros((10, 3), np.uint8), 0.01,
-                               rm.RenderMatchOptions(max_rounds=1))  # fmt: skip
+                               rm.RenderMatchOptions(max_rounds=1, points="render"))  # fmt: skip
     matcher._sift = lambda grey: feats
     return matcher.refine(np.zeros((h, w), np.uint8), camera, start)
 
@@ -118,17 +118,23 @@ def test_render_check_needs_both_min_inliers_and_the_ratio(
 
 
 @pytest.mark.slow
-def test_refinement_on_the_synthetic_scene(scan_scene) -> None:
+@pytest.mark.parametrize("points", ["render", "sfm"])
+def test_refinement_on_the_synthetic_scene(scan_scene, scan_index, points) -> None:
     """On the synthetic scene's coloured 1M-point scan (spacing h about 1.8 cm): a pose 4 cm
-    and 1 degree off is refined to within half the spacing and 0.1 degree; a pose 2 m and
-    5 degrees off is rejected by the verification, with the reason; the true pose passes."""
+    and 1 degree off is refined to within half the spacing and 0.1 degree (with the SfM
+    points, 0.3 of it: they are the train photos' keypoints, not the render's); a pose
+    2 m and 5 degrees off is rejected by the verification, with the reason; the true pose
+    passes."""
     from scipy.spatial.transform import Rotation
 
     from descloc.data import records_in
     from descloc.datasets import get_reader
+    from descloc.localization.guided import IndexedPoints
     from descloc.localization.render_match import RenderMatcher, RenderMatchOptions, read_grey
+    from descloc.localization.sfm_baseline import BaselineIndex
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud
+    from descloc.sfm.sift import SiftOptions
     from descloc.utils.geometry import Pose, rotation_error_deg
 
     root = scan_scene
@@ -143,11 +149,15 @@ def test_refinement_on_the_synthetic_scene(scan_scene) -> None:
             turn.as_matrix() @ gt.R, gt.center + metres * offset / np.linalg.norm(offset)
         )
 
+    index = BaselineIndex.load(scan_index)
+    indexed = IndexedPoints(index.points3D, index.obs_point, index.descriptors())
+    sift = SiftOptions(max_image_size=3200, max_num_features=8192, num_threads=2)
+
     def refine(image, camera, pose: Pose, rounds: int):
-        options = RenderMatchOptions(max_rounds=rounds)
-        return RenderMatcher(cloud.points, cloud.colors, spacing, options).refine(
-            image, camera, pose
-        )
+        options = RenderMatchOptions(max_rounds=rounds, points=points)
+        return RenderMatcher(
+            cloud.points, cloud.colors, spacing, options, indexed=indexed, sift=sift
+        ).refine(image, camera, pose)
 
     for rec in records_in(get_reader("synthetic")(root).images, "query"):
         camera, gt = rec.camera.to_pycolmap(), rec.cam_from_world
@@ -155,7 +165,7 @@ def test_refinement_on_the_synthetic_scene(scan_scene) -> None:
         near = refine(features, camera, perturbed(gt, 0.04, 1.0), rounds=4)
         assert near.registered, (rec.name, near.reason)
         error = np.linalg.norm(near.cam_from_world.center - gt.center)
-        assert error < 0.5 * spacing, (rec.name, error)
+        assert error < (0.5 if points == "render" else 0.3) * spacing, (rec.name, error)
         assert rotation_error_deg(gt.R, near.cam_from_world.R) < 0.1
         far = refine(features, camera, perturbed(gt, 2.0, 5.0), rounds=1)
         assert not far.registered and far.cam_from_world is None

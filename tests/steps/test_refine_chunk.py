@@ -20,7 +20,7 @@ from descloc.utils.geometry import Pose
 
 @pytest.mark.slow
 def test_refine_chunk_refines_rejects_and_passes_failures_on(
-    scan_scene: Path, tmp_path: Path
+    scan_scene: Path, scan_index: Path, tmp_path: Path
 ) -> None:
     from descloc.data import records_in
     from descloc.datasets import get_reader
@@ -67,12 +67,14 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
             "method": methods.REFINED,
             "chunk": 0,
             "seed": 0,
-            "refine": {"max_rounds": 3},
+            "sparse": {"max_image_size": 3200, "max_num_features": 8192},
+            "refine": {"max_rounds": 1},  # points: sfm, the default
         },
         located=tmp_path / "dm.csv",
         split=tmp_path / "split.csv",  # not read: the chunk's queries are located's
         map=root / "scanner.ply",
         map_report=tmp_path / "map.json",
+        index=scan_index,
         cameras=tmp_path / "cameras.csv",
         meta=tmp_path / "dataset.json",
         images=images,
@@ -85,7 +87,7 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
     assert refined.registered, refined.reason
     before = np.linalg.norm(start.center - near.cam_from_world.center)
     after = np.linalg.norm(Pose(refined.R, refined.t).center - near.cam_from_world.center)
-    assert after < 0.5 * spacing < before, (before, after, spacing)
+    assert after < 0.3 * spacing < before, (before, after, spacing)
     assert refined.seconds > 1.5 and refined.inliers >= 50
     assert not by_name[far.name].registered
     assert by_name[far.name].reason.startswith("render check"), by_name[far.name].reason
@@ -116,7 +118,8 @@ def test_a_map_without_colours_is_one_clear_error(tmp_path: Path) -> None:
     write_results(tmp_path / "dm.csv", [QueryResult("q.png", False, reason="x")])
     with pytest.raises(InputError, match=r"map\.ply: the map has no colours.*enabled: false"):
         refine_chunk.main(
-            {"dataset": "x", "method": methods.REFINED, "chunk": 0, "seed": 0, "refine": {}},
+            {"dataset": "x", "method": methods.REFINED, "chunk": 0, "seed": 0, "refine": {},
+             "sparse": {"max_image_size": 3200, "max_num_features": 8192}},
             located=tmp_path / "dm.csv", split=tmp_path / "none.csv", map=tmp_path / "map.ply",
             map_report=tmp_path / "none.json", cameras=tmp_path / "none.csv",
             meta=tmp_path / "none.json", images=tmp_path, model=tmp_path,

@@ -347,7 +347,7 @@ $defs:
         description: "The third method, descriptor_matcher_refined: each Descriptor-Matcher pose refined against the coloured dense map by rendering it and matching SIFT (descloc.localization.render_match.RenderMatchOptions), and verified (a pose whose render the photo does not match is reported unregistered). Sizes in pixels are of the working image."
         properties:
           enabled: {type: boolean, default: true, description: "false: no refinement; the tables, plots and figure show the two other methods only."}
-          max_rounds: {type: integer, minimum: 1, default: 2, description: Render-match-estimate rounds at most (fewer when the camera stops moving).}
+          max_rounds: {type: integer, minimum: 1, default: 1, description: "Render-match-estimate rounds at most (fewer when the camera stops moving). With points sfm one round verifies and guides (a second gave the same medians on synthetic, herzjesu25 and templering; docs/method.md, section 3b); with points render, 2 pooled rounds are the earlier measured setting."}
           max_image_size: {type: integer, minimum: 64, default: 1200, description: Query and render are matched at most this size (pixels).}
           extractor: {enum: [opencv, colmap], default: opencv, description: "SIFT of both the query and the render: OpenCV's, or COLMAP's CPU SIFT (the Descriptor-Matcher's; slower)."}
           max_features: {type: integer, minimum: 1, default: 8192, description: SIFT keypoints per image at most.}
@@ -366,6 +366,13 @@ $defs:
           min_inlier_ratio: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "... as does one with a smaller share of its render matches as inliers."}
           converged_spacing: {type: number, exclusiveMinimum: 0, default: 0.05, description: "Rounds stop when the camera moves less than this many map spacings."}
           pool_rounds: {type: boolean, default: true, description: "The final pose is fitted to the inliers of every round together (each render gives independent correspondences); false keeps the last round's pose."}
+          points:
+            enum: [render, sfm]
+            default: sfm
+            description: "The 3D points of the final fit. sfm - the SfM model's points, matched to the photo's COLMAP SIFT (the SfM baseline's extraction) guided by the render's pose, each against the train observations' descriptors of the points projecting near it (descloc.localization.guided; its index is the SfM baseline's); the render rounds then verify and guide. render - the render's depth only, the dense map's accuracy (docs/method.md, section 3b)."
+          sfm_radius_thresholds: {type: number, minimum: 1, default: 2.0, description: "points sfm - the first guided round's radius, in inlier thresholds of the full photo (inlier_threshold_rel of its larger side, at least inlier_threshold_min_px)."}
+          sfm_rounds: {type: integer, minimum: 1, default: 2, description: "points sfm - guided rounds; the later ones within one threshold of the pose before."}
+          final_loss_scale_px: {type: [number, "null"], exclusiveMinimum: 0, default: 0.5, description: "points sfm - the final pose refined by COLMAP's absolute-pose refinement with a Cauchy loss of this scale (pixels), as localize.pose.final_loss_scale_px (null - none)."}
       resources:
         type: object
         default: {}

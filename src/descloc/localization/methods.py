@@ -7,10 +7,11 @@ localize``, the evaluation and the bench scripts all read it; none of them names
 A method either localizes the queries itself (a *localizer*: rule localize_chunk, its
 ``build`` gives a :class:`Localizing`) or refines the poses of another method (a *refiner*,
 ``refines`` set: rule refine_chunk, its ``build`` gives a :data:`Refine` function). The
-shipped methods: the paper's Descriptor-Matcher, its poses refined against the map (render
-and match), and the SfM baseline. Another package adds one with an entry point of the group
-``descloc.methods`` naming a :class:`Method` (``[project.entry-points."descloc.methods"]`` in
-its pyproject.toml); every installed method runs on every dataset where it is ``enabled``.
+shipped methods: the paper's Descriptor-Matcher, its poses refined and verified against the
+map (render and match, then a guided fit to the SfM points), and the SfM baseline. Another
+package adds one with an entry point of the group ``descloc.methods`` naming a
+:class:`Method` (``[project.entry-points."descloc.methods"]`` in its pyproject.toml); every
+installed method runs on every dataset where it is ``enabled``.
 
 Importing this module is cheap (the workflow imports it at parse time): each ``build``
 imports what it loads.
@@ -155,7 +156,14 @@ def _baseline_options(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _refined_options(params: Mapping[str, Any]) -> dict[str, Any]:
-    return {"refine": params["refine"]}
+    return {"sparse": _sift(params), "refine": params["refine"]}
+
+
+def _refined_files(d: DatasetPaths, params: Mapping[str, Any]) -> dict[str, Path]:
+    out = {"map": d.map, "map_report": d.map_report}
+    if params["refine"]["points"] == "sfm":  # the SfM points and their train descriptors
+        out["index"] = d.baseline_index
+    return out
 
 
 def _descriptor_matcher_files(d: DatasetPaths, params: Mapping[str, Any]) -> dict[str, Path]:
@@ -197,6 +205,7 @@ def _build_refined(
 ) -> Refine:
     import cv2
 
+    from descloc.localization.localizers import sift_options
     from descloc.localization.render_match import (
         load_render_matcher,
         refine_located,
@@ -205,9 +214,11 @@ def _build_refined(
 
     settings = refine_options(options, seed=int(options["seed"]))
     cv2.setNumThreads(max(int(threads), 1))
-    return functools.partial(
-        refine_located, load_render_matcher(files["map"], files["map_report"], settings)
-    )
+    matcher = load_render_matcher(
+        files["map"], files["map_report"], settings, index=files.get("index"),
+        sift=sift_options(options, threads=threads) if settings.points == "sfm" else None,
+    )  # fmt: skip
+    return functools.partial(refine_located, matcher)
 
 
 BUILT_IN: tuple[Method, ...] = (  # in the tables' order
@@ -225,8 +236,8 @@ BUILT_IN: tuple[Method, ...] = (  # in the tables' order
     Method(
         name=REFINED,
         label="Descriptor-Matcher, refined",
-        files=lambda d, params: {"map": d.map, "map_report": d.map_report},
-        what={"map": "dense map", "map_report": "map report"},
+        files=_refined_files,
+        what={"map": "dense map", "map_report": "map report", "index": "baseline index"},
         options=_refined_options,
         build=_build_refined,
         refines=PAPER,

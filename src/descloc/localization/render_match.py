@@ -16,7 +16,13 @@ the camera stops moving; the final pose is fitted to the inliers of every round 
 Verification: a wrong pose renders a view the photo does not match, so its first round finds
 few consistent matches. A pose whose first round has fewer than ``min_inliers`` inliers (or
 fewer than ``min_inlier_ratio`` of its render matches) is reported unregistered, with the
-reason. Only the map is used: no database image.
+reason.
+
+The final fit (``points``): a render's depth is only as accurate as the dense map, so by
+default (``sfm``) the pose the render supports is fitted once more to the SfM model's points,
+matched to the photo's COLMAP SIFT by guided matching from that pose against the train
+observations' descriptors (:mod:`descloc.localization.guided`, the SfM baseline's index);
+``render`` keeps the render's points (the map alone, no train descriptor).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from descloc.errors import InputError
+from descloc.localization.guided import IndexedPoints, guided_point_matches
 from descloc.localization.localizers import pinhole_view
 from descloc.localization.results import QueryResult, is_registered
 from descloc.localization.robust import PoseOptions, estimate_pose
@@ -49,6 +56,7 @@ from descloc.sfm.sift import Features2D, SiftExtractor, SiftOptions
 from descloc.utils.geometry import Pose
 
 Extractor = Literal["opencv", "colmap"]
+Points = Literal["render", "sfm"]
 logger = logging.getLogger(__name__)
 
 
@@ -56,7 +64,7 @@ logger = logging.getLogger(__name__)
 class RenderMatchOptions:
     """Options of :class:`RenderMatcher`."""
 
-    max_rounds: int = 2  # render-match-estimate rounds at most
+    max_rounds: int = 1  # render-match-estimate rounds at most
     max_image_size: int = 1200  # query and render are matched at most this size (pixels)
     extractor: Extractor = "opencv"  # SIFT of both images: OpenCV's, or COLMAP's (slower)
     max_features: int = 8192  # SIFT keypoints per image at most
@@ -75,6 +83,12 @@ class RenderMatchOptions:
     min_inlier_ratio: float = 0.3  # ... or with a smaller share of its render matches
     converged_spacing: float = 0.05  # stop when the camera moves less than this many spacings
     pool_rounds: bool = True  # the final pose is fitted to every round's inliers together
+    # the final fit's 3D points: the render's depth, or the SfM model's points by guided
+    # matching of the photo's COLMAP SIFT from the render's pose (the render then verifies)
+    points: Points = "sfm"
+    sfm_radius_thresholds: float = 2.0  # ... first guided radius, in the full photo's thresholds
+    sfm_rounds: int = 2  # ... guided rounds (the later ones within one threshold)
+    final_loss_scale_px: float | None = 0.5  # ... its final Cauchy refinement (None: none)
     pose: PoseOptions = field(default_factory=lambda: PoseOptions(min_inliers=12))
 
     def __post_init__(self) -> None:
@@ -84,6 +98,10 @@ class RenderMatchOptions:
             raise ValueError("max_image_size must be >= 64 and max_features >= 1")
         if self.extractor not in get_args(Extractor):
             raise ValueError(f"extractor must be one of {get_args(Extractor)}")
+        if self.points not in get_args(Points):
+            raise ValueError(f"points must be one of {get_args(Points)}")
+        if self.sfm_rounds < 1 or not self.sfm_radius_thresholds >= 1:
+            raise ValueError("sfm_rounds must be >= 1 and sfm_radius_thresholds >= 1")
         if not 0 < self.ratio <= 1:
             raise ValueError(f"ratio must lie in (0, 1], got {self.ratio}")
         if not (self.splat_scale > 0 and self.max_splat_radius >= 0.5):
@@ -255,7 +273,9 @@ class _ColmapSift:
 
 class RenderMatcher:
     """Refines and verifies poses against one coloured map (``points3D`` (N, 3), ``colors``
-    (N, 3) uint8, median point ``spacing``), reusing one SIFT extractor."""
+    (N, 3) uint8, median point ``spacing``), reusing one SIFT extractor; with ``points: sfm``
+    the final fit is to the SfM model's points (``indexed``), matched by the photo's COLMAP
+    SIFT of ``sift`` (the SfM baseline's extraction)."""
 
     def __init__(
         self,
@@ -263,11 +283,18 @@ class RenderMatcher:
         colors: NDArray[np.uint8],
         spacing: float,
         options: RenderMatchOptions,
+        *,
+        indexed: IndexedPoints | None = None,
+        sift: SiftOptions | None = None,
     ) -> None:
         if not (np.isfinite(spacing) and spacing > 0):
             raise ValueError(f"the map's spacing must be a positive number, got {spacing}")
+        if options.points == "sfm" and (indexed is None or sift is None):
+            raise ValueError("points: sfm needs the SfM points (indexed) and the query SIFT")
         self.points3D, self.colors, self.spacing = points3D, colors, float(spacing)
         self.options = options
+        self.indexed = indexed
+        self._photo_sift = None if sift is None else SiftExtractor(sift)
         self._sift: Callable[[NDArray[np.uint8]], Features2D] = (
             _OpenCvSift(options.max_features, options.contrast_threshold)
             if options.extractor == "opencv"
@@ -393,11 +420,62 @@ class RenderMatcher:
                 seconds=seconds, moves=moves,
             )  # fmt: skip
         _, _, X, q = pooled[-1]
+        if o.points == "sfm":
+            fitted = self._sfm_fit(image, camera, best, seconds)
+            if fitted is None:
+                logger.warning(
+                    "the SfM points' guided fit failed; the pose stays the render's (%d "
+                    "inliers)", len(X),
+                )  # fmt: skip
+            else:
+                best, matches, q, X = fitted
         return Refinement(
             registered=True, cam_from_world=best, inliers=len(X), matches=matches,
             rounds=rounds, first_inliers=first_inliers, seconds=seconds, moves=moves,
             inlier_points2D=q, inlier_points3D=X,
         )  # fmt: skip
+
+    def _sfm_fit(
+        self,
+        image: NDArray[np.uint8],
+        camera: pycolmap.Camera,
+        start: Pose,
+        seconds: dict[str, float],
+    ) -> tuple[Pose, int, NDArray, NDArray] | None:
+        """The pose fitted to the SfM model's points (:attr:`indexed`), matched to the photo's
+        COLMAP SIFT by :func:`~descloc.localization.guided.guided_point_matches` from
+        ``start``: ``sfm_rounds`` rounds, the first within ``sfm_radius_thresholds``
+        thresholds of the full photo (the rule of ``inlier_threshold_*`` at its size), the
+        later within one; the pose, the last round's matches, its inliers' query pixels and
+        points (None where a round finds no pose)."""
+        o = self.options
+        assert self.indexed is not None and self._photo_sift is not None
+        t0 = time.perf_counter()
+        feats = self._photo_sift.extract(pycolmap.Bitmap.from_array(image))
+        seconds["sift"] += time.perf_counter() - t0
+        size = (int(camera.width), int(camera.height))
+        threshold = max(o.inlier_threshold_min_px, o.inlier_threshold_rel * max(size))
+        options = replace(
+            o.pose, inlier_threshold_px=threshold, final_loss_scale_px=o.final_loss_scale_px
+        )
+        uv, K = pinhole_view(camera, feats.points2D)
+        pose = start
+        for k in range(o.sfm_rounds):
+            t0 = time.perf_counter()
+            qi, pi, score = guided_point_matches(
+                uv, feats.descriptors, K, size, pose, self.indexed, ratio=o.ratio,
+                radius=threshold * (o.sfm_radius_thresholds if k == 0 else 1.0),
+            )  # fmt: skip
+            t1 = time.perf_counter()
+            X = self.indexed.points3D[pi]
+            result = estimate_pose(uv[qi], X, K, size, scores=score, options=options)
+            seconds["match"] += t1 - t0
+            seconds["pose"] += time.perf_counter() - t1
+            if not result.registered:
+                return None
+            pose = Pose(result.cam_from_world_R, result.cam_from_world_t)
+        keep = result.inliers
+        return pose, len(qi), feats.points2D[qi][keep].astype(np.float64), X[keep]
 
 
 def _pooled_pose(
@@ -437,10 +515,15 @@ def load_render_matcher(
     map_path: str | os.PathLike[str],
     map_report: str | os.PathLike[str],
     options: RenderMatchOptions,
+    *,
+    index: str | os.PathLike[str] | None = None,
+    sift: SiftOptions | None = None,
 ) -> RenderMatcher:
     """The :class:`RenderMatcher` of the dense map ``map_path`` (its spacing from
-    ``map_report``); a map without colours is an InputError naming the file and the switch
-    that leaves the refinement out."""
+    ``map_report``), with ``points: sfm`` the SfM points and descriptors of the SfM
+    baseline's ``index`` and the query SIFT ``sift``; a map without colours is an InputError
+    naming the file and the switch that leaves the refinement out."""
+    from descloc.localization.sfm_baseline import BaselineIndex
     from descloc.pointcloud.formats import read_point_cloud
 
     cloud = read_point_cloud(Path(map_path))
@@ -449,7 +532,15 @@ def load_render_matcher(
             f"{map_path}: the map has no colours, which the refinement renders; set "
             f"refine: {{enabled: false}} in the dataset's overrides to leave it out"
         )
-    return RenderMatcher(cloud.points, cloud.colors, map_spacing(map_report), options)
+    indexed = None
+    if options.points == "sfm":
+        if index is None:
+            raise ValueError("points: sfm needs the SfM baseline's index")
+        b = BaselineIndex.load(Path(index))
+        indexed = IndexedPoints(b.points3D, b.obs_point, b.descriptors())
+    return RenderMatcher(
+        cloud.points, cloud.colors, map_spacing(map_report), options, indexed=indexed, sift=sift
+    )
 
 
 def refine_located(

@@ -227,6 +227,11 @@ class BaselineIndex:
                 header["meta"],
             )
 
+    def descriptors(self) -> np.ndarray:
+        """(N, 128) float32: the indexed descriptor of every observation, in row order (the
+        faiss index's own copy: HNSW and flat indexes keep the vectors)."""
+        return np.asarray(self.index.reconstruct_n(0, self.index.ntotal), dtype=np.float32)
+
     def search(
         self, descriptors: np.ndarray, k: int, options: BaselineOptions | None = None
     ) -> tuple[np.ndarray, np.ndarray]:

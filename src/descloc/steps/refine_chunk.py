@@ -1,8 +1,9 @@
 """Rule ``refine_chunk``: one chunk of another method's poses refined by a refiner of the
 method registry (:mod:`descloc.localization.methods`): the shipped one refines the
 Descriptor-Matcher's against the coloured dense map by rendering and matching
-(:mod:`descloc.localization.render_match`), and verifies them: a pose the map's render does
-not support is reported unregistered, with the reason. The localizer is not run again; a
+(:mod:`descloc.localization.render_match`), fits them to the SfM points by guided matching,
+and verifies them: a pose the map's render does not support is reported unregistered, with
+the reason. The localizer is not run again; a
 query's ``seconds`` is the localizer's plus the refinement's."""
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ def main(
     ``options["method"]`` refines) with the refiner built from the job's ``inputs``
     (:func:`~descloc.localization.methods.job_inputs`: the dataset's ``split``, ``cameras``,
     ``meta``, ``images`` and the SfM ``model``, and the refiner's own files: the shipped
-    refiner's ``map`` and ``map_report``); a query the first method did not register stays
+    refiner's ``map``, ``map_report`` and, with ``refine.points: sfm``, the SfM baseline's
+    ``index``); a query the first method did not register stays
     unregistered with its reason. Intrinsics come from ``cameras`` where ``meta`` says the
     dataset has them, else from the SfM ``model``. Writes ``chunk`` (same columns as a
     localize chunk: poses, timings, reasons) and ``inliers`` (the refined inlier matches).
