@@ -55,9 +55,10 @@ def test_depth_at_is_bilinear_and_refuses_edges_and_holes() -> None:
     assert np.isnan(depth_at(depth, np.array([[0.2, 0.2], [19.9, 5.0]]), 0.05)).all()  # border
 
 
-def _first_round(monkeypatch, inliers: int, matches: int):
+def _first_round(monkeypatch, inliers: int, matches: int, fit: str = "render"):
     """One refinement round whose render gives ``matches`` lifted matches, of which the pose
-    fit keeps ``inliers`` (rendering, SIFT and the estimator stubbed: a 160x120 camera)."""
+    fit keeps ``inliers`` (rendering, SIFT and the estimator stubbed: a 160x120 camera); with
+    ``fit`` sfm, then a guided fit to SfM points that finds no match."""
     import pycolmap
 
     from descloc.localization import render_match as rm
@@ -74,6 +75,10 @@ def _first_round(monkeypatch, inliers: int, matches: int):
     start = Pose(np.eye(3), np.zeros(3))
 
     def estimate(uv, X, K, size, *, scores, options):
+        if len(uv) == 0:  # the guided fit's: no match, no pose
+            return PoseResult(registered=False, cam_from_world_R=None, cam_from_world_t=None,
+                              inliers=np.zeros(0, bool), num_inliers=0, iterations=0,
+                              reason="too few matches")  # fmt: skip
         mask = every < inliers
         return PoseResult(registered=True, cam_from_world_R=start.R, cam_from_world_t=start.t,
                           inliers=mask, num_inliers=inliers, iterations=1, reason="")  # fmt: skip
@@ -82,9 +87,17 @@ def _first_round(monkeypatch, inliers: int, matches: int):
                                                                np.full((h, w), 2.0)))  # fmt: skip
     monkeypatch.setattr(rm, "guided_matches", lambda *a, **k: (every, every, np.ones(matches)))
     monkeypatch.setattr(rm, "estimate_pose", estimate)
+    from descloc.localization.guided import IndexedPoints
+    from descloc.sfm.sift import SiftOptions
+
+    indexed = IndexedPoints(np.zeros((1, 3)), np.zeros(1, np.int64), np.ones((1, 128)))
     matcher = rm.RenderMatcher(np.zeros((10, 3)), np.zeros((10, 3), np.uint8), 0.01,
-                               rm.RenderMatchOptions(max_rounds=1, points="render"))  # fmt: skip
+                               rm.RenderMatchOptions(max_rounds=1, points=fit),
+                               indexed=indexed, sift=SiftOptions())  # fmt: skip
     matcher._sift = lambda grey: feats
+    empty = np.zeros(0, np.int64)
+    monkeypatch.setattr(rm, "guided_point_matches", lambda *a, **k: (empty, empty, np.zeros(0)))
+    monkeypatch.setattr(matcher._photo_sift, "extract", lambda bitmap: feats)
     return matcher.refine(np.zeros((h, w), np.uint8), camera, start)
 
 
@@ -115,6 +128,17 @@ def test_render_check_needs_both_min_inliers_and_the_ratio(
             f"render check: {inliers} inliers of {matches} render matches (at least 50 and "
             "30% needed)"
         )
+
+
+def test_a_failed_fit_to_the_sfm_points_keeps_the_renders_pose(monkeypatch, caplog) -> None:
+    """Where the guided fit to the SfM points finds no pose, the pose the render supports
+    stands, with its inliers, and the job's log says so."""
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="descloc.localization.render_match"):
+        got = _first_round(monkeypatch, 60, 180, fit="sfm")
+    assert got.registered and got.inliers == 60 and got.cam_from_world is not None
+    assert "guided fit failed; the pose stays the render's (60 inliers)" in caplog.text
 
 
 @pytest.mark.slow
