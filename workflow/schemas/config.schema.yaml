@@ -517,10 +517,10 @@ $defs:
             type: object
             default: {}
             additionalProperties: false
-            description: Rule refine_chunk (render-and-match refinement of one chunk).
+            description: "Rule refine_chunk (render-and-match refinement of one chunk; with refine.points sfm it holds the SfM baseline's index, as the baseline's localize_chunk jobs do)."
             properties:
               threads: {type: [integer, "null"], minimum: 1, default: null, description: "Threads (null: resources.threads, else --cores)."}
-              mem_mb: {type: integer, minimum: 100, default: 4000, description: Memory in MB, base.}
+              mem_mb: {type: integer, minimum: 100, default: 6000, description: Memory in MB, base.}
               mem_mb_per_image: {type: number, minimum: 0, default: 0.0, description: Memory in MB added per image.}
               runtime: {type: integer, minimum: 1, default: 60, description: Run time limit in minutes, base.}
               runtime_per_image: {type: number, minimum: 0, default: 0.0, description: Minutes added per image.}

@@ -21,6 +21,8 @@ from scipy.spatial import cKDTree
 from descloc.matching.shortlist import root_sift
 from descloc.utils.geometry import Pose
 
+_BLOCK = 65536  # descriptor rows normalised at a time
+
 
 @dataclass(frozen=True)
 class IndexedPoints:
@@ -42,9 +44,12 @@ class IndexedPoints:
             raise ValueError("point_of indexes outside points3D")
         if not np.isfinite(pts).all():
             raise ValueError("points3D holds non-finite coordinates")
+        rows = np.empty(desc.shape, dtype=np.float32)  # RootSIFT, in blocks: one copy at most
+        for i in range(0, len(desc), _BLOCK):
+            rows[i : i + _BLOCK] = root_sift(desc[i : i + _BLOCK])
         object.__setattr__(self, "points3D", pts)
         object.__setattr__(self, "point_of", of)
-        object.__setattr__(self, "descriptors", root_sift(desc).astype(np.float32))
+        object.__setattr__(self, "descriptors", rows)
 
 
 def guided_point_matches(

@@ -125,7 +125,7 @@ class Refinement:
     registered: bool
     cam_from_world: Pose | None  # the refined pose (None when rejected)
     inliers: int  # of the final fit
-    matches: int  # render matches (lifted to 3D) of the rounds the final fit used
+    matches: int  # matches of the final fit: the rounds' render matches, or the guided ones
     rounds: int  # rounds run
     first_inliers: int  # inliers of the first round (the verification's count)
     reason: str = ""  # why it was rejected
