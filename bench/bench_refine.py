@@ -5,8 +5,10 @@ SIFT, matching, pose), with medians over ``--repeats`` runs.
 
     .venv/bin/python bench/bench_refine.py --results results/synthetic_ci --repeats 1
 
-``--results`` is a finished run's ``results/<dataset>`` (its dataset, dense map and
-localize/descriptor_matcher/poses.csv are read, nothing is written). Not a test: these
+``--results`` is a finished run's ``results/<dataset>`` (its dataset, dense map,
+localize/descriptor_matcher/poses.csv and, for ``points: sfm``, the SfM baseline's index and
+the Descriptor-Matcher's query SIFT, ``chunks/*.features.npz``, are read; nothing is
+written). Not a test: these
 machines are shared and noisy.
 """
 
@@ -22,17 +24,17 @@ import pandas as pd
 import yaml
 
 from descloc import data as dataset
-from descloc.config import load_config
 from descloc.evaluation.error_plots import registered_poses
 from descloc.localization import methods
 from descloc.localization.guided import IndexedPoints
-from descloc.localization.localizers import query_camera, sift_options
+from descloc.localization.localizers import query_camera
 from descloc.localization.render_match import (
     RenderMatcher,
     RenderMatchOptions,
     map_spacing,
     read_grey,
 )
+from descloc.localization.results import read_features
 from descloc.localization.sfm_baseline import BaselineIndex
 from descloc.paths import DatasetPaths
 from descloc.pointcloud.formats import read_point_cloud
@@ -80,16 +82,13 @@ def main() -> None:
         extractor=args.extractor,
         **extra,
     )
-    indexed = sift = None
-    if options.points == "sfm":  # as the step: the SfM baseline's index and query SIFT
-        with open(REPO / "config" / "datasets.yaml") as fh:
-            params = load_config(yaml.safe_load(fh), base_dir=REPO).params(d.dataset)
+    indexed, features = None, {}
+    if options.points == "sfm":  # as the step: the SfM baseline's index, the DM's query SIFT
         index = BaselineIndex.load(d.baseline_index)
         indexed = IndexedPoints(index.points3D, index.obs_point, index.descriptors())
-        sift = sift_options(params, threads=2)
-    matcher = RenderMatcher(
-        cloud.points, cloud.colors, spacing, options, indexed=indexed, sift=sift
-    )
+        for chunk in sorted(d.chunk(methods.PAPER, 0).parent.glob("*.features.npz")):
+            features.update(read_features(chunk))
+    matcher = RenderMatcher(cloud.points, cloud.colors, spacing, options, indexed=indexed)
     print(f"{d.dataset}: map {len(cloud)} points, spacing {spacing:.4g}; {len(dm)} DM poses")
     rows = []
     queries = dataset.images_in(dataset.read_split(d.split), "query")
@@ -104,7 +103,8 @@ def main() -> None:
             dm[name] = Pose.from_center(turn.as_matrix() @ pose.R, pose.center + move)
     first = next((n for n in queries if n in dm), None)
     if first is not None:  # warm-up, not timed: numba's cached kernels load on the first call
-        matcher.refine(read_grey(d.images / first), query_camera(first, cams, model), dm[first])
+        matcher.refine(read_grey(d.images / first), query_camera(first, cams, model), dm[first],
+                       features.get(first))  # fmt: skip
     for name in queries:
         if name not in dm:
             print(f"  {name}: not registered by the Descriptor-Matcher")
@@ -115,7 +115,7 @@ def main() -> None:
             t0 = time.perf_counter()
             image = read_grey(d.images / name)  # the step reads it too, within its time
             times.setdefault("read", []).append(time.perf_counter() - t0)
-            res = matcher.refine(image, camera, dm[name])
+            res = matcher.refine(image, camera, dm[name], features.get(name))
             for k, v in res.seconds.items():
                 times.setdefault(k, []).append(v)
         before = float(np.linalg.norm(dm[name].center - gt[name].center))

@@ -428,7 +428,9 @@ def _refine(
     options = methods.job_options(method.name, params, dataset=d.dataset, seed=seed)
     refine = method.build(methods.job_inputs(method.name, d, params), options, threads)
     paths = {p.name: p.path for p in photos}
-    results = refine(rows, image_of=paths.__getitem__, camera_of=cameras.__getitem__)
+    features = {r.image: r.features for r in located if r.features is not None}
+    results = refine(rows, image_of=paths.__getitem__, camera_of=cameras.__getitem__,
+                     features_of=features.__getitem__)  # fmt: skip
     for r in results:
         print(_line(r), flush=True)
     return results

@@ -103,6 +103,9 @@ class DatasetPaths:
     def chunk_inliers(self, method: str, chunk: int | str) -> Path:
         return self.results / "localize" / method / "chunks" / f"{chunk}.inliers.npz"
 
+    def chunk_features(self, method: str, chunk: int | str) -> Path:
+        return self.results / "localize" / method / "chunks" / f"{chunk}.features.npz"
+
     def poses(self, method: str) -> Path:
         return self.results / "localize" / method / "poses.csv"
 

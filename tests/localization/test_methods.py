@@ -45,9 +45,7 @@ def test_each_method_gets_only_its_own_parameters(cfg) -> None:
     assert "baseline" not in dm["localize"] and "chunks" not in dm["localize"]
     sift = {k: params["sparse"][k] for k in ("max_image_size", "max_num_features")}
     assert dm["sparse"] == base["sparse"] == sift
-    # the refinement's guided fit to the SfM points extracts the baseline's query SIFT
-    assert methods.get(methods.REFINED).options(params) == {"sparse": sift,
-                                                            "refine": params["refine"]}  # fmt: skip
+    assert methods.get(methods.REFINED).options(params) == {"refine": params["refine"]}
     assert localize_options(dm, threads=1, seed=0).pair_budget == params["localize"]["pair_budget"]
     # the query SIFT: synthetic's Descriptor-Matcher starts at octave 0, its baseline keeps the
     # sparse stage's extraction (octave -1), and so does every method elsewhere by default
@@ -72,7 +70,8 @@ def test_each_job_reads_its_methods_files_and_the_common_ones(cfg) -> None:
                         "features": d.features3d(f["detector"], f["descriptor"])},
         methods.BASELINE: {"index": d.baseline_index},
         methods.REFINED: {"map": d.map, "map_report": d.map_report,
-                          "index": d.baseline_index, "located": d.chunk(methods.PAPER, 3)},
+                          "index": d.baseline_index, "located": d.chunk(methods.PAPER, 3),
+                          "located_features": d.chunk_features(methods.PAPER, 3)},
     }  # fmt: skip
     for name, own in want.items():
         got = methods.job_inputs(name, d, params, 3)

@@ -88,17 +88,15 @@ def _first_round(monkeypatch, inliers: int, matches: int, fit: str = "render"):
     monkeypatch.setattr(rm, "guided_matches", lambda *a, **k: (every, every, np.ones(matches)))
     monkeypatch.setattr(rm, "estimate_pose", estimate)
     from descloc.localization.guided import IndexedPoints
-    from descloc.sfm.sift import SiftOptions
 
     indexed = IndexedPoints(np.zeros((1, 3)), np.zeros(1, np.int64), np.ones((1, 128)))
     matcher = rm.RenderMatcher(np.zeros((10, 3)), np.zeros((10, 3), np.uint8), 0.01,
                                rm.RenderMatchOptions(max_rounds=1, points=fit),
-                               indexed=indexed, sift=SiftOptions())  # fmt: skip
+                               indexed=indexed)  # fmt: skip
     matcher._sift = lambda grey: feats
     empty = np.zeros(0, np.int64)
     monkeypatch.setattr(rm, "guided_point_matches", lambda *a, **k: (empty, empty, np.zeros(0)))
-    monkeypatch.setattr(matcher._photo_sift, "extract", lambda bitmap: feats)
-    return matcher.refine(np.zeros((h, w), np.uint8), camera, start)
+    return matcher.refine(np.zeros((h, w), np.uint8), camera, start, feats)
 
 
 @pytest.mark.parametrize(
@@ -149,6 +147,7 @@ def test_refinement_on_the_synthetic_scene(scan_scene, scan_index, points) -> No
     points, 0.3 of it: they are the train photos' keypoints, not the render's); a pose
     2 m and 5 degrees off is rejected by the verification, with the reason; the true pose
     passes."""
+    from pycolmap import Bitmap
     from scipy.spatial.transform import Rotation
 
     from descloc.data import records_in
@@ -158,7 +157,7 @@ def test_refinement_on_the_synthetic_scene(scan_scene, scan_index, points) -> No
     from descloc.localization.sfm_baseline import BaselineIndex
     from descloc.pointcloud.filters import median_spacing
     from descloc.pointcloud.formats import read_point_cloud
-    from descloc.sfm.sift import SiftOptions
+    from descloc.sfm.sift import SiftExtractor, SiftOptions
     from descloc.utils.geometry import Pose, rotation_error_deg
 
     root = scan_scene
@@ -175,13 +174,14 @@ def test_refinement_on_the_synthetic_scene(scan_scene, scan_index, points) -> No
 
     index = BaselineIndex.load(scan_index)
     indexed = IndexedPoints(index.points3D, index.obs_point, index.descriptors())
-    sift = SiftOptions(max_image_size=3200, max_num_features=8192, num_threads=2)
+    sift = SiftExtractor(SiftOptions(max_image_size=3200, max_num_features=8192, num_threads=2))
 
     def refine(image, camera, pose: Pose, rounds: int):
         options = RenderMatchOptions(max_rounds=rounds, points=points)
-        return RenderMatcher(
-            cloud.points, cloud.colors, spacing, options, indexed=indexed, sift=sift
-        ).refine(image, camera, pose)
+        photo = Bitmap.from_array(image)  # the photo's SIFT, as the Descriptor-Matcher's
+        return RenderMatcher(cloud.points, cloud.colors, spacing, options, indexed=indexed).refine(
+            image, camera, pose, sift.extract(photo)
+        )
 
     for rec in records_in(get_reader("synthetic")(root).images, "query"):
         camera, gt = rec.camera.to_pycolmap(), rec.cam_from_world

@@ -14,7 +14,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from descloc.localization import methods
-from descloc.localization.results import QueryResult, read_inliers, write_results
+from descloc.localization.results import (
+    QueryResult,
+    read_inliers,
+    write_features,
+    write_results,
+)
+from descloc.sfm.sift import SiftExtractor, SiftOptions
 from descloc.utils.geometry import Pose
 
 
@@ -53,24 +59,26 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
     turn = Rotation.from_rotvec(np.radians([0.6, -0.5, 0.4])).as_matrix()
     start = Pose.from_center(turn @ near.cam_from_world.R, near.cam_from_world.center + 0.03)
     wrong = Pose.from_center(far.cam_from_world.R, far.cam_from_world.center + [2.0, 0.0, 1.0])
-    write_results(
-        tmp_path / "dm.csv",
-        [
-            QueryResult(near.name, True, start.R, start.t, 40, 1000, seconds=1.5),
-            QueryResult(far.name, True, wrong.R, wrong.t, 40, 1000, seconds=2.5),
-            QueryResult(failed.name, False, seconds=3.5, reason="too few inliers"),
-        ],
-    )
+    sift = SiftExtractor(SiftOptions(max_image_size=3200, max_num_features=8192, num_threads=2))
+    located = [
+        QueryResult(near.name, True, start.R, start.t, 40, 1000, seconds=1.5),
+        QueryResult(far.name, True, wrong.R, wrong.t, 40, 1000, seconds=2.5),
+        QueryResult(failed.name, False, seconds=3.5, reason="too few inliers"),
+    ]
+    for r, rec in zip(located, records, strict=True):  # the photos' SIFT, as localize_chunk's
+        r.features = sift.extract(sift.read(rec.source))
+    write_results(tmp_path / "dm.csv", located)
+    write_features(tmp_path / "dm.features.npz", located)
     results = refine_chunk.main(
         {
             "dataset": "x",
             "method": methods.REFINED,
             "chunk": 0,
             "seed": 0,
-            "sparse": {"max_image_size": 3200, "max_num_features": 8192},
             "refine": {"max_rounds": 1},  # points: sfm, the default
         },
         located=tmp_path / "dm.csv",
+        located_features=tmp_path / "dm.features.npz",
         split=tmp_path / "split.csv",  # not read: the chunk's queries are located's
         map=root / "scanner.ply",
         map_report=tmp_path / "map.json",
@@ -116,11 +124,12 @@ def test_a_map_without_colours_is_one_clear_error(tmp_path: Path) -> None:
 
     write_ply(tmp_path / "map.ply", PointCloud(np.random.default_rng(0).normal(size=(50, 3))))
     write_results(tmp_path / "dm.csv", [QueryResult("q.png", False, reason="x")])
+    write_features(tmp_path / "dm.features.npz", [])
     with pytest.raises(InputError, match=r"map\.ply: the map has no colours.*enabled: false"):
         refine_chunk.main(
-            {"dataset": "x", "method": methods.REFINED, "chunk": 0, "seed": 0, "refine": {},
-             "sparse": {"max_image_size": 3200, "max_num_features": 8192}},
-            located=tmp_path / "dm.csv", split=tmp_path / "none.csv", map=tmp_path / "map.ply",
+            {"dataset": "x", "method": methods.REFINED, "chunk": 0, "seed": 0, "refine": {}},
+            located=tmp_path / "dm.csv", located_features=tmp_path / "dm.features.npz",
+            split=tmp_path / "none.csv", map=tmp_path / "map.ply",
             map_report=tmp_path / "none.json", cameras=tmp_path / "none.csv",
             meta=tmp_path / "none.json", images=tmp_path, model=tmp_path,
             chunk=tmp_path / "chunk.csv", inliers=tmp_path / "chunk.npz",

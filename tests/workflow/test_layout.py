@@ -208,6 +208,7 @@ def test_the_paths_module_is_the_rules_layout() -> None:
         features3d_report=d.features3d_report("{detector}", "{descriptor}"),
         chunk=d.chunk("{method}", "{chunk}"),
         chunk_inliers=d.chunk_inliers("{method}", "{chunk}"),
+        chunk_features=d.chunk_features("{method}", "{chunk}"),
         poses=d.poses("{method}"),
         details=d.details("{method}"),
     )

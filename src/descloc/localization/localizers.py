@@ -398,6 +398,7 @@ def localize_files(
             else:
                 r = localizer.localize(name, feats, camera)
             r.timing = {"read": t0 - t_read, "sift": t1 - t0, **r.timing}
+            r.features = feats  # a refiner reuses them (rule localize_chunk writes them)
         except Exception as err:  # noqa: BLE001  (recorded in the row; the others go on)
             logger.error("%s: %s\n%s", name, err, traceback.format_exc())
             r = QueryResult(image=name, registered=False, reason=f"error: {err}")

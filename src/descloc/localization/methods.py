@@ -94,7 +94,8 @@ class Localizing:
 
 # a refiner's ``build`` gives this: the rows of the refined method's poses table (as
 # :func:`~descloc.localization.results.read_poses` reads them, with ``seconds`` and
-# ``reason``), each photo's path and intrinsics by name, to one result per row
+# ``reason``), each photo's path, intrinsics and SIFT as the refined method extracted it by
+# name (``image_of``, ``camera_of``, ``features_of``), to one result per row
 Refine = Callable[..., "list[QueryResult]"]
 
 
@@ -116,7 +117,8 @@ class Method:
     """One localization method.
 
     ``files(paths, params)``: the trained files its jobs read besides :data:`COMMON_INPUTS`
-    (and, for a refiner, the refined method's chunk, ``located``), by the rule's input name;
+    (and, for a refiner, the refined method's chunk, ``located``, and its photos' SIFT,
+    ``located_features``), by the rule's input name;
     ``what`` says what each is, for the messages. ``options(params)``: the configuration its
     jobs read of a dataset's validated ``params`` (a change elsewhere does not re-run them).
     ``build(files, options, threads)``: its :class:`Localizing` (a localizer) or
@@ -156,7 +158,7 @@ def _baseline_options(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _refined_options(params: Mapping[str, Any]) -> dict[str, Any]:
-    return {"sparse": _sift(params), "refine": params["refine"]}
+    return {"refine": params["refine"]}
 
 
 def _refined_files(d: DatasetPaths, params: Mapping[str, Any]) -> dict[str, Path]:
@@ -205,7 +207,6 @@ def _build_refined(
 ) -> Refine:
     import cv2
 
-    from descloc.localization.localizers import sift_options
     from descloc.localization.render_match import (
         load_render_matcher,
         refine_located,
@@ -215,9 +216,8 @@ def _build_refined(
     settings = refine_options(options, seed=int(options["seed"]))
     cv2.setNumThreads(max(int(threads), 1))
     matcher = load_render_matcher(
-        files["map"], files["map_report"], settings, index=files.get("index"),
-        sift=sift_options(options, threads=threads) if settings.points == "sfm" else None,
-    )  # fmt: skip
+        files["map"], files["map_report"], settings, index=files.get("index")
+    )
     return functools.partial(refine_located, matcher)
 
 
@@ -367,7 +367,8 @@ def job_inputs(
 ) -> dict[str, str]:
     """A chunk job's input files by the rule's name: :data:`COMMON_INPUTS` (the model in the
     dataset's frame, :meth:`DatasetPaths.aligned_model`), the method's ``files`` and, for a
-    refiner, ``located``: chunk ``chunk`` of the method it refines."""
+    refiner, ``located`` and ``located_features``: chunk ``chunk`` of the method it refines
+    and the photos' SIFT its localizer extracted."""
     m = get(name)
     out = {
         "split": d.split,
@@ -378,5 +379,7 @@ def job_inputs(
         **m.files(d, params),
     }
     if m.refines is not None:
-        out["located"] = d.chunk(m.refines, "{chunk}" if chunk is None else chunk)
+        k = "{chunk}" if chunk is None else chunk
+        out["located"] = d.chunk(m.refines, k)
+        out["located_features"] = d.chunk_features(m.refines, k)  # the photos' SIFT
     return {k: str(v) for k, v in out.items()}

@@ -275,7 +275,7 @@ class RenderMatcher:
     """Refines and verifies poses against one coloured map (``points3D`` (N, 3), ``colors``
     (N, 3) uint8, median point ``spacing``), reusing one SIFT extractor; with ``points: sfm``
     the final fit is to the SfM model's points (``indexed``), matched by the photo's COLMAP
-    SIFT of ``sift`` (the SfM baseline's extraction)."""
+    SIFT that :meth:`refine` is given (the localizer's)."""
 
     def __init__(
         self,
@@ -285,16 +285,14 @@ class RenderMatcher:
         options: RenderMatchOptions,
         *,
         indexed: IndexedPoints | None = None,
-        sift: SiftOptions | None = None,
     ) -> None:
         if not (np.isfinite(spacing) and spacing > 0):
             raise ValueError(f"the map's spacing must be a positive number, got {spacing}")
-        if options.points == "sfm" and (indexed is None or sift is None):
-            raise ValueError("points: sfm needs the SfM points (indexed) and the query SIFT")
+        if options.points == "sfm" and indexed is None:
+            raise ValueError("points: sfm needs the SfM points (indexed)")
         self.points3D, self.colors, self.spacing = points3D, colors, float(spacing)
         self.options = options
         self.indexed = indexed
-        self._photo_sift = None if sift is None else SiftExtractor(sift)
         self._sift: Callable[[NDArray[np.uint8]], Features2D] = (
             _OpenCvSift(options.max_features, options.contrast_threshold)
             if options.extractor == "opencv"
@@ -333,10 +331,15 @@ class RenderMatcher:
         return qi, score, X
 
     def refine(
-        self, image: NDArray[np.uint8], camera: pycolmap.Camera, cam_from_world: Pose
+        self,
+        image: NDArray[np.uint8],
+        camera: pycolmap.Camera,
+        cam_from_world: Pose,
+        features: Features2D | None = None,
     ) -> Refinement:
         """Refine ``cam_from_world`` (world-to-camera) of the query photo ``image`` (grey,
-        (H, W) uint8 at ``camera``'s size) taken by ``camera``.
+        (H, W) uint8 at ``camera``'s size) taken by ``camera``; with ``points: sfm``,
+        ``features`` is the photo's COLMAP SIFT (the localizer's, in its pixels).
 
         Long: the render-match-estimate rounds share the current pose, the pooled
         inliers, the timings and the stopping state; one round's correspondences
@@ -345,6 +348,8 @@ class RenderMatcher:
         """
         o = self.options
         seconds = {"render": 0.0, "sift": 0.0, "match": 0.0, "pose": 0.0}
+        if o.points == "sfm" and features is None:
+            raise ValueError("points: sfm needs the photo's SIFT (features)")
         if image.shape != (camera.height, camera.width):
             raise ValueError(
                 f"the query image is {image.shape[1]}x{image.shape[0]}, its camera "
@@ -421,7 +426,8 @@ class RenderMatcher:
             )  # fmt: skip
         _, _, X, q = pooled[-1]
         if o.points == "sfm":
-            fitted = self._sfm_fit(image, camera, best, seconds)
+            assert features is not None
+            fitted = self._sfm_fit(features, camera, best, seconds)
             if fitted is None:
                 logger.warning(
                     "the SfM points' guided fit failed; the pose stays the render's (%d "
@@ -437,22 +443,19 @@ class RenderMatcher:
 
     def _sfm_fit(
         self,
-        image: NDArray[np.uint8],
+        feats: Features2D,
         camera: pycolmap.Camera,
         start: Pose,
         seconds: dict[str, float],
     ) -> tuple[Pose, int, NDArray, NDArray] | None:
         """The pose fitted to the SfM model's points (:attr:`indexed`), matched to the photo's
-        COLMAP SIFT by :func:`~descloc.localization.guided.guided_point_matches` from
+        COLMAP SIFT ``feats`` by :func:`~descloc.localization.guided.guided_point_matches` from
         ``start``: ``sfm_rounds`` rounds, the first within ``sfm_radius_thresholds``
         thresholds of the full photo (the rule of ``inlier_threshold_*`` at its size), the
         later within one; the pose, the last round's matches, its inliers' query pixels and
         points (None where a round finds no pose)."""
         o = self.options
-        assert self.indexed is not None and self._photo_sift is not None
-        t0 = time.perf_counter()
-        feats = self._photo_sift.extract(pycolmap.Bitmap.from_array(image))
-        seconds["sift"] += time.perf_counter() - t0
+        assert self.indexed is not None
         size = (int(camera.width), int(camera.height))
         threshold = max(o.inlier_threshold_min_px, o.inlier_threshold_rel * max(size))
         options = replace(
@@ -517,12 +520,11 @@ def load_render_matcher(
     options: RenderMatchOptions,
     *,
     index: str | os.PathLike[str] | None = None,
-    sift: SiftOptions | None = None,
 ) -> RenderMatcher:
     """The :class:`RenderMatcher` of the dense map ``map_path`` (its spacing from
     ``map_report``), with ``points: sfm`` the SfM points and descriptors of the SfM
-    baseline's ``index`` and the query SIFT ``sift``; a map without colours is an InputError
-    naming the file and the switch that leaves the refinement out."""
+    baseline's ``index``; a map without colours is an InputError naming the file and the
+    switch that leaves the refinement out."""
     from descloc.localization.sfm_baseline import BaselineIndex
     from descloc.pointcloud.formats import read_point_cloud
 
@@ -539,7 +541,7 @@ def load_render_matcher(
         b = BaselineIndex.load(Path(index))
         indexed = IndexedPoints(b.points3D, b.obs_point, b.descriptors())
     return RenderMatcher(
-        cloud.points, cloud.colors, map_spacing(map_report), options, indexed=indexed, sift=sift
+        cloud.points, cloud.colors, map_spacing(map_report), options, indexed=indexed
     )
 
 
@@ -549,11 +551,13 @@ def refine_located(
     *,
     image_of: Callable[[str], Path],
     camera_of: Callable[[str], pycolmap.Camera],
+    features_of: Callable[[str], Features2D] | None = None,
 ) -> list[QueryResult]:
     """Refine every registered pose of ``rows`` (a Descriptor-Matcher poses table as
     :func:`~descloc.localization.results.read_poses` reads it, with ``seconds`` and, where
     present, ``reason``) against the map of ``matcher``; the photo of query ``name`` is
-    ``image_of(name)``, its intrinsics ``camera_of(name)``. A query the Descriptor-Matcher
+    ``image_of(name)``, its intrinsics ``camera_of(name)`` and, for ``points: sfm``, its SIFT
+    as the Descriptor-Matcher extracted it ``features_of(name)``. A query the Descriptor-Matcher
     did not register stays unregistered with its reason; a query's ``seconds`` is the
     Descriptor-Matcher's plus the refinement's."""
     results = []
@@ -570,7 +574,8 @@ def refine_located(
         t0 = time.perf_counter()
         image = read_grey(image_of(name))
         read_s = time.perf_counter() - t0
-        ref = matcher.refine(image, camera_of(name), pose)
+        feats = None if features_of is None else features_of(name)
+        ref = matcher.refine(image, camera_of(name), pose, feats)
         timing = {"read": read_s, **ref.seconds}
         total = before + sum(timing.values())
         if ref.registered:

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from descloc.data import images_in, read_split
 from descloc.errors import InputError, MissingInputError
+from descloc.sfm.sift import Features2D
 from descloc.utils.geometry import quat_from_rotmat
 from descloc.utils.io import write_csv, write_npz
 
@@ -56,6 +57,7 @@ class QueryResult:
     reason: str = ""
     inlier_points2D: np.ndarray | None = None  # (I, 2) COLMAP pixels (as extracted)
     inlier_points3D: np.ndarray | None = None  # (I, 3) the 3D keypoints they matched
+    features: Features2D | None = None  # the photo's SIFT the localizer extracted
 
     @classmethod
     def of_pose(
@@ -147,6 +149,34 @@ def read_inliers(paths: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
             for k, name in enumerate(z["names"].tolist()):
                 out[name] = (z[f"points2D_{k}"], z[f"points3D_{k}"])
     return out
+
+
+def write_features(path: Path, results: list[QueryResult]) -> Path:
+    """The photo's SIFT of every query that has it (what a refiner reuses): arrays ``names``
+    and, per query k, ``points2D_k`` (N, 2) float32, ``scales_k`` (N,) float32 and
+    ``descriptors_k`` (N, 128) uint8."""
+    arrays: dict[str, np.ndarray] = {}
+    names = []
+    for r in results:
+        if r.features is not None:
+            k = len(names)
+            names.append(r.image)
+            arrays[f"points2D_{k}"] = np.asarray(r.features.points2D, dtype=np.float32)
+            arrays[f"scales_{k}"] = np.asarray(r.features.scales, dtype=np.float32)
+            arrays[f"descriptors_{k}"] = np.asarray(r.features.descriptors, dtype=np.uint8)
+    return write_npz(Path(path), names=np.array(names, dtype=str), **arrays)
+
+
+def read_features(path: Path) -> dict[str, Features2D]:
+    """image -> its SIFT, from the file :func:`write_features` wrote."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInputError(f"No query features at {path}")
+    with np.load(path, allow_pickle=False) as z:
+        return {
+            name: Features2D(z[f"points2D_{k}"], z[f"scales_{k}"], z[f"descriptors_{k}"])
+            for k, name in enumerate(z["names"].tolist())
+        }
 
 
 def chunk_queries(split: Path, chunk: int, chunks: int) -> list[str]:

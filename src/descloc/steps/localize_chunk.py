@@ -12,7 +12,13 @@ from typing import Any
 
 from descloc.localization import localizers as loc
 from descloc.localization import methods
-from descloc.localization.results import QueryResult, chunk_queries, write_inliers, write_results
+from descloc.localization.results import (
+    QueryResult,
+    chunk_queries,
+    write_features,
+    write_inliers,
+    write_results,
+)
 from descloc.utils.logs import job_logging
 
 PathLike = str | os.PathLike[str]
@@ -24,6 +30,7 @@ def main(
     *,
     chunk: PathLike,
     inliers: PathLike,
+    features: PathLike,
     threads: int = 1,
     log: PathLike | None = None,
     **inputs: PathLike,
@@ -34,8 +41,9 @@ def main(
     ``meta``, ``images`` and the SfM ``model``, and the method's own trained files: the
     Descriptor-Matcher's ``matcher`` and ``features``, the SfM baseline's ``index``).
     Intrinsics come from ``cameras`` where ``meta`` says the dataset has them, else from the
-    SfM ``model``. Writes ``chunk`` (the poses with timings and reasons) and ``inliers`` (the
-    registered queries' inlier matches). Options:
+    SfM ``model``. Writes ``chunk`` (the poses with timings and reasons), ``inliers`` (the
+    registered queries' inlier matches) and ``features`` (each query's SIFT, which a refiner
+    reuses). Options:
     :func:`~descloc.localization.methods.job_options` with ``chunk`` and ``chunks``."""
     method = methods.get(options["method"])
     if not method.localizes:
@@ -54,4 +62,5 @@ def main(
         )
         write_results(Path(chunk), results)
         write_inliers(Path(inliers), results)
+        write_features(Path(features), results)
     return results
