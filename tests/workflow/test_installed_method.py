@@ -97,7 +97,7 @@ def test_the_chunk_step_and_the_command_line_run_an_installed_method(
                                   chunk=0, chunks=1)  # fmt: skip
     results = localize_chunk.main(options, **files, chunk=tmp_path / "0.csv",
                                   inliers=tmp_path / "0.inliers.npz",
-                                  features=tmp_path / "0.features.npz")  # fmt: skip
+                                  query_features=tmp_path / "0.features.npz")  # fmt: skip
     split = pd.read_csv(CI.split, dtype={"image": str})
     queries = sorted(split.image[split.split == "query"])
     train = set(split.image[split.split == "train"])

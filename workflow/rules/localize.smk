@@ -24,7 +24,7 @@ rule localize_chunk:
     output:
         chunk="results/{dataset}/localize/{method}/chunks/{chunk}.csv",
         inliers="results/{dataset}/localize/{method}/chunks/{chunk}.inliers.npz",
-        features="results/{dataset}/localize/{method}/chunks/{chunk}.features.npz",
+        query_features="results/{dataset}/localize/{method}/chunks/{chunk}.features.npz",
     log:
         "logs/localize/{dataset}_{method}_{chunk}.log",
     benchmark:

@@ -30,7 +30,7 @@ def main(
     *,
     chunk: PathLike,
     inliers: PathLike,
-    features: PathLike,
+    query_features: PathLike,
     threads: int = 1,
     log: PathLike | None = None,
     **inputs: PathLike,
@@ -42,8 +42,8 @@ def main(
     Descriptor-Matcher's ``matcher`` and ``features``, the SfM baseline's ``index``).
     Intrinsics come from ``cameras`` where ``meta`` says the dataset has them, else from the
     SfM ``model``. Writes ``chunk`` (the poses with timings and reasons), ``inliers`` (the
-    registered queries' inlier matches) and ``features`` (each query's SIFT, which a refiner
-    reuses). Options:
+    registered queries' inlier matches) and ``query_features`` (each query's SIFT, which a
+    refiner reuses; ``features`` is the Descriptor-Matcher's input, the 3D features). Options:
     :func:`~descloc.localization.methods.job_options` with ``chunk`` and ``chunks``."""
     method = methods.get(options["method"])
     if not method.localizes:
@@ -62,5 +62,5 @@ def main(
         )
         write_results(Path(chunk), results)
         write_inliers(Path(inliers), results)
-        write_features(Path(features), results)
+        write_features(Path(query_features), results)
     return results
