@@ -370,7 +370,7 @@ $defs:
             enum: [render, sfm]
             default: sfm
             description: "The 3D points of the final fit. sfm - the SfM model's points, matched to the photo's COLMAP SIFT (the SfM baseline's extraction) guided by the render's pose, each against the train observations' descriptors of the points projecting near it (descloc.localization.guided; its index is the SfM baseline's); the render rounds then verify and guide. render - the render's depth only, the dense map's accuracy (docs/method.md, section 3b)."
-          sfm_radius_thresholds: {type: number, minimum: 1, default: 2.0, description: "points sfm - the first guided round's radius, in inlier thresholds of the full photo (inlier_threshold_rel of its larger side, at least inlier_threshold_min_px)."}
+          sfm_radius_thresholds: {type: number, minimum: 1, default: 1.0, description: "points sfm - the first guided round's radius, in inlier thresholds of the full photo (inlier_threshold_rel of its larger side, at least inlier_threshold_min_px: where the render's inliers lie; 2 gave the same medians on synthetic, herzjesu25 and templering, 1.2x slower on herzjesu25)."}
           sfm_rounds: {type: integer, minimum: 1, default: 2, description: "points sfm - guided rounds; the later ones within one threshold of the pose before."}
           final_loss_scale_px: {type: [number, "null"], exclusiveMinimum: 0, default: 0.5, description: "points sfm - the final pose refined by COLMAP's absolute-pose refinement with a Cauchy loss of this scale (pixels), as localize.pose.final_loss_scale_px (null - none)."}
       resources:

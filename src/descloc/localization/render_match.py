@@ -86,7 +86,7 @@ class RenderMatchOptions:
     # the final fit's 3D points: the render's depth, or the SfM model's points by guided
     # matching of the photo's COLMAP SIFT from the render's pose (the render then verifies)
     points: Points = "sfm"
-    sfm_radius_thresholds: float = 2.0  # ... first guided radius, in the full photo's thresholds
+    sfm_radius_thresholds: float = 1.0  # ... first guided radius, in the full photo's thresholds
     sfm_rounds: int = 2  # ... guided rounds (the later ones within one threshold)
     final_loss_scale_px: float | None = 0.5  # ... its final Cauchy refinement (None: none)
     pose: PoseOptions = field(default_factory=lambda: PoseOptions(min_inliers=12))
