@@ -181,12 +181,13 @@ def paper_run(tiny: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 @pytest.fixture(scope="session")
 def scan_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The synthetic scene at its default resolution and 1,000,000-point scan, with 2 train and
-    3 query images: what the refinement's tests render and match against."""
+    """The synthetic scene at its default resolution and 1,000,000-point scan, with 6 train and
+    3 query images: what the refinement's tests render and match against (the train photos'
+    SIFT are the SfM points of :func:`scan_index`; 2 overlapped some queries too little)."""
     from descloc.synthetic.scene import SceneOptions, generate_scene
 
     root = tmp_path_factory.mktemp("scan_scene") / "scene"
-    return generate_scene(root, SceneOptions(n_train=2, n_query=3), threads=2)
+    return generate_scene(root, SceneOptions(n_train=6, n_query=3), threads=2)
 
 
 @pytest.fixture(scope="session")

@@ -144,7 +144,7 @@ def test_a_failed_fit_to_the_sfm_points_keeps_the_renders_pose(monkeypatch, capl
 def test_refinement_on_the_synthetic_scene(scan_scene, scan_index, points) -> None:
     """On the synthetic scene's coloured 1M-point scan (spacing h about 1.8 cm): a pose 4 cm
     and 1 degree off is refined to within half the spacing and 0.1 degree (with the SfM
-    points, 0.3 of it: they are the train photos' keypoints, not the render's); a pose
+    points, a quarter of it: they are the train photos' keypoints, not the render's); a pose
     2 m and 5 degrees off is rejected by the verification, with the reason; the true pose
     passes."""
     from pycolmap import Bitmap
@@ -189,7 +189,7 @@ def test_refinement_on_the_synthetic_scene(scan_scene, scan_index, points) -> No
         near = refine(features, camera, perturbed(gt, 0.04, 1.0), rounds=4)
         assert near.registered, (rec.name, near.reason)
         error = np.linalg.norm(near.cam_from_world.center - gt.center)
-        assert error < (0.5 if points == "render" else 0.3) * spacing, (rec.name, error)
+        assert error < (0.5 if points == "render" else 0.25) * spacing, (rec.name, error)
         assert rotation_error_deg(gt.R, near.cam_from_world.R) < 0.1
         far = refine(features, camera, perturbed(gt, 2.0, 5.0), rounds=1)
         assert not far.registered and far.cam_from_world is None

@@ -95,7 +95,7 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
     assert refined.registered, refined.reason
     before = np.linalg.norm(start.center - near.cam_from_world.center)
     after = np.linalg.norm(Pose(refined.R, refined.t).center - near.cam_from_world.center)
-    assert after < 0.3 * spacing < before, (before, after, spacing)
+    assert after < 0.25 * spacing < before, (before, after, spacing)
     assert refined.seconds > 1.5 and refined.inliers >= 50
     assert not by_name[far.name].registered
     assert by_name[far.name].reason.startswith("render check"), by_name[far.name].reason
