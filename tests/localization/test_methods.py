@@ -114,3 +114,20 @@ def test_registering_refuses_a_clash_and_a_refiner_of_no_localizer() -> None:
     finally:
         methods.unregister("polish")
     assert "polish" not in methods.names()
+
+
+def test_a_methods_file_may_not_take_a_name_the_chunk_rules_use(cfg) -> None:
+    """Rules localize_chunk and refine_chunk pass their inputs and outputs to the step as
+    keywords: a method's file named like an output (``query_features``) or a common input
+    would collide, so the registry refuses it, naming the method."""
+    params = cfg.params("synthetic")
+    d = DatasetPaths("synthetic")
+    for taken in ("query_features", "model"):
+        m = methods.Method(name="clash", label="clash", files=lambda d, p, t=taken: {t: d.map},
+                           what={}, options=lambda p: {}, build=lambda f, o, t: None)  # fmt: skip
+        methods.register(m)
+        try:
+            with pytest.raises(ValueError, match=rf"method 'clash' names its files \['{taken}'\]"):
+                methods.job_inputs("clash", d, params, 0)
+        finally:
+            methods.unregister("clash")

@@ -42,6 +42,10 @@ BASELINE = "sfm_baseline"  # COLMAP's own localization against the SfM model
 
 # what every chunk job reads besides its method's files (the rule's input names)
 COMMON_INPUTS = ("split", "cameras", "meta", "images", "model")
+# the names a chunk step's main takes besides its inputs (rules localize_chunk and
+# refine_chunk pass inputs and outputs alike as keywords): no method's file may take one
+STEP_KEYWORDS = ("chunk", "inliers", "query_features", "threads", "log", "located",
+                 "located_features")  # fmt: skip
 # the keys of the config section sparse that the localizers read: the query's SIFT is the
 # sparse stage's
 SIFT_KEYS = ("max_image_size", "max_num_features")
@@ -370,13 +374,20 @@ def job_inputs(
     refiner, ``located`` and ``located_features``: chunk ``chunk`` of the method it refines
     and the photos' SIFT its localizer extracted."""
     m = get(name)
+    own = m.files(d, params)
+    taken = sorted(set(own) & {*COMMON_INPUTS, *STEP_KEYWORDS})
+    if taken:
+        raise ValueError(
+            f"method {name!r} names its files {taken}, which the chunk rules use already "
+            f"({', '.join((*COMMON_INPUTS, *STEP_KEYWORDS))})"
+        )
     out = {
         "split": d.split,
         "cameras": d.cameras,
         "meta": d.meta,
         "images": d.images,
         "model": d.aligned_model(params["align"]["method"]),
-        **m.files(d, params),
+        **own,
     }
     if m.refines is not None:
         k = "{chunk}" if chunk is None else chunk
