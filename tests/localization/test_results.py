@@ -1,5 +1,5 @@
 """The localization results files: chunks of the queries, empty chunks, the merge into
-poses.csv, the inlier matches."""
+poses.csv, the inlier matches, the queries' SIFT a refiner reuses."""
 
 from __future__ import annotations
 
@@ -9,17 +9,53 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from descloc.errors import MissingInputError
 from descloc.localization.results import (
     OUTPUT_COLUMNS,
     POSE_COLUMNS,
     QueryResult,
     chunk_queries,
     merge_chunks,
+    read_features,
     read_inliers,
     read_local_poses,
+    write_features,
     write_inliers,
     write_results,
 )
+from descloc.sfm.sift import Features2D
+
+
+def test_inliers_and_features_come_back_per_query(tmp_path: Path) -> None:
+    """Each registered query's inliers and each extracted query's SIFT come back under its
+    name, to the bit; a failed query has no inliers, a query without SIFT no features."""
+    rng = np.random.default_rng(3)
+    far = np.array([4.5e6, 5.4e5, 312.25])  # float64 survives the file
+    a = QueryResult("query/a.jpg", True, np.eye(3), np.zeros(3), 3, 9, 1.0,
+                    inlier_points2D=rng.uniform(0, 640, (3, 2)),
+                    inlier_points3D=far + rng.normal(size=(3, 3)))  # fmt: skip
+    a.features = Features2D(rng.uniform(0, 640, (5, 2)).astype(np.float32),
+                            rng.uniform(1, 9, 5).astype(np.float32),
+                            rng.integers(0, 256, (5, 128)).astype(np.uint8))  # fmt: skip
+    b = QueryResult("query/b.jpg", False, reason="too few inliers")
+    b.features = Features2D(np.zeros((1, 2), np.float32), np.ones(1, np.float32),
+                            np.full((1, 128), 7, np.uint8))  # fmt: skip
+    c = QueryResult("query/c.jpg", False, reason="error: x")  # no SIFT
+    write_inliers(tmp_path / "i.npz", [a, b, c])
+    write_features(tmp_path / "f.npz", [c, b, a])
+    inliers = read_inliers([tmp_path / "i.npz"])
+    assert list(inliers) == ["query/a.jpg"]
+    np.testing.assert_array_equal(inliers["query/a.jpg"][1], a.inlier_points3D)
+    np.testing.assert_allclose(inliers["query/a.jpg"][0], a.inlier_points2D, atol=1e-4)
+    feats = read_features(tmp_path / "f.npz")
+    assert sorted(feats) == ["query/a.jpg", "query/b.jpg"]
+    for r in (a, b):
+        for key in ("points2D", "scales", "descriptors"):
+            mine, back = getattr(r.features, key), getattr(feats[r.image], key)
+            assert back.dtype == mine.dtype, key
+            np.testing.assert_array_equal(back, mine)
+    with pytest.raises(MissingInputError, match="No query features at"):
+        read_features(tmp_path / "none.npz")
 
 
 def _split(tmp_path: Path, n_query: int = 7) -> Path:

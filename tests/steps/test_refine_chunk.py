@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
+from descloc.errors import InputError
 from descloc.localization import methods
 from descloc.localization.results import (
     QueryResult,
@@ -69,14 +70,14 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
         r.features = sift.extract(sift.read(rec.source))
     write_results(tmp_path / "dm.csv", located)
     write_features(tmp_path / "dm.features.npz", located)
-    results = refine_chunk.main(
-        {
-            "dataset": "x",
-            "method": methods.REFINED,
-            "chunk": 0,
-            "seed": 0,
-            "refine": {"max_rounds": 1},  # points: sfm, the default
-        },
+    options = {
+        "dataset": "x",
+        "method": methods.REFINED,
+        "chunk": 0,
+        "seed": 0,
+        "refine": {"max_rounds": 1},  # points: sfm, the default
+    }
+    job = dict(
         located=tmp_path / "dm.csv",
         located_features=tmp_path / "dm.features.npz",
         split=tmp_path / "split.csv",  # not read: the chunk's queries are located's
@@ -90,6 +91,7 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
         chunk=tmp_path / "chunk.csv",
         inliers=tmp_path / "chunk.inliers.npz",
     )
+    results = refine_chunk.main(options, **job)
     by_name = {r.image: r for r in results}
     refined = by_name[near.name]
     assert refined.registered, refined.reason
@@ -113,12 +115,18 @@ def test_refine_chunk_refines_rejects_and_passes_failures_on(
     cam = near.camera.to_pycolmap()
     uv = np.asarray(cam.img_from_cam(points3D @ refined.R.T + refined.t))
     assert np.median(np.linalg.norm(uv - points2D, axis=1)) < 2.0
+    # the SIFT of another run, without a query this chunk registered: one line naming both
+    # files, and no chunk written
+    write_features(tmp_path / "other.features.npz", located[1:])
+    with pytest.raises(InputError, match=r"other\.features\.npz: no SIFT of query .*dm\.csv"):
+        refine_chunk.main(options, **{**job, "located_features": tmp_path / "other.features.npz",
+                                      "chunk": tmp_path / "c2.csv"})  # fmt: skip
+    assert not (tmp_path / "c2.csv").exists()
 
 
 def test_a_map_without_colours_is_one_clear_error(tmp_path: Path) -> None:
     """A laser scan without colours cannot be rendered: the step names the file and the
     switch that leaves the refinement out, before reading anything else."""
-    from descloc.errors import InputError
     from descloc.pointcloud.formats import PointCloud, write_ply
     from descloc.steps import refine_chunk
 

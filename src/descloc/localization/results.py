@@ -127,27 +127,37 @@ def read_poses(path: Path, *, columns: list[str] = POSE_COLUMNS[:9]) -> pd.DataF
     return df
 
 
+def _write_per_query(path: Path, per_query: dict[str, dict[str, np.ndarray]]) -> Path:
+    """Arrays ``names`` and, for the k-th name's arrays, ``{key}_k``: the layout of the
+    per-query files (inliers, features)."""
+    arrays = {f"{key}_{k}": a for k, got in enumerate(per_query.values()) for key, a in got.items()}
+    return write_npz(Path(path), names=np.array(list(per_query), dtype=str), **arrays)
+
+
+def _read_per_query(path: Path, keys: tuple[str, ...]) -> dict[str, tuple[np.ndarray, ...]]:
+    """name -> its arrays ``keys``, from a file :func:`_write_per_query` wrote."""
+    with np.load(path, allow_pickle=False) as z:
+        return {
+            name: tuple(z[f"{key}_{k}"] for key in keys)
+            for k, name in enumerate(z["names"].tolist())
+        }
+
+
 def write_inliers(path: Path, results: list[QueryResult]) -> Path:
     """The registered queries' inlier 2D-3D matches (for the localization figure): arrays
     ``names`` and, per query k, ``points2D_k`` (I, 2) and ``points3D_k`` (I, 3)."""
-    arrays: dict[str, np.ndarray] = {}
-    names = []
-    for r in results:
-        if r.registered and r.inlier_points2D is not None:
-            k = len(names)
-            names.append(r.image)
-            arrays[f"points2D_{k}"] = np.asarray(r.inlier_points2D, dtype=np.float32)
-            arrays[f"points3D_{k}"] = np.asarray(r.inlier_points3D, dtype=np.float64)
-    return write_npz(Path(path), names=np.array(names, dtype=str), **arrays)
+    return _write_per_query(path, {
+        r.image: {"points2D": np.asarray(r.inlier_points2D, dtype=np.float32),
+                  "points3D": np.asarray(r.inlier_points3D, dtype=np.float64)}
+        for r in results if r.registered and r.inlier_points2D is not None
+    })  # fmt: skip
 
 
 def read_inliers(paths: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """image -> (points2D, points3D) from the files :func:`write_inliers` wrote."""
-    out = {}
+    out: dict[str, tuple[np.ndarray, ...]] = {}  # two arrays a name
     for p in paths:
-        with np.load(p, allow_pickle=False) as z:
-            for k, name in enumerate(z["names"].tolist()):
-                out[name] = (z[f"points2D_{k}"], z[f"points3D_{k}"])
+        out.update(_read_per_query(p, ("points2D", "points3D")))
     return out
 
 
@@ -155,16 +165,12 @@ def write_features(path: Path, results: list[QueryResult]) -> Path:
     """The photo's SIFT of every query that has it (what a refiner reuses): arrays ``names``
     and, per query k, ``points2D_k`` (N, 2) float32, ``scales_k`` (N,) float32 and
     ``descriptors_k`` (N, 128) uint8."""
-    arrays: dict[str, np.ndarray] = {}
-    names = []
-    for r in results:
-        if r.features is not None:
-            k = len(names)
-            names.append(r.image)
-            arrays[f"points2D_{k}"] = np.asarray(r.features.points2D, dtype=np.float32)
-            arrays[f"scales_{k}"] = np.asarray(r.features.scales, dtype=np.float32)
-            arrays[f"descriptors_{k}"] = np.asarray(r.features.descriptors, dtype=np.uint8)
-    return write_npz(Path(path), names=np.array(names, dtype=str), **arrays)
+    return _write_per_query(path, {
+        r.image: {"points2D": np.asarray(r.features.points2D, dtype=np.float32),
+                  "scales": np.asarray(r.features.scales, dtype=np.float32),
+                  "descriptors": np.asarray(r.features.descriptors, dtype=np.uint8)}
+        for r in results if r.features is not None
+    })  # fmt: skip
 
 
 def read_features(path: Path) -> dict[str, Features2D]:
@@ -172,11 +178,8 @@ def read_features(path: Path) -> dict[str, Features2D]:
     path = Path(path)
     if not path.is_file():
         raise MissingInputError(f"No query features at {path}")
-    with np.load(path, allow_pickle=False) as z:
-        return {
-            name: Features2D(z[f"points2D_{k}"], z[f"scales_{k}"], z[f"descriptors_{k}"])
-            for k, name in enumerate(z["names"].tolist())
-        }
+    keys = ("points2D", "scales", "descriptors")
+    return {name: Features2D(*arrays) for name, arrays in _read_per_query(path, keys).items()}
 
 
 def chunk_queries(split: Path, chunk: int, chunks: int) -> list[str]:
