@@ -102,22 +102,32 @@ def jobs_of_dry_run(text: str) -> dict[str, int]:
 
 
 def kill_in_stereo(work: Path, log: Path, min_maps: int = 4, timeout: float = 3600) -> int:
-    """Start the run; SIGKILL its whole process group once the stereo has written
-    ``min_maps`` photometric depth maps (and not finished). Returns the maps written."""
-    maps = work / "results" / DATASET / "dense" / "workspace" / "stereo" / "depth_maps"
-    stamp = maps.parent / "descloc_stereo.json"
+    """Start the run; SIGKILL its whole process group once the stereo has written the
+    photometric maps of ``min_maps`` images (and not finished). Returns the images whose
+    photometric depth and normal maps were both on disk after the kill: what a resume can
+    read (the stereo writes the depth map, then the normal map; a kill between the two leaves
+    an image to match again)."""
+    stereo = work / "results" / DATASET / "dense" / "workspace" / "stereo"
+    maps, stamp = stereo / "depth_maps", stereo / "descloc_stereo.json"
+
+    def whole() -> int:
+        if not maps.is_dir():
+            return 0
+        return sum((stereo / "normal_maps" / p.relative_to(maps)).is_file()
+                   for p in maps.rglob("*.photometric.bin"))  # fmt: skip
+
     with open(log, "w") as out:
         proc = subprocess.Popen(
             snakemake_cmd(work), stdout=out, stderr=subprocess.STDOUT, start_new_session=True
         )
         t0 = time.time()
         while proc.poll() is None and time.time() - t0 < timeout:
-            n = len(list(maps.rglob("*.photometric.bin"))) if maps.is_dir() else 0
+            n = whole()
             done = stamp.is_file() and json.loads(stamp.read_text() or "{}").get("complete")
             if n >= min_maps and not done:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-                return n
+                return whole()
             time.sleep(0.05)
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -145,7 +155,7 @@ def main() -> int:
     # 1. SIGKILL in the middle of the stereo, then resume
     t0 = time.time()
     n = kill_in_stereo(work, work / "killed_run.log")
-    print(f"killed the run with {n} photometric depth maps written ({time.time() - t0:.0f} s)")
+    print(f"killed the run with {n} images' photometric maps whole ({time.time() - t0:.0f} s)")
     check(not (res / "dense" / "fused.ply").exists(), "the killed stage left no final output")
     # as a user does after a kill: Snakemake's lock is left behind, so unlock, then rerun
     proc = run(work, "--unlock")
